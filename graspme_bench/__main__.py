@@ -1,0 +1,3 @@
+from graspme_bench.cli import main
+
+main()

@@ -1,0 +1,114 @@
+"""The `graspme-bench` command line: a thin layer over the library's functions."""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import click
+
+from graspme_bench import __version__
+from graspme_bench.errors import GraspmeError
+
+
+def _user_errors(fn):
+    """Turn the library's user-facing errors into one line on stderr and exit status 2."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except GraspmeError as e:
+            click.echo(f"error: {e}", err=True)
+            sys.exit(2)
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(130)
+
+    return wrapper
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="graspme-bench")
+def main() -> None:
+    """graspme-bench: the GraspME grasp-manifold benchmark.
+
+    Generate the official splits, look at the object types, and score predictions.
+    """
+
+
+# -- objects ---------------------------------------------------------------------------------
+
+
+@main.group()
+def objects() -> None:
+    """The object types (object_defs/*.toml) that the splits are made of."""
+
+
+def _catalog(defs_dir: Path | None):
+    from graspme_bench.objects.catalog import load_catalog
+
+    return load_catalog(defs_dir)
+
+
+_defs_option = click.option(
+    "--defs", "defs_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+    help="Folder of object definitions (default: the shipped object_defs/).")
+
+
+@objects.command("list")
+@_defs_option
+@_user_errors
+def objects_list(defs_dir: Path | None) -> None:
+    """A table of every object type: set, keypoints, manifold, symmetry and size range."""
+    from graspme_bench.objects.extent import size_range
+
+    cat = _catalog(defs_dir)
+    rows = [("name", "set", "K", "manifold", "symmetry", "size (cm, longest side)")]
+    for d in cat.values():
+        lo, hi = size_range(d)
+        rows.append((d.name, d.set, str(d.num_keypoints), d.manifold, d.symmetry,
+                     f"{lo * 100:.1f} - {hi * 100:.1f}"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    for j, r in enumerate(rows):
+        click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
+        if j == 0:
+            click.echo("  ".join("-" * w for w in widths))
+
+
+@objects.command("show")
+@click.argument("names", nargs=-1)
+@click.option("--all", "all_", is_flag=True, help="Show every object type.")
+@click.option("--instances", default=3, show_default=True, type=click.IntRange(1, 20),
+              help="Instances (columns) per object type.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
+              help="Seed of the instances' shape parameters.")
+@click.option("--size", default=256, show_default=True, type=click.IntRange(64, 1024),
+              help="Side of each cell in pixels.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="PNG file to write.")
+@_defs_option
+@_user_errors
+def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
+    """Render instances of object types NAMES (or --all) on a grid, with their keypoints
+    (dots) and grasp manifold (black lines; outlines for surfaces)."""
+    from graspme_bench.gallery import gallery
+    from graspme_bench.io import write_atomic
+
+    cat = _catalog(defs_dir)
+    if all_ == bool(names):
+        raise GraspmeError("give object type names or --all (not both)")
+    chosen = list(cat) if all_ else list(names)
+    unknown = [n for n in chosen if n not in cat]
+    if unknown:
+        raise GraspmeError(f"unknown object type {unknown[0]!r}; known: {', '.join(cat)}")
+    with click.progressbar(length=len(chosen) * instances, label="rendering",
+                           file=sys.stderr) as bar:
+        img = gallery([cat[n] for n in chosen], instances, seed, size, progress=bar.update)
+    write_atomic(output, lambda f: img.save(f, format="PNG"))
+    click.echo(f"wrote {output} ({len(chosen)} types x {instances} instances)")
+
+
+if __name__ == "__main__":
+    main()

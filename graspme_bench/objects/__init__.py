@@ -1,0 +1,1 @@
+"""Object types: definitions (catalog), procedural meshes, and sampled instances."""

@@ -1,0 +1,1 @@
+"""Simulation and rendering: camera geometry, the pybullet client, TinyRenderer images."""

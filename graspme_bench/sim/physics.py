@@ -1,0 +1,172 @@
+"""A pybullet client in DIRECT mode holding one scene at a time.
+
+Every call is bound to this client's id; nothing touches pybullet's global connection, so
+several simulators can live in one process. `reset` returns the client to the same state
+whatever it simulated before, which is what makes scenes independent of their order.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pybullet as pb
+
+from graspme_bench.objects.instance import ObjectInstance
+
+TIME_STEP = 1.0 / 240.0
+GRAVITY = -9.81
+OBJECT_FRICTION = 0.7
+TABLE_FRICTION = 0.8
+# A little rolling and spinning friction so cylinders and apples come to rest on a table.
+ROLLING_FRICTION = 0.002
+SPINNING_FRICTION = 0.002
+# Air and contact losses pybullet does not model; damps the rocking of light, curved objects.
+LINEAR_DAMPING = 0.05
+ANGULAR_DAMPING = 0.3
+
+
+@dataclass(frozen=True)
+class Pose:
+    """The object frame in the world: position (m) and quaternion (x, y, z, w)."""
+
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+
+    def matrix(self) -> np.ndarray:
+        m = np.eye(4)
+        m[:3, :3] = np.array(pb.getMatrixFromQuaternion(self.orientation)).reshape(3, 3)
+        m[:3, 3] = self.position
+        return m
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        m = self.matrix()
+        return np.asarray(points) @ m[:3, :3].T + m[:3, 3]
+
+
+class Simulator:
+    """One pybullet client. Use as a context manager, or call close()."""
+
+    def __init__(self, mesh_dir: str | Path | None = None):
+        self.client = pb.connect(pb.DIRECT)
+        self._tmp = None if mesh_dir else tempfile.TemporaryDirectory(prefix="graspme-meshes-")
+        self.mesh_dir = Path(mesh_dir or self._tmp.name)
+        self._com: dict[int, np.ndarray] = {}
+        self.reset()
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+
+    def reset(self) -> None:
+        c = self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=50,
+                                     deterministicOverlappingPairs=1, physicsClientId=c)
+        pb.setGravity(0, 0, GRAVITY, physicsClientId=c)
+        self._com = {}
+
+    # -- bodies -----------------------------------------------------------------------------
+
+    def add_table(self, size_x: float, size_y: float, thickness: float,
+                  rgba: tuple[float, float, float, float]) -> int:
+        """A static box whose top face is the plane z = 0."""
+        c = self.client
+        half = [size_x / 2, size_y / 2, thickness / 2]
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half, rgbaColor=list(rgba),
+                                   specularColor=[0.1, 0.1, 0.1], physicsClientId=c)
+        body = pb.createMultiBody(0, col, vis, [0, 0, -thickness / 2], physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=TABLE_FRICTION, physicsClientId=c)
+        self._com[body] = np.zeros(3)
+        return body
+
+    def add_object(self, inst: ObjectInstance, pose: Pose, rgba: tuple[float, float, float, float]) -> int:
+        """Add an instance with its object frame at `pose`. Collision is a compound of its
+        convex pieces, loaded from an OBJ file with one object per piece."""
+        c = self.client
+        col_file = self._collision_file(inst)
+        col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_file), physicsClientId=c)
+        vis = pb.createVisualShape(
+            pb.GEOM_MESH, vertices=inst.vertices.tolist(), indices=inst.faces.reshape(-1).tolist(),
+            rgbaColor=list(rgba), specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
+        com = np.asarray(inst.inertial_origin, float)
+        rot = np.array(pb.getMatrixFromQuaternion(pose.orientation)).reshape(3, 3)
+        # pybullet places a body by its inertial frame (centre of mass), not its link frame.
+        base = np.asarray(pose.position) + rot @ com
+        body = pb.createMultiBody(
+            baseMass=inst.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
+            basePosition=base.tolist(), baseOrientation=list(pose.orientation),
+            baseInertialFramePosition=com.tolist(), physicsClientId=c)
+        pb.changeDynamics(body, -1, lateralFriction=OBJECT_FRICTION,
+                          rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION,
+                          linearDamping=LINEAR_DAMPING, angularDamping=ANGULAR_DAMPING,
+                          physicsClientId=c)
+        self._com[body] = com
+        return body
+
+    def _collision_file(self, inst: ObjectInstance) -> Path:
+        path = self.mesh_dir / f"{inst.digest()[:24]}.obj"
+        if not path.exists():
+            lines, base = [], 1
+            for i, piece in enumerate(inst.pieces):
+                lines.append(f"o piece{i}")
+                lines.extend(f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in piece)
+                # pybullet builds each convex hull from the vertices its faces use: a fan over all.
+                lines.extend(f"f {base} {base + j} {base + j + 1}" for j in range(1, len(piece) - 1))
+                base += len(piece)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text("\n".join(lines) + "\n")
+            os.replace(tmp, path)
+        return path
+
+    def remove(self, body: int) -> None:
+        pb.removeBody(body, physicsClientId=self.client)
+        self._com.pop(body, None)
+
+    # -- state ------------------------------------------------------------------------------
+
+    def pose(self, body: int) -> Pose:
+        """The object frame's pose (not pybullet's centre-of-mass frame)."""
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        rot = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
+        origin = np.asarray(pos) - rot @ self._com[body]
+        return Pose(tuple(origin.tolist()), tuple(orn))
+
+    def velocity(self, body: int) -> tuple[float, float]:
+        lin, ang = pb.getBaseVelocity(body, physicsClientId=self.client)
+        return float(np.linalg.norm(lin)), float(np.linalg.norm(ang))
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    def settle(self, bodies: list[int], max_steps: int, lin_thr: float, ang_thr: float,
+               calm_steps: int = 24, check_every: int = 4) -> tuple[bool, int]:
+        """Step until every body has moved slower than the thresholds (m/s, rad/s) for
+        `calm_steps` steps in a row, or `max_steps` pass. Returns (settled, steps taken)."""
+        calm = 0
+        for step in range(check_every, max_steps + 1, check_every):
+            self.step(check_every)
+            moving = any(v > lin_thr or w > ang_thr for v, w in map(self.velocity, bodies))
+            calm = 0 if moving else calm + check_every
+            if calm >= calm_steps:
+                return True, step
+        return False, max_steps
+
+    def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = pb.getAABB(body, physicsClientId=self.client)
+        return np.array(lo), np.array(hi)
