@@ -31,17 +31,29 @@ def _user_errors(fn):
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="graspme-bench")
-def main() -> None:
+def cli() -> None:
     """graspme-bench: the GraspME grasp-manifold benchmark.
 
     Generate the official splits, look at the object types, and score predictions.
     """
 
 
+def main(argv: list[str] | None = None) -> None:
+    """Entry point: click's usage errors become one line and exit status 2."""
+    try:
+        cli.main(args=argv, prog_name="graspme-bench", standalone_mode=False)
+    except click.exceptions.Abort:
+        click.echo("interrupted", err=True)
+        sys.exit(130)
+    except click.ClickException as e:
+        click.echo(f"error: {e.format_message()}", err=True)
+        sys.exit(e.exit_code)
+
+
 # -- objects ---------------------------------------------------------------------------------
 
 
-@main.group()
+@cli.group()
 def objects() -> None:
     """The object types (object_defs/*.toml) that the splits are made of."""
 
@@ -108,6 +120,44 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
         img = gallery([cat[n] for n in chosen], instances, seed, size, progress=bar.update)
     write_atomic(output, lambda f: img.save(f, format="PNG"))
     click.echo(f"wrote {output} ({len(chosen)} types x {instances} instances)")
+
+
+# -- generate --------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.option("--split", required=True, metavar="NAME",
+              help="simple, complex, part or unseen (splits/NAME.toml).")
+@click.option("--seed", default=0, show_default=True, type=int,
+              help="Seed of the split; the official benchmark is seed 0.")
+@click.option("--subset", "subsets", multiple=True, metavar="NAME",
+              help="train, val or test; repeat for several. Default: every subset of the split.")
+@click.option("--scenes", type=int, default=None,
+              help="Make the first N scenes of each chosen subset (default: the official size).")
+@click.option("--workers", type=int, default=None,
+              help="Worker processes (default: all cores). The bytes do not depend on it.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder (default: data/<split>).")
+@click.option("--image-size", type=int, default=None,
+              help="Image side in pixels (default: the split's, 512). Not the official data if changed.")
+@click.option("--quiet", is_flag=True, help="No progress line.")
+@_user_errors
+def generate(split, seed, subsets, scenes, workers, out, image_size, quiet) -> None:
+    """Render a split's scenes with annotations into a folder (resumable, deterministic).
+
+    The same split, seed, subset and scene index give the same bytes whatever the worker
+    count or order; a killed run, started again with the same arguments, completes only what
+    is missing. The layout is described in docs/FORMAT.md.
+    """
+    import os
+
+    from graspme_bench.generate import Request
+    from graspme_bench.generate import generate as run
+
+    req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
+                  workers=workers if workers is not None else (os.cpu_count() or 1),
+                  out=out or Path("data") / split, image_size=image_size)
+    run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 
 
 if __name__ == "__main__":

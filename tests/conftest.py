@@ -18,3 +18,32 @@ def catalog():
     from graspme_bench.objects.catalog import load_catalog
 
     return load_catalog()
+
+
+def _generate(tmp_path_factory, name, split, subset, scenes, size=128, workers=1):
+    from graspme_bench.generate import Request, generate
+
+    out = tmp_path_factory.mktemp(name)
+    generate(Request(split=split, seed=0, subsets=(subset,), scenes=scenes, workers=workers,
+                     out=out, image_size=size, shard_size=3), progress=False, log=lambda m: None)
+    return out
+
+
+@pytest.fixture(scope="session")
+def part_root(tmp_path_factory):
+    return _generate(tmp_path_factory, "part", "part", "test", 7)
+
+
+@pytest.fixture(scope="session")
+def part_ds(part_root):
+    return part_root / "test"
+
+
+@pytest.fixture(scope="session")
+def simple_ds(tmp_path_factory):
+    return _generate(tmp_path_factory, "simple", "simple", "test", 10) / "test"
+
+
+@pytest.fixture(scope="session")
+def unseen_ds(tmp_path_factory):
+    return _generate(tmp_path_factory, "unseen", "unseen", "val", 4) / "val"

@@ -3,7 +3,7 @@ import io
 from click.testing import CliRunner
 from PIL import Image
 
-from graspme_bench.cli import main
+from graspme_bench.cli import cli as main
 
 
 def test_objects_list_shows_all_types():

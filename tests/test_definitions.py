@@ -5,7 +5,7 @@ import shutil
 import pytest
 from click.testing import CliRunner
 
-from graspme_bench.cli import main
+from graspme_bench.cli import cli as main
 from graspme_bench.errors import DefinitionError
 from graspme_bench.expr import ExpressionError, evaluate
 from graspme_bench.resources import data_dir

@@ -188,7 +188,7 @@ def _vhacd(mesh_path: Path) -> Path:
     """Convex decomposition with pybullet's V-HACD, cached by the mesh file's digest."""
     import os
 
-    import pybullet
+    from graspme_bench.sim.bullet import pb as pybullet
 
     digest = hashlib.sha256(mesh_path.read_bytes()).hexdigest()[:16]
     cache = Path(os.environ.get("GRASPME_CACHE", Path.home() / ".cache" / "graspme-bench")) / "vhacd"

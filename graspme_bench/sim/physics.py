@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pybullet as pb
 
 from graspme_bench.objects.instance import ObjectInstance
+from graspme_bench.sim.bullet import pb
 
 TIME_STEP = 1.0 / 240.0
 GRAVITY = -9.81
@@ -104,12 +104,11 @@ class Simulator:
             pb.GEOM_MESH, vertices=inst.vertices.tolist(), indices=inst.faces.reshape(-1).tolist(),
             rgbaColor=list(rgba), specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
         com = np.asarray(inst.inertial_origin, float)
-        rot = np.array(pb.getMatrixFromQuaternion(pose.orientation)).reshape(3, 3)
-        # pybullet places a body by its inertial frame (centre of mass), not its link frame.
-        base = np.asarray(pose.position) + rot @ com
+        # createMultiBody takes the link frame (our object frame) and the centre of mass
+        # relative to it; getBasePositionAndOrientation then reports the centre of mass.
         body = pb.createMultiBody(
             baseMass=inst.mass, baseCollisionShapeIndex=col, baseVisualShapeIndex=vis,
-            basePosition=base.tolist(), baseOrientation=list(pose.orientation),
+            basePosition=list(pose.position), baseOrientation=list(pose.orientation),
             baseInertialFramePosition=com.tolist(), physicsClientId=c)
         pb.changeDynamics(body, -1, lateralFriction=OBJECT_FRICTION,
                           rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION,

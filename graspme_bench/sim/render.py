@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as pb
 
+from graspme_bench.sim.bullet import pb
 from graspme_bench.sim.camera import Camera
 from graspme_bench.sim.physics import Simulator
 

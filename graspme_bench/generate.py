@@ -1,0 +1,265 @@
+"""`graspme-bench generate`: a split's scenes, in shards, on a process pool, resumable.
+
+Layout and guarantees (docs/FORMAT.md):
+- every file is written to a temporary name and renamed, so a final name holds a whole file;
+- a shard's records are kept in DIR/<subset>/.shards/ until the subset is merged, so a killed
+  run, started again with the same arguments, makes only the missing shards and ends with the
+  same bytes as an uninterrupted run; the merge then removes .shards/;
+- DIR/dataset.json fixes the dataset's identity (split, seed, image size, renderer, spec
+  digest); a run with other arguments is refused, and DIR/.lock keeps two runs apart.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from importlib.metadata import version
+from multiprocessing import get_context
+from pathlib import Path
+
+from graspme_bench import __version__
+from graspme_bench.annotate import categories
+from graspme_bench.dataset.writer import dumps, read_subset_records, write_subset
+from graspme_bench.errors import GraspmeError
+from graspme_bench.io import write_bytes_atomic
+from graspme_bench.pipeline import DEPTH_SCALE_MM, Timings, make_scene
+from graspme_bench.progress import Progress
+from graspme_bench.splits import get_split, split_objects
+
+SHARD_SIZE = 8
+RENDERERS = ("tiny",)
+IDENTITY = ("split", "seed", "image_size", "renderer", "benchmark_version", "split_spec_sha256")
+
+
+@dataclass(frozen=True)
+class Request:
+    split: str
+    seed: int
+    out: Path
+    subsets: tuple[str, ...] = ()  # empty: every subset of the split
+    scenes: int | None = None  # first N scenes of each subset; None: the official size
+    workers: int = 1
+    image_size: int | None = None  # None: the split's size (512)
+    renderer: str = "tiny"
+    shard_size: int = SHARD_SIZE
+
+
+# -- the worker side --------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def _simulator():
+    from graspme_bench.sim.physics import Simulator
+
+    if "sim" not in _WORKER:
+        _WORKER["sim"] = Simulator()
+    return _WORKER["sim"]
+
+
+def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir: str | None,
+              image_size: int) -> tuple[list[dict], Timings]:
+    """Make the scenes `indices` (writing their PNGs under subset_dir); their records and timings.
+    Errors come back as plain GraspmeError so they cross process boundaries intact."""
+    try:
+        spec = get_split(split)
+        objects = split_objects(spec)
+        sim = _simulator()
+        records, total = [], Timings()
+        out = Path(subset_dir) if subset_dir else None
+        for i in indices:
+            rec, t = make_scene(sim, spec, objects, seed, subset, i, image_size, out)
+            records.append(rec)
+            total.add(t)
+        return records, total
+    except GraspmeError as e:
+        raise GraspmeError(str(e)) from None
+
+
+# -- the driver side --------------------------------------------------------------------------
+
+
+def dataset_identity(req: Request) -> dict:
+    spec = get_split(req.split)
+    return {
+        "format": "graspme-bench dataset", "format_version": 1,
+        "benchmark_version": spec.benchmark_version, "split": spec.name, "seed": req.seed,
+        "image_size": req.image_size or spec.image_size, "renderer": req.renderer,
+        "split_spec_sha256": spec.digest,
+        "object_defs_sha256": {d.name: d.digest for d in split_objects(spec)},
+        "num_keypoints": spec.num_keypoints, "oks_sigma": spec.oks_sigma,
+        "depth_scale_mm": DEPTH_SCALE_MM, "package_version": __version__,
+        "pybullet_version": version("pybullet"), "numpy_version": version("numpy"),
+        "zlib_version": __import__("zlib").ZLIB_RUNTIME_VERSION,
+    }
+
+
+def validate(req: Request) -> None:
+    spec = get_split(req.split)
+    if req.seed < 0:
+        raise GraspmeError(f"--seed must be >= 0, got {req.seed}")
+    if req.scenes is not None and req.scenes < 1:
+        raise GraspmeError(f"--scenes must be >= 1, got {req.scenes}")
+    if req.workers < 1:
+        raise GraspmeError(f"--workers must be >= 1, got {req.workers}")
+    if req.image_size is not None and not 32 <= req.image_size <= 4096:
+        raise GraspmeError(f"--image-size must lie in [32, 4096], got {req.image_size}")
+    if req.renderer not in RENDERERS:
+        raise GraspmeError(f"unknown renderer {req.renderer!r}; known: {', '.join(RENDERERS)}")
+    known = [s for s, _ in spec.subsets]
+    for s in req.subsets:
+        if s not in known:
+            raise GraspmeError(f"split {spec.name} has no subset {s!r}; it has {', '.join(known)}")
+    for s in req.subsets or known:
+        if req.scenes is not None and req.scenes > spec.subset_size(s):
+            raise GraspmeError(f"--scenes {req.scenes} is more than the {spec.subset_size(s)} scenes "
+                               f"of {spec.name}/{s}")
+
+
+@contextmanager
+def dataset_lock(out: Path) -> Iterator[None]:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    except OSError as e:
+        raise GraspmeError(f"cannot write to {out}: {e.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise GraspmeError(f"another graspme-bench generate is writing {out}; wait for it to end") from None
+    try:
+        yield
+    finally:
+        try:
+            os.unlink(out / ".lock")
+        except OSError:
+            pass
+        os.close(fd)
+
+
+def _remove_temporaries(out: Path) -> None:
+    """Temporary files a killed run left behind (never under a final name)."""
+    for p in out.rglob(".*.tmp"):
+        p.unlink(missing_ok=True)
+
+
+def _check_identity(out: Path, ident: dict) -> dict:
+    path = out / "dataset.json"
+    if path.exists():
+        try:
+            meta = json.loads(path.read_bytes())
+        except (OSError, ValueError):
+            raise GraspmeError(f"{path} is not a graspme-bench dataset.json") from None
+        for k in IDENTITY:
+            if meta.get(k) != ident[k]:
+                raise GraspmeError(f"{out} holds a dataset made with {k}={meta.get(k)!r}, not "
+                                   f"{ident[k]!r}; choose another --out")
+        meta.update({k: v for k, v in ident.items() if k != "subsets"})
+        return meta
+    if any(out.iterdir()) and not all(p.name == ".lock" for p in out.iterdir()):
+        raise GraspmeError(f"{out} is not empty and holds no dataset.json; choose another --out")
+    meta = {**ident, "subsets": {}}
+    write_bytes_atomic(path, dumps(meta))
+    return meta
+
+
+def _shard_name(indices: list[int]) -> str:
+    return f"shard-{indices[0]:06d}-{indices[-1]:06d}.json"
+
+
+def _covered(shard_dir: Path) -> dict[int, Path]:
+    """Scene index -> the shard file that holds its record."""
+    out = {}
+    if shard_dir.is_dir():
+        for p in sorted(shard_dir.glob("shard-*.json")):
+            try:
+                lo, hi = (int(x) for x in p.stem.split("-")[1:3])
+            except ValueError:
+                continue
+            for i in range(lo, hi + 1):
+                out[i] = p
+    return out
+
+
+def generate(req: Request, progress: bool = True, log: Callable[[str], None] = print,
+             on_shard: Callable[[list[dict], Timings], None] | None = None) -> dict:
+    """Make (or complete) the requested subsets in req.out. Returns dataset.json's content."""
+    validate(req)
+    spec = get_split(req.split)
+    objects = split_objects(spec)
+    image_size = req.image_size or spec.image_size
+    ident = dataset_identity(req)
+    subsets = list(req.subsets) or [s for s, _ in spec.subsets]
+    with dataset_lock(req.out):
+        _remove_temporaries(req.out)
+        meta = _check_identity(req.out, ident)
+        info = {k: ident[k] for k in ("benchmark_version", "package_version", "split", "seed",
+                                      "image_size", "renderer", "pybullet_version", "split_spec_sha256")}
+        cats = categories(objects, spec.num_keypoints)
+        for subset in subsets:
+            n = req.scenes or spec.subset_size(subset)
+            sdir = req.out / subset
+            have = int(meta["subsets"].get(subset, 0)) if (sdir / "annotations.json").exists() else 0
+            if have >= n:
+                log(f"{spec.name}/{subset}: complete ({have} scenes), nothing to do")
+                continue
+            shard_dir = sdir / ".shards"
+            covered = _covered(shard_dir)
+            missing = [i for i in range(have, n) if i not in covered]
+            if covered and missing != list(range(have, n)):
+                log(f"{spec.name}/{subset}: resuming, {n - have - len(missing)} of {n - have} scenes done")
+            shards = [missing[k:k + req.shard_size] for k in range(0, len(missing), req.shard_size)]
+            bar = Progress(len(missing), f"{spec.name}/{subset}", enabled=progress)
+            shard_dir.mkdir(parents=True, exist_ok=True)
+
+            def finish(indices, result, shard_dir=shard_dir, bar=bar):
+                records, timings = result
+                write_bytes_atomic(shard_dir / _shard_name(indices), dumps({"records": records}))
+                if on_shard:
+                    on_shard(records, timings)
+                bar.update(len(indices))
+
+            _run(req, subset, shards, str(sdir), image_size, finish)
+            # Merge: earlier scenes from the merged files, the rest from the shard records,
+            # always read back from disk so that a fresh and a resumed run take the same path.
+            records = [r for r in read_subset_records(sdir) if r["index"] < have] if have else []
+            seen = set()
+            for i, path in sorted(_covered(shard_dir).items()):
+                if have <= i < n and path not in seen:
+                    seen.add(path)
+                    records += [r for r in json.loads(path.read_bytes())["records"] if have <= r["index"] < n]
+            write_subset(sdir, records, cats, {**info, "subset": subset})
+            meta["subsets"][subset] = n
+            meta["subsets"] = dict(sorted(meta["subsets"].items()))
+            write_bytes_atomic(req.out / "dataset.json", dumps(meta))
+            shutil.rmtree(shard_dir, ignore_errors=True)
+            log(f"{spec.name}/{subset}: {n} scenes in {sdir}")
+        return meta
+
+
+def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, image_size: int,
+         finish: Callable) -> None:
+    if not shards:
+        return
+    if req.workers == 1:
+        for idx in shards:
+            finish(idx, run_shard(req.split, req.seed, subset, idx, subset_dir, image_size))
+        return
+    ctx = get_context("spawn")  # a fresh interpreter per worker: no pybullet state is forked
+    with ProcessPoolExecutor(max_workers=min(req.workers, len(shards)), mp_context=ctx) as pool:
+        futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): idx
+                   for idx in shards}
+        try:
+            for fut in as_completed(futures):
+                finish(futures[fut], fut.result())
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise

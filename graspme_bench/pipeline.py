@@ -1,0 +1,113 @@
+"""One scene from its seed to its files: sample, simulate, render, annotate, encode, write."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from graspme_bench.annotate import annotate_object, instance_map
+from graspme_bench.dataset.png import encode_png
+from graspme_bench.io import write_bytes_atomic
+from graspme_bench.sim.physics import Simulator
+from graspme_bench.sim.render import render
+from graspme_bench.sim.simulate import simulate_scene
+from graspme_bench.specs import ObjectDef, SplitSpec
+from graspme_bench.splits import scene_rng, seed_path
+
+DEPTH_SCALE_MM = 0.1  # a depth PNG value times this is millimetres along the optical axis
+MAX_OBJECTS = 99  # annotation id = image id * 100 + object index + 1
+
+
+@dataclass
+class Timings:
+    physics: float = 0.0
+    render: float = 0.0
+    annotate: float = 0.0
+    encode: float = 0.0
+    write: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def add(self, other: Timings) -> None:
+        for k in ("physics", "render", "annotate", "encode", "write"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
+
+def scene_files(index: int) -> dict[str, str]:
+    name = f"{index:06d}.png"
+    return {"rgb": f"images/{name}", "depth": f"depth/{name}", "segmentation": f"segmentation/{name}"}
+
+
+def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: int, subset: str,
+               index: int, image_size: int, subset_dir: Path | None) -> tuple[dict, Timings]:
+    """Generate scene `index` and (when `subset_dir` is given) write its three PNGs.
+    Returns its record (image entry, annotations, index rows) and where the time went."""
+    t = Timings()
+    t0 = time.perf_counter()
+    rng = scene_rng(spec.name, seed, subset, index)
+    scene = simulate_scene(sim, spec.scene, objects, image_size, rng)
+    t1 = time.perf_counter()
+    cam = scene.plan.camera
+    frame = render(sim, cam, scene.plan.light)
+    t2 = time.perf_counter()
+
+    K, T = cam.intrinsics(), cam.world_to_camera()
+    inst = instance_map(frame.segmentation, scene.bodies)
+    cat_id = {name: i for i, name in enumerate(spec.objects, start=1)}
+    defs = {d.name: d for d in objects}
+    anns, object_rows = [], []
+    for k, (obj, oi, pose) in enumerate(zip(scene.plan.objects, scene.instances, scene.poses, strict=True)):
+        ann = annotate_object(
+            defn=defs[obj.type], category_id=cat_id[obj.type], instance_id=k + 1,
+            ann_id=index * (MAX_OBJECTS + 1) + k + 1, image_id=index, vertices=oi.vertices,
+            keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst,
+            depth=frame.depth, num_keypoints=spec.num_keypoints)
+        if ann is not None:
+            anns.append(ann)
+        object_rows.append({
+            "scene_index": index, "object_index": k, "instance_id": k + 1, "type": obj.type,
+            "category_id": cat_id[obj.type], "params": json.dumps(obj.params),
+            "rgba": list(obj.rgba), "position": list(pose.position),
+            "orientation": list(pose.orientation), "visible_pixels": int((inst == k + 1).sum()),
+            "annotation_id": ann["id"] if ann else -1})
+    t3 = time.perf_counter()
+
+    depth_units = np.clip(np.rint(frame.depth * 1000.0 / DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
+    blobs = {"rgb": encode_png(frame.rgb), "depth": encode_png(depth_units),
+             "segmentation": encode_png(inst)}
+    t4 = time.perf_counter()
+    files = scene_files(index)
+    if subset_dir is not None:
+        for key, data in blobs.items():
+            write_bytes_atomic(subset_dir / files[key], data)
+    t5 = time.perf_counter()
+
+    light = scene.plan.light
+    image = {
+        "id": index, "file_name": files["rgb"], "width": image_size, "height": image_size,
+        "depth_file": files["depth"], "segmentation_file": files["segmentation"],
+        "depth_scale": DEPTH_SCALE_MM, "K": K.tolist(), "world_to_camera": T.tolist(),
+        "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg,
+    }
+    scene_row = {
+        "index": index, "image_id": index, "seed_path": seed_path(spec.name, seed, subset, index),
+        "attempts": scene.attempts, "settle_steps": scene.settle_steps,
+        "K": K.reshape(-1).tolist(), "world_to_camera": T.reshape(-1).tolist(),
+        "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg, "camera_eye": list(cam.eye),
+        "camera_target": list(cam.target), "light_direction": list(light.direction),
+        "light_color": list(light.color), "light_distance": light.distance,
+        "light_ambient": light.ambient, "light_diffuse": light.diffuse,
+        "light_specular": light.specular, "shadows": light.shadows,
+        "table_size": scene.plan.table_size, "table_rgba": list(scene.plan.table_rgba),
+        "rgb_file": files["rgb"], "depth_file": files["depth"],
+        "segmentation_file": files["segmentation"],
+        **{f"{k}_sha256": hashlib.sha256(v).hexdigest() for k, v in blobs.items()},
+        "num_objects": len(scene.plan.objects), "num_annotations": len(anns),
+    }
+    t.physics, t.render, t.annotate, t.encode, t.write = t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4
+    return {"index": index, "image": image, "annotations": anns, "scene": scene_row,
+            "objects": object_rows}, t

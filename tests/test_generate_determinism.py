@@ -1,0 +1,153 @@
+"""Same (split, seed, subset, index), same bytes: across worker counts, order, processes,
+interruptions and extensions. Plus the refusals of generate."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from click.testing import CliRunner
+
+from graspme_bench.cli import cli
+from graspme_bench.errors import GraspmeError
+from graspme_bench.generate import Request, dataset_lock, generate, run_shard
+from tests.helpers import tree_digest
+
+QUIET = {"progress": False, "log": lambda m: None}
+
+
+def _req(out, **kw):
+    base = dict(split="part", seed=0, subsets=("test",), scenes=7, workers=1, out=out,
+                image_size=128, shard_size=3)
+    base.update(kw)
+    return Request(**base)
+
+
+def test_two_workers_give_the_same_bytes(part_root, tmp_path):
+    generate(_req(tmp_path / "w2", workers=2), **QUIET)
+    assert tree_digest(tmp_path / "w2") == tree_digest(part_root)
+
+
+def test_a_scene_alone_or_out_of_order_is_the_same(part_ds, tmp_path):
+    alone, _ = run_shard("part", 0, "test", [5], str(tmp_path), 128)
+    batch, _ = run_shard("part", 0, "test", [6, 5, 3], str(tmp_path / "b"), 128)
+    assert json.dumps(alone[0]) == json.dumps(batch[1])
+    for rel in ("images/000005.png", "depth/000005.png", "segmentation/000005.png"):
+        assert (tmp_path / rel).read_bytes() == (part_ds / rel).read_bytes()
+        assert (tmp_path / "b" / rel).read_bytes() == (part_ds / rel).read_bytes()
+
+
+def test_fresh_processes_give_the_same_bytes(tmp_path):
+    outs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        subprocess.run([sys.executable, "-m", "graspme_bench", "generate", "--split", "simple",
+                        "--subset", "val", "--scenes", "2", "--workers", "1", "--image-size", "96",
+                        "--quiet", "--out", str(out)], check=True, capture_output=True)
+        outs.append(tree_digest(out))
+    assert outs[0] == outs[1] and len(outs[0]) > 6
+
+
+def test_interrupted_run_resumes_to_the_same_bytes(part_root, tmp_path):
+    out = tmp_path / "killed"
+    calls = []
+
+    def die_after_first_shard(records, timings):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        generate(_req(out), progress=False, log=lambda m: None, on_shard=die_after_first_shard)
+    assert (out / "test" / ".shards").is_dir()  # the run really stopped half-way
+    assert not (out / "test" / "annotations.json").exists()
+    (out / "test" / "images" / ".000006.png.123.tmp").write_bytes(b"half a file")  # as a kill leaves
+    logs = []
+    generate(_req(out), progress=False, log=logs.append)
+    assert any("resuming" in m for m in logs)
+    assert tree_digest(out) == tree_digest(part_root)  # no .shards, .lock or .tmp left either
+
+
+def test_complete_dataset_is_left_alone(part_root):
+    before = {p: p.stat().st_mtime_ns for p in part_root.rglob("*") if p.is_file()}
+    logs = []
+    generate(_req(part_root), progress=False, log=logs.append)
+    assert any("nothing to do" in m for m in logs)
+    assert before == {p: p.stat().st_mtime_ns for p in part_root.rglob("*") if p.is_file()}
+
+
+def test_extending_a_subset_equals_making_it_at_once(part_root, tmp_path):
+    out = tmp_path / "grow"
+    generate(_req(out, scenes=4), **QUIET)
+    generate(_req(out, scenes=7), **QUIET)
+    assert tree_digest(out) == tree_digest(part_root)
+
+
+@pytest.mark.parametrize("change", [{"seed": 1}, {"image_size": 96}, {"split": "simple"}])
+def test_other_arguments_into_the_same_folder_are_refused(part_root, change):
+    with pytest.raises(GraspmeError, match="choose another --out"):
+        generate(_req(part_root, **change), **QUIET)
+
+
+def test_second_concurrent_run_is_refused(tmp_path):
+    out = tmp_path / "busy"
+    with dataset_lock(out):
+        with pytest.raises(GraspmeError, match="another graspme-bench generate"):
+            generate(_req(out, scenes=1), **QUIET)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--split", "medium"], "unknown split 'medium'"),
+    (["--split", "part", "--seed", "-1"], "--seed must be >= 0"),
+    (["--split", "part", "--scenes", "0"], "--scenes must be >= 1"),
+    (["--split", "part", "--scenes", "many"], "'many' is not a valid integer"),
+    (["--split", "unseen", "--subset", "train"], "has no subset 'train'"),
+    (["--split", "part", "--scenes", "40001"], "more than the"),
+    (["--split", "part", "--workers", "0"], "--workers must be >= 1"),
+])
+def test_bad_arguments_give_one_line(args, message, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "graspme_bench", "generate", *args, "--out",
+                        str(tmp_path / "x")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert message in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_unwritable_folder(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    r = CliRunner().invoke(cli, ["generate", "--split", "part", "--scenes", "1", "--out",
+                                 str(blocker / "sub")])
+    assert r.exit_code == 2 and "cannot write" in r.output
+
+
+def test_failed_write_leaves_nothing_under_a_final_name(tmp_path, monkeypatch):
+    import errno
+
+    import graspme_bench.io as gio
+
+    real = os.replace
+
+    def full_disk(src, dst):
+        if str(dst).endswith(".png"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(src, dst)
+
+    monkeypatch.setattr(gio.os, "replace", full_disk)
+    with pytest.raises(GraspmeError, match="No space left"):
+        generate(_req(tmp_path / "full", scenes=1), **QUIET)
+    left = [p for p in (tmp_path / "full").rglob("*.png")]
+    assert left == [] and not list((tmp_path / "full").rglob("*.tmp"))
+
+
+def test_one_full_size_scene(tmp_path):
+    from tests.helpers import load_coco, read_png
+
+    out = tmp_path / "big"
+    generate(Request(split="complex", seed=0, subsets=("val",), scenes=1, workers=1, out=out), **QUIET)
+    coco = load_coco(out / "val")
+    im = coco["images"][0]
+    assert (im["width"], im["height"]) == (512, 512)
+    assert read_png(out / "val" / im["file_name"]).shape == (512, 512, 3)
+    assert len(coco["annotations"]) >= 1
