@@ -11,6 +11,7 @@ from __future__ import annotations
 import ast
 import math
 from collections.abc import Mapping
+from functools import lru_cache
 
 _FUNCS = {
     "sin": lambda d: math.sin(math.radians(d)),
@@ -45,6 +46,7 @@ def names_in(expr: str | float | int) -> set[str]:
     } - set(_CONSTS)
 
 
+@lru_cache(maxsize=4096)
 def _parse(expr: str) -> ast.Expression:
     if len(expr) > 500:
         raise ExpressionError("expression longer than 500 characters")

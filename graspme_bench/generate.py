@@ -17,6 +17,7 @@ import os
 import shutil
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -33,6 +34,10 @@ from graspme_bench.progress import Progress
 from graspme_bench.splits import get_split, split_objects
 
 SHARD_SIZE = 8
+# pybullet never frees the meshes of visual shapes made from vertex arrays (about 60 kB an
+# object, even across resetSimulation and reconnects), so a worker process is replaced after
+# this many shards, which bounds its memory growth (docs/BENCHMARKS.md).
+SHARDS_PER_WORKER = 10
 RENDERERS = ("tiny",)
 IDENTITY = ("split", "seed", "image_size", "renderer", "benchmark_version", "split_spec_sha256")
 
@@ -47,7 +52,7 @@ class Request:
     workers: int = 1
     image_size: int | None = None  # None: the split's size (512)
     renderer: str = "tiny"
-    shard_size: int = SHARD_SIZE
+    shard_size: int | None = None  # scenes per shard; None: up to SHARD_SIZE, small runs smaller
 
 
 # -- the worker side --------------------------------------------------------------------------
@@ -77,9 +82,20 @@ def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir
             rec, t = make_scene(sim, spec, objects, seed, subset, i, image_size, out)
             records.append(rec)
             total.add(t)
+        total.extra = {"pid": os.getpid(), "rss_mb": _rss_mb(), "bullet_s": sim.bullet_seconds}
         return records, total
     except GraspmeError as e:
         raise GraspmeError(str(e)) from None
+
+
+def _rss_mb() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
 
 
 # -- the driver side --------------------------------------------------------------------------
@@ -215,7 +231,9 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
             missing = [i for i in range(have, n) if i not in covered]
             if covered and missing != list(range(have, n)):
                 log(f"{spec.name}/{subset}: resuming, {n - have - len(missing)} of {n - have} scenes done")
-            shards = [missing[k:k + req.shard_size] for k in range(0, len(missing), req.shard_size)]
+            # Enough shards to keep every worker busy; the bytes do not depend on the cut.
+            size = req.shard_size or max(1, min(SHARD_SIZE, -(-len(missing) // (8 * req.workers))))
+            shards = [missing[k:k + size] for k in range(0, len(missing), size)]
             bar = Progress(len(missing), f"{spec.name}/{subset}", enabled=progress)
             shard_dir.mkdir(parents=True, exist_ok=True)
 
@@ -246,20 +264,26 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
 
 def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, image_size: int,
          finish: Callable) -> None:
-    if not shards:
-        return
-    if req.workers == 1:
-        for idx in shards:
-            finish(idx, run_shard(req.split, req.seed, subset, idx, subset_dir, image_size))
-        return
-    ctx = get_context("spawn")  # a fresh interpreter per worker: no pybullet state is forked
-    with ProcessPoolExecutor(max_workers=min(req.workers, len(shards)), mp_context=ctx) as pool:
-        futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): idx
-                   for idx in shards}
-        try:
-            for fut in as_completed(futures):
-                finish(futures[fut], fut.result())
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    """Run the shards on pools of worker processes (one pybullet client each). A pool makes at
+    most SHARDS_PER_WORKER shards per worker and is then replaced: that bounds a worker's
+    memory (Python 3.11's max_tasks_per_child can deadlock, so we recycle by batches). The
+    forkserver forks workers from a clean process that has our modules imported: cheap to
+    start, and no pybullet state is inherited."""
+    ctx = get_context("forkserver")
+    ctx.set_forkserver_preload(["graspme_bench.generate", "graspme_bench.pipeline"])
+    workers = max(1, min(req.workers, len(shards)))
+    batch = workers * SHARDS_PER_WORKER
+    for start in range(0, len(shards), batch):
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): idx
+                       for idx in shards[start:start + batch]}
+            try:
+                for fut in as_completed(futures):
+                    finish(futures[fut], fut.result())
+            except BrokenProcessPool:
+                raise GraspmeError("a worker process died (out of memory or killed); run the same "
+                                   "command again to resume") from None
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise

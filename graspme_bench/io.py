@@ -10,9 +10,10 @@ from typing import BinaryIO
 from graspme_bench.errors import GraspmeError
 
 
-def write_atomic(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
+def write_atomic(path: str | Path, write: Callable[[BinaryIO], object], durable: bool = True) -> None:
     """Write through `write(file)` into a temporary file beside `path`, then rename it.
-    A failure (full disk, no permission) leaves no file under the final name."""
+    A failure (full disk, no permission, a killed process) leaves no file under the final name.
+    `durable` also flushes it to the disk before the rename (survives a power cut)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -20,7 +21,8 @@ def write_atomic(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
         with open(tmp, "wb") as f:
             write(f)
             f.flush()
-            os.fsync(f.fileno())
+            if durable:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
@@ -30,5 +32,5 @@ def write_atomic(path: str | Path, write: Callable[[BinaryIO], object]) -> None:
         raise
 
 
-def write_bytes_atomic(path: str | Path, data: bytes) -> None:
-    write_atomic(path, lambda f: f.write(data))
+def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = True) -> None:
+    write_atomic(path, lambda f: f.write(data), durable)

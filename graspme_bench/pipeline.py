@@ -83,7 +83,9 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
     files = scene_files(index)
     if subset_dir is not None:
         for key, data in blobs.items():
-            write_bytes_atomic(subset_dir / files[key], data)
+            # No fsync per image: a kill cannot leave a partial file under a final name, and a
+            # power cut is caught by verify (the index holds every file's digest).
+            write_bytes_atomic(subset_dir / files[key], data, durable=False)
     t5 = time.perf_counter()
 
     light = scene.plan.light

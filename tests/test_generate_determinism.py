@@ -130,15 +130,27 @@ def test_failed_write_leaves_nothing_under_a_final_name(tmp_path, monkeypatch):
     real = os.replace
 
     def full_disk(src, dst):
-        if str(dst).endswith(".png"):
+        if str(dst).endswith("depth/000000.png"):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(src, dst)
 
     monkeypatch.setattr(gio.os, "replace", full_disk)
     with pytest.raises(GraspmeError, match="No space left"):
-        generate(_req(tmp_path / "full", scenes=1), **QUIET)
-    left = [p for p in (tmp_path / "full").rglob("*.png")]
-    assert left == [] and not list((tmp_path / "full").rglob("*.tmp"))
+        run_shard("part", 0, "test", [0], str(tmp_path), 64)  # in this process
+    assert not (tmp_path / "depth" / "000000.png").exists()
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_worker_errors_reach_the_user_as_one_line(tmp_path):
+    import shutil
+
+    out = tmp_path / "blocked"
+    generate(_req(out, scenes=1), **QUIET)
+    (out / "test" / "annotations.json").unlink()
+    shutil.rmtree(out / "test" / "images")
+    (out / "test" / "images").write_text("a file where a folder must go")
+    with pytest.raises(GraspmeError, match="cannot write"):
+        generate(_req(out, scenes=1), **QUIET)  # the error is raised in a worker process
 
 
 def test_one_full_size_scene(tmp_path):

@@ -221,44 +221,31 @@ def volume_and_centroid(vertices: np.ndarray, faces: np.ndarray) -> tuple[float,
 
 def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """For each point [N, 3], the closest point on the triangle mesh (Ericson, RTCD 5.1.5)."""
-    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    out = np.empty_like(points, dtype=np.float64)
-    for n, p in enumerate(np.asarray(points, dtype=np.float64)):
-        q = _closest_on_triangles(p, a, b, c)
-        out[n] = q[np.argmin(((q - p) ** 2).sum(axis=1))]
-    return out
+    p = np.asarray(points, dtype=np.float64)[:, None, :]  # [N, 1, 3] against [1, F, 3]
+    a, b, c = (vertices[faces[:, i]][None] for i in range(3))
+    q = _closest_on_triangles(p, a, b, c)  # [N, F, 3]
+    best = np.argmin(((q - p) ** 2).sum(axis=2), axis=1)
+    return q[np.arange(len(p)), best]
 
 
 def _closest_on_triangles(p, a, b, c):
-    ab, ac, ap = b - a, c - a, p - a
-    d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
-    bp = p - b
-    d3, d4 = (ab * bp).sum(1), (ac * bp).sum(1)
-    cp = p - c
-    d5, d6 = (ab * cp).sum(1), (ac * cp).sum(1)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
+    """Closest points of p [N, 1, 3] on triangles a, b, c [1, F, 3]: [N, F, 3]."""
+    dot = lambda x, y: (x * y).sum(-1)  # noqa: E731
+    ab, ac = b - a, c - a
+    ap, bp, cp = p - a, p - b, p - c
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    shape = np.broadcast_shapes(p.shape, a.shape)
     with np.errstate(divide="ignore", invalid="ignore"):
         denom = 1.0 / (va + vb + vc)
-        v = vb * denom
-        w = vc * denom
-        res = a + ab * v[:, None] + ac * w[:, None]  # inside the face
-        # edge regions
-        t_ab = d1 / (d1 - d3)
-        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
-        res[m] = (a + ab * t_ab[:, None])[m]
-        t_ac = d2 / (d2 - d6)
-        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
-        res[m] = (a + ac * t_ac[:, None])[m]
-        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
-        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
-        res[m] = (b + (c - b) * t_bc[:, None])[m]
-    # vertex regions last: they take precedence
-    m = (d1 <= 0) & (d2 <= 0)
-    res[m] = a[m]
-    m = (d3 >= 0) & (d4 <= d3)
-    res[m] = b[m]
-    m = (d6 >= 0) & (d5 <= d6)
-    res[m] = c[m]
+        res = np.broadcast_to(a + ab * (vb * denom)[..., None] + ac * (vc * denom)[..., None], shape).copy()
+        for m, q in (
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * (d1 / (d1 - d3))[..., None]),  # edge ab
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * (d2 / (d2 - d6))[..., None]),  # edge ac
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+             b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[..., None]),  # edge bc
+            # vertex regions last: they take precedence
+            ((d1 <= 0) & (d2 <= 0), a), ((d3 >= 0) & (d4 <= d3), b), ((d6 >= 0) & (d5 <= d6), c),
+        ):
+            res[m] = np.broadcast_to(q, shape)[m]
     return np.nan_to_num(res, nan=np.inf)

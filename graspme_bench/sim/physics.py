@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +57,18 @@ class Simulator:
         self._tmp = None if mesh_dir else tempfile.TemporaryDirectory(prefix="graspme-meshes-")
         self.mesh_dir = Path(mesh_dir or self._tmp.name)
         self._com: dict[int, np.ndarray] = {}
+        # Seconds spent inside pybullet's physics (reset, bodies, stepping until rest): the
+        # benchmark compares the whole pipeline against this plus the rendering time.
+        self.bullet_seconds = 0.0
         self.reset()
+
+    @contextmanager
+    def _timed(self):
+        t = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.bullet_seconds += time.perf_counter() - t
 
     def __enter__(self) -> Simulator:
         return self
@@ -73,10 +86,11 @@ class Simulator:
 
     def reset(self) -> None:
         c = self.client
-        pb.resetSimulation(physicsClientId=c)
-        pb.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=50,
-                                     deterministicOverlappingPairs=1, physicsClientId=c)
-        pb.setGravity(0, 0, GRAVITY, physicsClientId=c)
+        with self._timed():
+            pb.resetSimulation(physicsClientId=c)
+            pb.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=50,
+                                         deterministicOverlappingPairs=1, physicsClientId=c)
+            pb.setGravity(0, 0, GRAVITY, physicsClientId=c)
         self._com = {}
 
     # -- bodies -----------------------------------------------------------------------------
@@ -84,6 +98,10 @@ class Simulator:
     def add_table(self, size_x: float, size_y: float, thickness: float,
                   rgba: tuple[float, float, float, float]) -> int:
         """A static box whose top face is the plane z = 0."""
+        with self._timed():
+            return self._add_table(size_x, size_y, thickness, rgba)
+
+    def _add_table(self, size_x, size_y, thickness, rgba) -> int:
         c = self.client
         half = [size_x / 2, size_y / 2, thickness / 2]
         col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half, physicsClientId=c)
@@ -97,9 +115,14 @@ class Simulator:
     def add_object(self, inst: ObjectInstance, pose: Pose, rgba: tuple[float, float, float, float]) -> int:
         """Add an instance with its object frame at `pose`. Collision is a compound of its
         convex pieces, loaded from an OBJ file with one object per piece."""
-        c = self.client
         col_file = self._collision_file(inst)
+        with self._timed():
+            return self._add_object(inst, pose, rgba, col_file)
+
+    def _add_object(self, inst, pose, rgba, col_file) -> int:
+        c = self.client
         col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_file), physicsClientId=c)
+        col_file.unlink(missing_ok=True)  # read once; the folder must not grow over long runs
         vis = pb.createVisualShape(
             pb.GEOM_MESH, vertices=inst.vertices.tolist(), indices=inst.faces.reshape(-1).tolist(),
             rgbaColor=list(rgba), specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
@@ -154,9 +177,13 @@ class Simulator:
             pb.stepSimulation(physicsClientId=self.client)
 
     def settle(self, bodies: list[int], max_steps: int, lin_thr: float, ang_thr: float,
-               calm_steps: int = 24, check_every: int = 4) -> tuple[bool, int]:
+               calm_steps: int = 24, check_every: int = 8) -> tuple[bool, int]:
         """Step until every body has moved slower than the thresholds (m/s, rad/s) for
         `calm_steps` steps in a row, or `max_steps` pass. Returns (settled, steps taken)."""
+        with self._timed():
+            return self._settle(bodies, max_steps, lin_thr, ang_thr, calm_steps, check_every)
+
+    def _settle(self, bodies, max_steps, lin_thr, ang_thr, calm_steps, check_every):
         calm = 0
         for step in range(check_every, max_steps + 1, check_every):
             self.step(check_every)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from graspme_bench.objects.instance import build_instance, sample_params
+from graspme_bench.objects.instance import ObjectInstance, build_instance, sample_params
 from graspme_bench.sim.camera import Camera, hemisphere_camera
 from graspme_bench.sim.render import Light
 from graspme_bench.specs import ObjectDef, SceneSpec
@@ -55,8 +55,9 @@ def random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, fl
 
 
 def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
-                 rng: np.random.Generator) -> ScenePlan:
-    """Draw one scene: table, camera on the hemisphere, one light, and the objects to drop."""
+                 rng: np.random.Generator) -> tuple[ScenePlan, list[ObjectInstance]]:
+    """Draw one scene: table, camera on the hemisphere, one light, and the objects to drop.
+    Also returns the objects' built instances (a function of the plan), so they are built once."""
     table_size = _u(rng, spec.table_size)
     table_rgba = _color(rng, (0.0, 0.5), (0.35, 0.9))
 
@@ -76,7 +77,7 @@ def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
 
     lo, hi = spec.objects_per_scene
     n = int(rng.integers(lo, hi + 1))
-    placed, spheres = [], []
+    placed, spheres, instances = [], [], []
     for _ in range(n):
         defn = objects[int(rng.integers(len(objects)))]
         params = sample_params(defn, rng)
@@ -86,7 +87,9 @@ def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
         z = _u(rng, spec.drop_height)
         # Raise the object until its bounding sphere clears those dropped before it, so no two
         # start inside each other (which would make pybullet push them apart violently).
-        radius = float(np.linalg.norm(build_instance(defn, params).vertices, axis=1).max())
+        inst = build_instance(defn, params)
+        instances.append(inst)
+        radius = float(np.linalg.norm(inst.vertices, axis=1).max())
         for _ in range(len(spheres) + 1):  # raising past one sphere may meet another
             z0 = z
             for (px, py, pz), pr in spheres:
@@ -97,4 +100,5 @@ def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
                 break
         spheres.append(((x, y, z), radius))
         placed.append(PlacedObject(defn.name, params, rgba, (x, y, z), random_quaternion(rng)))
-    return ScenePlan(table_size, spec.table_thickness, table_rgba, camera, light, tuple(placed))
+    plan = ScenePlan(table_size, spec.table_thickness, table_rgba, camera, light, tuple(placed))
+    return plan, instances

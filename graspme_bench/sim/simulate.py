@@ -34,14 +34,15 @@ def _on_table(inst: ObjectInstance, pose: Pose, half: float) -> bool:
     return bool(abs(centre[0]) < half and abs(centre[1]) < half and world[:, 2].min() > -0.01)
 
 
-def build(sim: Simulator, plan: ScenePlan, defs: dict[str, ObjectDef]) -> tuple[list, list]:
+def build(sim: Simulator, plan: ScenePlan, defs: dict[str, ObjectDef],
+          instances: list[ObjectInstance] | None = None) -> tuple[list, list]:
+    """Reset the simulator and add the plan's table and objects at their drop poses."""
     sim.reset()
     sim.add_table(plan.table_size, plan.table_size, plan.table_thickness, plan.table_rgba)
-    instances, bodies = [], []
-    for obj in plan.objects:
-        inst = build_instance(defs[obj.type], obj.params)
-        instances.append(inst)
-        bodies.append(sim.add_object(inst, Pose(obj.position, obj.orientation), obj.rgba))
+    if instances is None:
+        instances = [build_instance(defs[o.type], o.params) for o in plan.objects]
+    bodies = [sim.add_object(inst, Pose(o.position, o.orientation), o.rgba)
+              for o, inst in zip(plan.objects, instances, strict=True)]
     return instances, bodies
 
 
@@ -49,8 +50,8 @@ def simulate_scene(sim: Simulator, spec: SceneSpec, objects: list[ObjectDef], im
                    rng: np.random.Generator) -> SimulatedScene:
     defs = {d.name: d for d in objects}
     for attempt in range(1, spec.max_redraws + 1):
-        plan = sample_scene(spec, objects, image_size, rng)
-        instances, bodies = build(sim, plan, defs)
+        plan, instances = sample_scene(spec, objects, image_size, rng)
+        instances, bodies = build(sim, plan, defs, instances)
         settled, steps = sim.settle(bodies, spec.max_settle_steps, spec.settle_linear_velocity,
                                     spec.settle_angular_velocity)
         poses = [sim.pose(b) for b in bodies]

@@ -1,0 +1,94 @@
+"""Generation speed and memory (not a test; prints ratios measured in one run).
+
+    python benchmarks/bench_generate.py [--scenes 80] [--rss-scenes 2000]
+
+1. `--scenes` scenes of Part/test at 512 x 512 with one worker, through the real driver
+   (worker pool, shards, files, merge): time per scene split into pybullet physics, our scene
+   sampling and mesh building, rendering, annotation, encoding and writing;
+   `overhead_ratio` = whole pipeline time / (pybullet physics + rendering) of the same scenes.
+2. The same scenes with 2 worker processes: `speedup_2_workers` = time(1) / time(2).
+3. `--rss-scenes` scenes (at `--rss-size` px, to keep it short) with one worker: every worker
+   process's resident memory after its first shard and at its last (workers are recycled);
+   `rss_growth_mb` is the largest growth of any worker.
+The last line is one JSON object with the figures. Targets: overhead_ratio <= 1.15,
+speedup_2_workers >= 1.8 on 2 cores, rss_growth_mb < 50.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from graspme_bench.generate import SHARDS_PER_WORKER, Request, generate
+from graspme_bench.pipeline import Timings
+
+
+def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subset: str = "test"):
+    total, extras = Timings(), []
+
+    def on_shard(records, tm):
+        total.add(tm)
+        extras.append(tm.extra)
+
+    t = time.perf_counter()
+    generate(Request(split=split, seed=0, subsets=(subset,), scenes=scenes, workers=workers, out=out,
+                     image_size=size), progress=False, log=lambda m: None, on_shard=on_shard)
+    return time.perf_counter() - t, total, extras
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--split", default="part")
+    ap.add_argument("--scenes", type=int, default=80)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--rss-scenes", type=int, default=2000)
+    ap.add_argument("--rss-size", type=int, default=128)
+    args = ap.parse_args()
+    n = args.scenes
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        timed_run(tmp / "warm", 2, 1, args.size, args.split, "val")  # start the forkserver
+        wall1, t, extras = timed_run(tmp / "w1", n, 1, args.size, args.split)
+        # bullet_s is cumulative per worker process: take each process's last value
+        last = {}
+        for e in extras:
+            last[e["pid"]] = e["bullet_s"]
+        bullet = sum(last.values())
+        ms = lambda x: 1000 * x / n  # noqa: E731
+        print(f"{n} scenes of {args.split}/test at {args.size} px, 1 worker: {wall1:.1f} s, "
+              f"{n / wall1:.2f} scenes/s")
+        print(f"  per scene (ms): pybullet physics {ms(bullet):.1f}, sampling + meshes "
+              f"{ms(t.physics - bullet):.1f}, render {ms(t.render):.1f}, annotate {ms(t.annotate):.1f},"
+              f" encode {ms(t.encode):.1f}, write {ms(t.write):.1f}, process start + driver + merge "
+              f"{ms(wall1 - t.physics - t.render - t.annotate - t.encode - t.write):.1f}")
+        overhead = wall1 / (bullet + t.render)
+        print(f"  overhead_ratio (whole / (physics + render)) = {overhead:.3f}")
+
+        wall2, _, _ = timed_run(tmp / "w2", n, 2, args.size, args.split)
+        speedup = wall1 / wall2
+        print(f"2 workers: {wall2:.1f} s, speedup {speedup:.2f} (on {os.cpu_count()} cores)")
+
+        t0 = time.perf_counter()
+        _, _, extras = timed_run(tmp / "rss", args.rss_scenes, 1, args.rss_size, args.split, "train")
+        per_pid: dict[int, list[float]] = {}
+        for e in extras:
+            per_pid.setdefault(e["pid"], []).append(e["rss_mb"])
+        growth = max(max(v) - v[0] for v in per_pid.values())
+        peak = max(max(v) for v in per_pid.values())
+        print(f"{args.rss_scenes} scenes at {args.rss_size} px, 1 worker ({time.perf_counter() - t0:.0f} s):"
+              f" {len(per_pid)} worker processes ({SHARDS_PER_WORKER} shards each), peak RSS "
+              f"{peak:.0f} MB, largest growth within a worker {growth:.1f} MB")
+    print(json.dumps({
+        "scenes_per_s": round(n / wall1, 3), "speedup_2_workers": round(speedup, 3),
+        "overhead_ratio": round(overhead, 3), "rss_growth_mb": round(growth, 1),
+        "rss_peak_mb": round(peak, 1), "rss_scenes": args.rss_scenes, "image_size": args.size,
+        "scenes": n, "cpus": os.cpu_count(),
+    }))
+
+
+if __name__ == "__main__":
+    main()
