@@ -25,11 +25,18 @@ def write_atomic(path: str | Path, write: Callable[[BinaryIO], object], durable:
                 os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise GraspmeError(f"cannot write {path}: {e.strerror or e}") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        _discard(tmp)
         raise
+
+
+def _discard(tmp: Path) -> None:
+    try:
+        tmp.unlink(missing_ok=True)
+    except OSError:  # its folder may be what failed
+        pass
 
 
 def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = True) -> None:
