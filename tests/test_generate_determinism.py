@@ -163,3 +163,23 @@ def test_one_full_size_scene(tmp_path):
     assert (im["width"], im["height"]) == (512, 512)
     assert read_png(out / "val" / im["file_name"]).shape == (512, 512, 3)
     assert len(coco["annotations"]) >= 1
+
+
+def test_sigkill_mid_run_then_rerun_gives_the_same_bytes(tmp_path):
+    import signal
+    import time
+
+    args = [sys.executable, "-m", "graspme_bench", "generate", "--split", "simple", "--subset",
+            "test", "--scenes", "12", "--workers", "2", "--image-size", "64", "--quiet"]
+    subprocess.run([*args, "--out", str(tmp_path / "ref")], check=True, capture_output=True)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([*args, "--out", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not list((out / "test" / ".shards").glob("shard-*.json")):
+        time.sleep(0.01)
+    os.killpg(proc.pid, signal.SIGKILL)  # the driver and its workers, mid-run
+    proc.wait()
+    assert not (out / "test" / "annotations.json").exists(), "killed too late to test anything"
+    subprocess.run([*args, "--out", str(out)], check=True, capture_output=True)
+    assert tree_digest(out) == tree_digest(tmp_path / "ref")
