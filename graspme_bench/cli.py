@@ -160,5 +160,89 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, quiet) -> N
     run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 
 
+# -- score -----------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.argument("preds", type=click.Path(path_type=Path))
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Ground truth: a subset folder made by generate, or a dataset folder with --subset.")
+@click.option("--subset", default=None, help="train, val or test.")
+@click.option("--split", default=None, help="Score against the official split NAME (generated into "
+              "the cache if not there yet); also read from a predictions object.")
+@click.option("--seed", type=int, default=None, help="Seed of --split (default 0, the official one).")
+@click.option("--class-agnostic", is_flag=True,
+              help="Map every category to one 'object' (the paper's M models).")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the full report (JSON) here.")
+@click.option("--per-category", is_flag=True, help="Also print the metrics of each category.")
+@click.option("--max-size-mb", type=float, default=512, show_default=True,
+              help="Refuse larger predictions files.")
+@_user_errors
+def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb) -> None:
+    """Score a predictions file PREDS: COCO AP (boxes, masks, keypoints), AP_kp_sym, grasp-manifold
+    IoU and keypoint distances (docs/METRICS.md).
+
+    PREDS is a COCO results list [{image_id, category_id, score, bbox?, segmentation?, keypoints?}]
+    or an object {"split", "subset", "seed", "predictions": [...]}.
+    """
+    from graspme_bench.dataset.writer import dumps
+    from graspme_bench.io import write_bytes_atomic
+    from graspme_bench.score.api import score_file
+    from graspme_bench.score.report import table
+
+    report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
+                        class_agnostic=class_agnostic, max_mb=max_size_mb,
+                        log=lambda m: click.echo(m, err=True))
+    click.echo(table(report, per_category))
+    if json_out:
+        write_bytes_atomic(json_out, dumps(report))
+        click.echo(f"wrote {json_out}", err=True)
+
+
+# -- baselines -------------------------------------------------------------------------------
+
+
+@cli.group()
+def baseline() -> None:
+    """Baselines (plugins of the entry-point group graspme_bench.baselines)."""
+
+
+@baseline.command("list")
+@_user_errors
+def baseline_list() -> None:
+    """The known baselines."""
+    from graspme_bench.baselines import registry
+
+    for name in registry.known():
+        click.echo(f"{name:<10} {registry.get(name).description}")
+
+
+@baseline.command("run")
+@click.argument("name")
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="A dataset folder (with --subset) or a subset folder.")
+@click.option("--subset", default=None, help="train, val or test.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="Predictions file to write (JSON).")
+@click.option("--boxes", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="random: take the boxes of this predictions file instead of the ground truth's.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of a random baseline.")
+@_user_errors
+def baseline_run(name, data, subset, output, boxes, seed) -> None:
+    """Run baseline NAME on a generated subset and write its predictions."""
+    from graspme_bench.baselines import registry
+    from graspme_bench.dataset.writer import dumps
+    from graspme_bench.io import write_bytes_atomic
+
+    sdir = data if (data / "annotations.json").exists() else data / (subset or "")
+    if not (sdir / "annotations.json").exists():
+        raise GraspmeError(f"no subset at {sdir}; give --data DIR --subset S")
+    plugin = registry.get(name)
+    preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed})
+    write_bytes_atomic(output, dumps(preds))
+    click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
+
+
 if __name__ == "__main__":
     main()

@@ -1,0 +1,49 @@
+"""`random`: the paper's Random baseline. For each box (of a detections file given with
+`boxes`, or of the ground truth), K keypoints drawn uniformly inside the box. Seeded: the
+keypoints of image i come from SeedSequence([seed, i])."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from graspme_bench.errors import GraspmeError
+from graspme_bench.score.groundtruth import load_ground_truth
+
+
+class RandomKeypoints:
+    name = "random"
+    description = "keypoints uniform inside each box (of --boxes, or of the ground truth)"
+
+    def predict(self, subset_dir: Path, options: dict) -> list[dict]:
+        gt = load_ground_truth(Path(subset_dir))
+        seed = int(options.get("seed") or 0)
+        boxes_file = options.get("boxes")
+        if boxes_file:
+            from graspme_bench.score.api import load_predictions
+
+            dets = [r for r in load_predictions(Path(boxes_file), gt).records if "bbox" in r]
+            if not dets:
+                raise GraspmeError(f"{boxes_file} has no predictions with a bbox")
+            boxes = [(d["image_id"], d["category_id"], d["score"], d["bbox"]) for d in dets]
+        else:
+            boxes = [(a["image_id"], a["category_id"], 1.0, a["bbox"]) for a in gt.coco["annotations"]]
+        by_image: dict[int, list] = {}
+        for b in boxes:
+            by_image.setdefault(b[0], []).append(b)
+        out = []
+        k = gt.num_keypoints
+        for image_id in sorted(by_image):
+            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, image_id])))
+            for _, cid, score, (x, y, w, h) in by_image[image_id]:
+                pts = rng.random((k, 2)) * [w, h] + [x, y]
+                kps = np.concatenate([pts, np.ones((k, 1))], axis=1).reshape(-1)
+                out.append({"image_id": image_id, "category_id": cid, "score": float(score),
+                            "bbox": [float(v) for v in (x, y, w, h)],
+                            "keypoints": [round(float(v), 3) for v in kps]})
+        return out
+
+
+plugin = RandomKeypoints()

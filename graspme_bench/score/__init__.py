@@ -1,0 +1,1 @@
+"""Scoring: validate untrusted predictions, COCO AP, grasp-manifold IoU and distances, report."""

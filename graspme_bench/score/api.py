@@ -1,0 +1,77 @@
+"""Scoring a predictions file end to end: ground truth, validation, metrics."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from graspme_bench.errors import GraspmeError
+from graspme_bench.score.groundtruth import GroundTruth, load_ground_truth
+from graspme_bench.score.report import score
+from graspme_bench.score.validate import (DEFAULT_MAX_MB, Predictions, PredictionsError, read_json,
+                                          unwrap, validate_records)
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("GRASPME_CACHE", Path.home() / ".cache" / "graspme-bench"))
+
+
+def resolve_ground_truth(data: Path | None, subset: str | None, split: str | None, seed: int | None,
+                         log: Callable[[str], None] = print) -> GroundTruth:
+    """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
+    seed, generated into the cache the first time (the full subset: it is what is scored)."""
+    if data is not None:
+        data = Path(data)
+        if (data / "annotations.json").exists():
+            return load_ground_truth(data)
+        if subset is None:
+            raise GraspmeError(f"{data} is a dataset folder: name the subset with --subset")
+        return load_ground_truth(data / subset)
+    if split is None or subset is None:
+        raise GraspmeError("name the ground truth: --data DIR [--subset S], or --split, --subset "
+                           "and --seed (or a predictions object with split, subset and seed)")
+    from graspme_bench.generate import Request, generate
+    from graspme_bench.splits import get_split
+
+    spec = get_split(split)
+    out = cache_dir() / "datasets" / f"{split}-seed{seed or 0}"
+    sdir = out / subset
+    if not (sdir / "annotations.json").exists():
+        log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating it into {out}")
+        generate(Request(split=split, seed=seed or 0, subsets=(subset,), out=out,
+                         workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log)
+    return load_ground_truth(sdir)
+
+
+def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB) -> Predictions:
+    value, digest = read_json(Path(path), max_mb)
+    raw, meta = unwrap(value)
+    records, warnings = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
+    return Predictions(records, digest, meta.get("split"), meta.get("subset"), meta.get("seed"), warnings)
+
+
+def score_file(path: Path, *, data: Path | None = None, subset: str | None = None,
+               split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
+               max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = print) -> dict:
+    """The report for a predictions file (raises GraspmeError with a one-line message)."""
+    path = Path(path)
+    if not path.is_file():
+        raise PredictionsError(f"no predictions file {path}")
+    value, _ = read_json(path, max_mb)
+    _, meta = unwrap(value)  # the wrapper may name the ground truth
+    if meta.get("split"):
+        from graspme_bench.splits import split_names
+
+        if meta["split"] not in split_names():
+            raise PredictionsError(f"top level: unknown split {meta['split']!r}")
+    gt = resolve_ground_truth(data, subset or meta.get("subset"), split or meta.get("split"),
+                              seed if seed is not None else meta.get("seed"), log)
+    for key, have in (("split", gt.split), ("subset", gt.subset)):
+        if meta.get(key) and have and meta[key] != have:
+            raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
+                                   f"ground truth is {have!r}")
+    preds = load_predictions(path, gt, max_mb)
+    for w in preds.warnings:
+        log(f"warning: {w}")
+    return score(gt, preds, class_agnostic)

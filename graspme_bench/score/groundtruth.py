@@ -1,0 +1,64 @@
+"""Ground truth of one generated subset, as the scorer needs it."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from graspme_bench.errors import GraspmeError
+
+
+@dataclass
+class GroundTruth:
+    coco: dict  # the annotations.json content
+    subset_dir: Path
+    digest: str  # SHA-256 of annotations.json
+    num_keypoints: int
+    oks_sigma: float
+    split: str | None
+    subset: str | None
+
+    @property
+    def images(self) -> dict[int, dict]:
+        return {im["id"]: im for im in self.coco["images"]}
+
+    @property
+    def categories(self) -> dict[int, dict]:
+        return {c["id"]: c for c in self.coco["categories"]}
+
+    def permutations(self, category_id: int) -> list[list[int]]:
+        """Keypoint orders describing the same manifold (identity first), from the category's
+        symmetry and its k real keypoints (docs/METRICS.md)."""
+        c = self.categories[category_id]
+        return symmetry_permutations(c.get("symmetry", "none"), c.get("num_object_keypoints", self.num_keypoints))
+
+
+def symmetry_permutations(symmetry: str, k: int) -> list[list[int]]:
+    ident = list(range(k))
+    if symmetry == "reversible":
+        return [ident, ident[::-1]]
+    if symmetry == "cyclic":
+        rots = [[(i + s) % k for i in range(k)] for s in range(k)]
+        return rots + [r[::-1] for r in rots]
+    return [ident]
+
+
+def load_ground_truth(subset_dir: Path) -> GroundTruth:
+    path = Path(subset_dir) / "annotations.json"
+    try:
+        raw = path.read_bytes()
+        coco = json.loads(raw)
+    except OSError:
+        raise GraspmeError(f"no ground truth at {path} (a folder made by graspme-bench generate)") from None
+    except ValueError:
+        raise GraspmeError(f"{path} is not valid JSON") from None
+    meta = {}
+    ds = Path(subset_dir).parent / "dataset.json"
+    if ds.exists():
+        meta = json.loads(ds.read_bytes())
+    k = meta.get("num_keypoints") or len(coco["categories"][0]["keypoints"])
+    return GroundTruth(coco=coco, subset_dir=Path(subset_dir), digest=hashlib.sha256(raw).hexdigest(),
+                       num_keypoints=int(k), oks_sigma=float(meta.get("oks_sigma", 0.05)),
+                       split=coco.get("info", {}).get("split"), subset=coco.get("info", {}).get("subset"))

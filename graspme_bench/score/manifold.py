@@ -1,0 +1,155 @@
+"""Grasp-manifold metrics over matched pairs (docs/METRICS.md).
+
+Matching: per image (and per category unless class-agnostic), predictions in order of score
+take the unmatched ground truth they overlap most, one to one, if that overlap is >= 0.5:
+mask IoU when the prediction has a mask, else box IoU when it has a box, else OKS.
+Each matched pair with predicted keypoints gives
+- IoU_clip / IoU_full: both manifolds rasterized (a polyline through the keypoints in order,
+  w = max(3, round(0.1 * sqrt(w_box * h_box))) px wide from the ground-truth box, the polygon
+  filled for surfaces); "clip" uses the first k predicted keypoints (k = the ground truth's
+  existing ones), "full" all K, except those the prediction itself flags absent (v = 0);
+- mDist: mean distance of predicted keypoint i to ground-truth keypoint i over the k existing
+  ones; mDist_sym the smallest over the type's allowed keypoint orders.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image, ImageDraw
+from pycocotools import mask as mask_utils
+
+from graspme_bench.score.groundtruth import GroundTruth
+
+MATCH_THRESHOLD = 0.5
+
+
+@dataclass
+class Pair:
+    gt: dict
+    pred: dict
+    category_id: int  # the ground truth's
+
+
+def line_width(gt_bbox: list[float]) -> int:
+    return max(3, round(0.1 * math.sqrt(max(gt_bbox[2], 0.0) * max(gt_bbox[3], 0.0))))
+
+
+def rasterize(points: np.ndarray, manifold: str, width: int, origin: tuple[int, int],
+              size: tuple[int, int]) -> np.ndarray:
+    """The manifold through `points` [n, 2] (pixels) as a bool mask of `size` (w, h) whose
+    top-left pixel is at `origin`: the polyline of the given width, plus the filled polygon
+    for surfaces."""
+    img = Image.new("1", size, 0)
+    d = ImageDraw.Draw(img)
+    pts = [(float(x) - origin[0], float(y) - origin[1]) for x, y in points]
+    closed = manifold == "surface" and len(pts) > 2
+    if closed:
+        d.polygon(pts, fill=1)
+    d.line(pts + ([pts[0]] if closed else []), fill=1, width=width, joint="curve")
+    r = width / 2
+    for x, y in (pts[:1] + pts[-1:]) if not closed else []:  # round caps at the ends
+        d.ellipse((x - r, y - r, x + r, y + r), fill=1)
+    return np.asarray(img, dtype=bool)
+
+
+def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: int,
+                 limit: float) -> float:
+    """IoU of two rasterized manifolds (coordinates clipped to [-limit, 2 * limit])."""
+    allp = np.clip(np.concatenate([gt_pts, pred_pts]), -limit, 2 * limit)
+    gt_pts, pred_pts = allp[: len(gt_pts)], allp[len(gt_pts):]
+    lo = np.floor(allp.min(axis=0) - width - 1).astype(int)
+    hi = np.ceil(allp.max(axis=0) + width + 1).astype(int)
+    size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
+    a = rasterize(gt_pts, manifold, width, (lo[0], lo[1]), size)
+    b = rasterize(pred_pts, manifold, width, (lo[0], lo[1]), size)
+    union = np.logical_or(a, b).sum()
+    return float(np.logical_and(a, b).sum() / union) if union else 0.0
+
+
+def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[D, 4] x [G, 4] xywh boxes -> IoU [D, G]."""
+    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
+    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
+    iw = np.clip(np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+    ih = np.clip(np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+    inter = iw * ih
+    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None] - inter
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(union > 0, inter / union, 0.0)
+
+
+def _oks(pred_kp: np.ndarray, gts: list[dict], sigma: float) -> np.ndarray:
+    var = (2 * sigma) ** 2
+    out = np.zeros(len(gts))
+    for j, g in enumerate(gts):
+        kg = np.asarray(g["keypoints"], float).reshape(-1, 3)
+        vis = kg[:, 2] > 0
+        if vis.any():
+            e = ((pred_kp[:, :2] - kg[:, :2]) ** 2).sum(1) / var / (g["area"] + np.spacing(1)) / 2
+            out[j] = np.exp(-e[vis]).mean()
+    return out
+
+
+def match(gt: GroundTruth, records: list[dict], class_agnostic: bool) -> list[Pair]:
+    """One-to-one greedy matching by score, per image (and category unless class-agnostic)."""
+    by_image_gt: dict[int, list[dict]] = {}
+    for a in gt.coco["annotations"]:
+        by_image_gt.setdefault(a["image_id"], []).append(a)
+    by_image_pred: dict[int, list[dict]] = {}
+    for r in records:
+        by_image_pred.setdefault(r["image_id"], []).append(r)
+    pairs = []
+    for image_id, preds in by_image_pred.items():
+        gts = by_image_gt.get(image_id, [])
+        if not gts:
+            continue
+        preds = sorted(preds, key=lambda r: (-r["score"], r["_index"]))
+        sim = np.zeros((len(preds), len(gts)))
+        with_mask = [i for i, p in enumerate(preds) if "segmentation" in p]
+        if with_mask:
+            sim[with_mask] = mask_utils.iou([preds[i]["segmentation"] for i in with_mask],
+                                            [g["segmentation"] for g in gts], [0] * len(gts))
+        with_box = [i for i, p in enumerate(preds) if "segmentation" not in p and "bbox" in p]
+        if with_box:
+            sim[with_box] = _box_iou(np.array([preds[i]["bbox"] for i in with_box]),
+                                     np.array([g["bbox"] for g in gts], float))
+        for i, p in enumerate(preds):
+            if "segmentation" not in p and "bbox" not in p:
+                sim[i] = _oks(np.asarray(p["keypoints"]).reshape(-1, 3), gts, gt.oks_sigma)
+        if not class_agnostic:
+            same = np.array([[p["category_id"] == g["category_id"] for g in gts] for p in preds])
+            sim = np.where(same, sim, 0.0)
+        taken = np.zeros(len(gts), dtype=bool)
+        for i, p in enumerate(preds):
+            s = np.where(taken, -1.0, sim[i])
+            j = int(np.argmax(s))
+            if s[j] >= MATCH_THRESHOLD:
+                taken[j] = True
+                pairs.append(Pair(gts[j], p, gts[j]["category_id"]))
+    return pairs
+
+
+def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
+    """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints."""
+    if "keypoints" not in pair.pred:
+        return None
+    cat = gt.categories[pair.category_id]
+    kg = np.asarray(pair.gt["keypoints"], float).reshape(-1, 3)
+    k = int((kg[:, 2] > 0).sum())
+    kp3 = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)
+    kp = kp3[:, :2]
+    full = kp[kp3[:, 2] != 0] if (kp3[:, 2] != 0).sum() >= 2 else kp
+    g = kg[:k, :2]
+    w = line_width(pair.gt["bbox"])
+    image = gt.images[pair.gt["image_id"]]
+    limit = float(max(image["width"], image["height"]))
+    manifold = cat.get("manifold", "line")
+    dist = np.linalg.norm(kp[:k] - g, axis=1).mean()
+    dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
+                   for perm in gt.permutations(pair.category_id))
+    return {"iou_clip": manifold_iou(g, kp[:k], manifold, w, limit),
+            "iou_full": manifold_iou(g, full, manifold, w, limit),
+            "dist": float(dist), "dist_sym": float(dist_sym)}

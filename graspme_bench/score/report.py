@@ -1,0 +1,111 @@
+"""The score report: every metric, per category, with provenance (docs/METRICS.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+from graspme_bench.score import coco, manifold
+from graspme_bench.score.groundtruth import GroundTruth
+from graspme_bench.score.validate import Predictions
+
+METRIC_VERSION = "1.0"
+METRIC_KEYS = ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_clip_std", "IoU_full",
+               "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "matched")
+
+
+def _with_boxes(records: list[dict]) -> list[dict]:
+    """Box AP scores a record's bbox, or the box of its mask when it has none."""
+    out = []
+    for r in records:
+        if "bbox" not in r and "segmentation" in r:
+            r = {**r, "bbox": [float(x) for x in mask_utils.toBbox(r["segmentation"])]}
+        out.append(r)
+    return out
+
+
+def _manifold_summary(values: list[dict]) -> dict:
+    if not values:
+        return dict.fromkeys(("IoU_clip", "IoU_clip_std", "IoU_full", "IoU_full_std", "mDist",
+                              "mDist_std", "mDist_sym"))
+    a = {k: np.array([v[k] for v in values]) for k in values[0]}
+    return {"IoU_clip": 100 * a["iou_clip"].mean(), "IoU_clip_std": 100 * a["iou_clip"].std(),
+            "IoU_full": 100 * a["iou_full"].mean(), "IoU_full_std": 100 * a["iou_full"].std(),
+            "mDist": a["dist"].mean(), "mDist_std": a["dist"].std(), "mDist_sym": a["dist_sym"].mean()}
+
+
+def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> dict:
+    records = preds.records
+    notes = []
+    has = {f: any(f in r for r in records) for f in ("bbox", "segmentation", "keypoints")}
+    m: dict = {}
+    if not records:
+        notes.append("no predictions: every AP is 0")
+        m.update(AP_bb=0.0, AP_segm=0.0, AP_kp=0.0, AP_kp_sym=0.0)
+        per_ap: dict[str, dict] = {}
+    else:
+        m["AP_bb"], ap_bb = coco.evaluate(gt, _with_boxes(records), "bbox", class_agnostic)
+        m["AP_segm"], ap_segm = coco.evaluate(gt, records, "segm", class_agnostic)
+        m["AP_kp"], ap_kp = coco.evaluate(gt, records, "keypoints", class_agnostic)
+        m["AP_kp_sym"], ap_kps = coco.evaluate(gt, records, "keypoints", class_agnostic, symmetric=True)
+        per_ap = {"AP_bb": ap_bb, "AP_segm": ap_segm, "AP_kp": ap_kp, "AP_kp_sym": ap_kps}
+        if not has["bbox"] and not has["segmentation"]:
+            notes.append("AP_bb is null: no prediction has a bbox or a mask")
+        if not has["segmentation"]:
+            notes.append("AP_segm is null: no prediction has a segmentation mask")
+        if not has["keypoints"]:
+            notes.append("AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
+
+    pairs = manifold.match(gt, records, class_agnostic)
+    values = [(p.category_id, v) for p in pairs if (v := manifold.pair_metrics(gt, p)) is not None]
+    m.update(_manifold_summary([v for _, v in values]))
+    n_gt = len(gt.coco["annotations"])
+    m["matched"] = 100.0 * len(pairs) / n_gt if n_gt else None
+
+    per_category = {}
+    for cid, cat in gt.categories.items():
+        vals = [v for c, v in values if c == cid]
+        n_c = sum(1 for a in gt.coco["annotations"] if a["category_id"] == cid)
+        entry = {k: per_ap.get(k, {}).get(cid) for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym")}
+        entry.update(_manifold_summary(vals))
+        entry["matched"] = 100.0 * sum(1 for p in pairs if p.category_id == cid) / n_c if n_c else None
+        entry["objects"] = n_c
+        per_category[cat["name"]] = _round(entry)
+    return {
+        "metric_version": METRIC_VERSION, "oks_sigma": gt.oks_sigma, "class_agnostic": class_agnostic,
+        "metrics": _round({k: m.get(k) for k in METRIC_KEYS}),
+        "per_category": per_category,
+        "dataset": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
+                    "images": len(gt.coco["images"]), "objects": n_gt},
+        "predictions": {"sha256": preds.sha256, "records": len(records),
+                        "with_keypoints": sum("keypoints" in r for r in records), "matched_pairs": len(pairs)},
+        "notes": notes, "warnings": preds.warnings,
+    }
+
+
+def _round(d: dict) -> dict:
+    return {k: (None if v is None else round(float(v), 4)) if k != "objects" else v for k, v in d.items()}
+
+
+def table(report: dict, per_category: bool = False) -> str:
+    """A readable summary of a report."""
+    m = report["metrics"]
+    f = lambda v, d=1: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
+    ds = report["dataset"]
+    lines = [f"{ds['split']}/{ds['subset']}: {ds['images']} images, {ds['objects']} objects; "
+             f"{report['predictions']['records']} predictions"
+             f"{' (class-agnostic)' if report['class_agnostic'] else ''}",
+             "  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist         mDist_sym  matched",
+             f"  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  {f(m['AP_kp_sym']):>9}  "
+             f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
+             f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
+             f"{f(m['mDist_sym']):>9}  {f(m['matched']):>6}"]
+    if per_category:
+        lines.append("  per category:      AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist  matched")
+        for name, c in report["per_category"].items():
+            lines.append(f"  {name:<18} {f(c['AP_bb']):>5}  {f(c['AP_segm']):>7}  {f(c['AP_kp']):>5}  "
+                         f"{f(c['AP_kp_sym']):>9}  {f(c['IoU_clip']):>8}  {f(c['mDist']):>5}  "
+                         f"{f(c['matched']):>7}")
+    for n in report["notes"] + report["warnings"]:
+        lines.append(f"  note: {n}")
+    return "\n".join(lines)

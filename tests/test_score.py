@@ -1,0 +1,194 @@
+"""The scorer: oracle = 100, agreement with pycocotools run directly, the manifold metrics on
+cases with known answers, and the random baseline's place."""
+
+import contextlib
+import copy
+import io
+import json
+
+import numpy as np
+import pytest
+from pycocotools import mask as mask_utils
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from graspme_bench.baselines.oracle import plugin as oracle
+from graspme_bench.baselines.random_keypoints import plugin as random_baseline
+from graspme_bench.score.api import score_file
+from graspme_bench.score.manifold import manifold_iou
+
+
+def _score(tmp_path, preds, ds, **kw):
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps(preds))
+    return score_file(p, data=ds, log=lambda m: None, **kw)
+
+
+@pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_oracle_scores_100(tmp_path, request, which, agnostic):
+    ds = request.getfixturevalue(which)
+    r = _score(tmp_path, oracle.predict(ds, {}), ds, class_agnostic=agnostic)
+    m = r["metrics"]
+    for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_full", "matched"):
+        assert m[k] == pytest.approx(100.0), k
+    assert m["mDist"] == 0 and m["mDist_sym"] == 0 and m["IoU_clip_std"] == 0
+    for name, c in r["per_category"].items():
+        if c["objects"]:
+            assert c["IoU_clip"] == pytest.approx(100.0) and c["mDist"] == 0, name
+            if not agnostic:
+                assert c["AP_kp"] == pytest.approx(100.0) and c["AP_segm"] == pytest.approx(100.0)
+
+
+def _noisy(ds, seed=0):
+    """Jittered boxes and masks, shifted keypoints, misses, false positives, wrong classes."""
+    coco = json.loads((ds / "annotations.json").read_text())
+    rng = np.random.default_rng(seed)
+    cats = [c["id"] for c in coco["categories"]]
+    out = []
+    for a in coco["annotations"]:
+        if rng.random() < 0.2:
+            continue  # a miss
+        h, w = a["segmentation"]["size"]
+        m = np.roll(mask_utils.decode(a["segmentation"]), rng.integers(-2, 3, 2), axis=(0, 1))
+        rle = mask_utils.encode(np.asfortranarray(m))
+        kp = np.array(a["keypoints"], float).reshape(-1, 3)
+        kp[:, :2] += rng.normal(0, 1.5, (len(kp), 2))
+        out.append({"image_id": a["image_id"], "score": float(rng.random()),
+                    "category_id": a["category_id"] if rng.random() < 0.9 else int(rng.choice(cats)),
+                    "bbox": [float(v + rng.normal(0, 1.5)) for v in a["bbox"][:2]] + a["bbox"][2:],
+                    "segmentation": {"size": [h, w], "counts": rle["counts"].decode()},
+                    "keypoints": kp.reshape(-1).tolist()})
+    for im in coco["images"]:
+        for _ in range(3):  # false positives
+            x, y = rng.uniform(0, im["width"] - 20, 2)
+            m = np.zeros((im["height"], im["width"]), np.uint8)
+            m[int(y):int(y) + 15, int(x):int(x) + 15] = 1
+            rle = mask_utils.encode(np.asfortranarray(m))
+            kps = np.concatenate([rng.uniform([x, y], [x + 15, y + 15], (10 if len(cats) > 3 else 2, 2)),
+                                  np.ones((10 if len(cats) > 3 else 2, 1))], 1)
+            out.append({"image_id": im["id"], "category_id": int(rng.choice(cats)),
+                        "score": float(rng.random()), "bbox": [x, y, 15.0, 15.0],
+                        "segmentation": {"size": [im["height"], im["width"]], "counts": rle["counts"].decode()},
+                        "keypoints": kps.reshape(-1).tolist()})
+    return out
+
+
+def _pycocotools_direct(ds, preds, iou_type, agnostic, k):
+    """COCOeval used by the book, independently of our wrapper."""
+    gt = json.loads((ds / "annotations.json").read_text())
+    preds = copy.deepcopy(preds)
+    if agnostic:
+        for a in gt["annotations"]:
+            a["category_id"] = 1
+        gt["categories"] = [{"id": 1, "name": "object"}]
+        for p in preds:
+            p["category_id"] = 1
+    keep = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
+    dts = [{"image_id": p["image_id"], "category_id": p["category_id"], "score": p["score"],
+            keep: p[keep]} for p in preds]
+    with contextlib.redirect_stdout(io.StringIO()):
+        c = COCO()
+        c.dataset = gt
+        c.createIndex()
+        d = c.loadRes(dts)
+        E = COCOeval(c, d, iou_type)
+        if iou_type == "keypoints":
+            E.params.kpt_oks_sigmas = np.full(k, 0.05)
+        E.evaluate()
+        E.accumulate()
+        E.summarize()
+    return E.stats[0] * 100
+
+
+@pytest.mark.parametrize("which, k", [("part_ds", 10), ("simple_ds", 2)])
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_ap_equals_pycocotools(tmp_path, request, which, k, agnostic):
+    ds = request.getfixturevalue(which)
+    preds = _noisy(ds)
+    m = _score(tmp_path, preds, ds, class_agnostic=agnostic)["metrics"]
+    for key, t in (("AP_bb", "bbox"), ("AP_segm", "segm"), ("AP_kp", "keypoints")):
+        ref = _pycocotools_direct(ds, preds, t, agnostic, k)
+        assert 0 < ref < 100
+        assert m[key] == pytest.approx(ref, abs=1e-3), key
+
+
+def test_shifted_keypoints_give_mdist_5(tmp_path, part_ds):
+    preds = oracle.predict(part_ds, {})
+    for p in preds:
+        kp = np.array(p["keypoints"], float).reshape(-1, 3)
+        kp[:, 0] += 3
+        kp[:, 1] += 4
+        p["keypoints"] = kp.reshape(-1).tolist()
+    m = _score(tmp_path, preds, part_ds)["metrics"]
+    assert m["mDist"] == pytest.approx(5.0, abs=1e-9) and m["mDist_std"] == pytest.approx(0, abs=1e-9)
+    assert m["AP_bb"] == pytest.approx(100) and m["AP_kp"] < 100
+
+
+def test_reversed_simple_keypoints(tmp_path, simple_ds):
+    base = _score(tmp_path, oracle.predict(simple_ds, {}), simple_ds)["metrics"]
+    preds = oracle.predict(simple_ds, {})
+    for p in preds:
+        kp = np.array(p["keypoints"], float).reshape(-1, 3)
+        p["keypoints"] = kp[::-1].reshape(-1).tolist()
+    m = _score(tmp_path, preds, simple_ds)["metrics"]
+    assert m["AP_kp"] < base["AP_kp"] - 20
+    assert m["AP_kp_sym"] == pytest.approx(base["AP_kp_sym"])
+    assert m["mDist_sym"] == pytest.approx(base["mDist_sym"]) and m["mDist"] > 5
+
+
+def test_manifold_iou_known_answers():
+    w = 6
+    a = np.array([[10.0, 50.0], [90.0, 50.0]])
+    assert manifold_iou(a, a, "line", w, 512) == pytest.approx(1.0)
+    # parallel lines w apart: the bands just touch
+    assert manifold_iou(a, a + [0, w], "line", w, 512) < 0.1
+    # shifted by w/2: overlap w/2 of a band 3w/2 high (ends aside): about 1/3
+    assert manifold_iou(a, a + [0, w / 2], "line", w, 512) == pytest.approx(1 / 3, abs=0.06)
+    sq = np.array([[0, 0], [40, 0], [40, 40], [0, 40]], float)
+    assert manifold_iou(sq, sq, "surface", 3, 512) == pytest.approx(1.0)
+    # a square against the same square moved by half its side: about 1/3
+    assert manifold_iou(sq, sq + [20, 0], "surface", 3, 512) == pytest.approx(1 / 3, abs=0.05)
+    assert manifold_iou(sq, sq + [200, 0], "surface", 3, 512) == 0.0
+
+
+def test_random_baseline_far_below_oracle(tmp_path, part_ds):
+    r1 = random_baseline.predict(part_ds, {"seed": 0})
+    r2 = random_baseline.predict(part_ds, {"seed": 0})
+    assert r1 == r2  # seeded
+    m = _score(tmp_path, r1, part_ds)["metrics"]
+    assert m["AP_kp"] < 5 and m["mDist"] > 5 and m["IoU_clip"] < 50
+    assert m["AP_bb"] == pytest.approx(100)  # it uses the ground-truth boxes
+    assert m["AP_segm"] is None
+
+
+def test_random_with_boxes_file(tmp_path, part_ds):
+    boxes = tmp_path / "boxes.json"
+    boxes.write_text(json.dumps([{k: v for k, v in p.items() if k != "keypoints"}
+                                 for p in _noisy(part_ds)]))
+    preds = random_baseline.predict(part_ds, {"seed": 1, "boxes": boxes})
+    assert len(preds) == len(json.loads(boxes.read_text()))
+
+
+def test_empty_list_scores_zero(tmp_path, part_ds):
+    m = _score(tmp_path, [], part_ds)["metrics"]
+    assert m["AP_bb"] == m["AP_kp"] == m["AP_segm"] == 0 and m["matched"] == 0
+
+
+def test_more_than_100_per_image_keeps_the_best(tmp_path, part_ds):
+    preds = oracle.predict(part_ds, {})
+    extra = [{**preds[0], "score": 0.001, "bbox": [0, 0, 3, 3]} for _ in range(150)]
+    r = _score(tmp_path, preds + extra, part_ds)
+    assert r["warnings"] and "more than 100" in r["warnings"][0]
+    n0 = sum(1 for p in preds if p["image_id"] == preds[0]["image_id"])
+    assert r["predictions"]["records"] == len(preds) + 100 - n0
+    assert r["metrics"]["AP_kp"] == pytest.approx(100)  # the ground truth kept, the junk cut
+
+
+def test_wrapper_names_the_ground_truth(tmp_path, part_root):
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps({"split": "part", "subset": "test", "seed": 0,
+                             "predictions": oracle.predict(part_root / "test", {})}))
+    r = score_file(p, data=part_root, subset="test", log=lambda m: None)
+    assert r["metrics"]["AP_kp"] == pytest.approx(100)
+    assert r["predictions"]["sha256"] and r["dataset"]["annotations_sha256"]

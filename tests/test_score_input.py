@@ -1,0 +1,128 @@
+"""Untrusted predictions: every defect gets one line naming the record and field, exit 2."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from pycocotools import mask as mask_utils
+
+from graspme_bench.cli import cli
+from graspme_bench.score.rle import counts_ok
+
+
+def _good(part_ds):
+    coco = json.loads((part_ds / "annotations.json").read_text())
+    a = coco["annotations"][0]
+    return {"image_id": a["image_id"], "category_id": a["category_id"], "score": 0.9,
+            "bbox": a["bbox"], "segmentation": a["segmentation"], "keypoints": a["keypoints"]}
+
+
+def _run(tmp_path, part_ds, text):
+    p = tmp_path / "p.json"
+    p.write_bytes(text if isinstance(text, bytes) else text.encode())
+    return CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds)])
+
+
+def _edit(rec, **kw):
+    r = dict(rec)
+    for k, v in kw.items():
+        if v is ...:
+            r.pop(k)
+        else:
+            r[k] = v
+    return json.dumps([rec, r])  # the defect is in record 1
+
+
+CASES = [
+    ("not json", lambda g: "{this is not json", "not valid JSON"),
+    ("nan", lambda g: json.dumps([g]).replace("0.9", "NaN"), "NaN is not a number"),
+    ("infinity", lambda g: json.dumps([g]).replace("0.9", "Infinity"), "Infinity is not a number"),
+    ("empty file", lambda g: "", "is empty"),
+    ("top level", lambda g: '"hello"', "top level must be"),
+    ("wrapper field", lambda g: json.dumps({"predictions": [], "model": "x"}), "unknown field 'model'"),
+    ("wrapper split", lambda g: json.dumps({"predictions": [], "split": "medium", "subset": "test"}),
+     "unknown split 'medium'"),
+    ("wrapper subset", lambda g: json.dumps({"predictions": [], "split": "part", "subset": "val"}),
+     "the predictions are for subset 'val'"),
+    ("not an object", lambda g: json.dumps([g, 5]), "prediction 1: must be an object"),
+    ("missing field", lambda g: _edit(g, score=...), "prediction 1: missing field 'score'"),
+    ("mistyped id", lambda g: _edit(g, image_id="0"), "prediction 1: image_id must be an integer"),
+    ("bool id", lambda g: _edit(g, category_id=True), "prediction 1: category_id must be an integer"),
+    ("unknown image", lambda g: _edit(g, image_id=999999), "image_id 999999 is not an image"),
+    ("unknown category", lambda g: _edit(g, category_id=77), "unknown category_id 77"),
+    ("huge score", lambda g: _edit(g, score=0.5).replace("0.5", "1e400"), "score must be a finite number"),
+    ("keypoint length", lambda g: _edit(g, keypoints=[1.0] * 29), "keypoints must be a list of 30"),
+    ("keypoint type", lambda g: _edit(g, keypoints=["a"] * 30), "keypoints must be finite"),
+    ("bbox negative", lambda g: _edit(g, bbox=[1, 2, -3, 4]), "negative width or height"),
+    ("bbox short", lambda g: _edit(g, bbox=[1, 2, 3]), "bbox must be 4 finite numbers"),
+    ("rle size", lambda g: _edit(g, segmentation={"size": [10, 10], "counts": "P1"}), "is not the image's"),
+    ("rle garbage", lambda g: _edit(g, segmentation={**g["segmentation"], "counts": "zzzz~~~"}),
+     "RLE counts are malformed"),
+    ("rle short", lambda g: _edit(g, segmentation={**g["segmentation"], "counts": g["segmentation"]["counts"][:-2]}),
+     "RLE counts are malformed"),
+    ("polygon", lambda g: _edit(g, segmentation=[[1, 2, 3, 4, 5, 6]]), "polygons are not accepted"),
+    ("nothing to score", lambda g: _edit(g, bbox=..., segmentation=..., keypoints=...), "needs at least one"),
+    ("duplicate key", lambda g: '[{"image_id": 0, "image_id": 1}]', "duplicate key 'image_id'"),
+    ("deep nesting", lambda g: "[" * 100000 + "]" * 100000, "nested too deeply"),
+]
+
+
+@pytest.mark.parametrize("name, make, message", CASES, ids=[c[0] for c in CASES])
+def test_defect_gives_one_line(tmp_path, part_ds, name, make, message):
+    r = _run(tmp_path, part_ds, make(_good(part_ds)))
+    assert r.exit_code == 2, r.output
+    assert r.output.startswith("error: ") and r.output.strip().count("\n") == 0, r.output
+    if message:
+        assert message in r.output, r.output
+    assert "Traceback" not in r.output
+
+
+def test_missing_file(tmp_path, part_ds):
+    r = CliRunner().invoke(cli, ["score", str(tmp_path / "nope.json"), "--data", str(part_ds)])
+    assert r.exit_code == 2 and "no predictions file" in r.output
+
+
+def test_size_limit(tmp_path, part_ds):
+    p = tmp_path / "big.json"
+    p.write_text("[" + " " * (2 * 1024 * 1024) + "]")
+    r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--max-size-mb", "1"])
+    assert r.exit_code == 2 and "more than the limit" in r.output
+    r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--max-size-mb", "4"])
+    assert r.exit_code == 0, r.output
+
+
+def test_uncompressed_rle_is_accepted(tmp_path, part_ds):
+    g = _good(part_ds)
+    m = mask_utils.decode(g["segmentation"])
+    flat = m.flatten(order="F")
+    runs, cur, n = [], 0, 0
+    for v in flat:
+        if v != cur:
+            runs.append(n)
+            cur, n = v, 0
+        n += 1
+    runs.append(n)
+    g["segmentation"] = {"size": g["segmentation"]["size"], "counts": [int(x) for x in runs]}
+    r = _run(tmp_path, part_ds, json.dumps([g]))
+    assert r.exit_code == 0, r.output
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 40), st.floats(0, 1), st.integers(0, 2**31))
+def test_rle_checker_accepts_every_pycocotools_mask(h, w, p, seed):
+    m = (np.random.default_rng(seed).random((h, w)) < p).astype(np.uint8)
+    counts = mask_utils.encode(np.asfortranarray(m))["counts"]
+    assert counts_ok([counts], [h * w]).all()
+    assert not counts_ok([counts], [h * w + 1]).any()
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(min_size=0, max_size=40), st.integers(1, 2000))
+def test_rle_checker_never_accepts_what_does_not_decode_to_the_area(data, area):
+    s = bytes(48 + (b % 64) for b in data)
+    if counts_ok([s], [area])[0]:
+        rle = {"size": [1, area], "counts": s}
+        assert mask_utils.decode(rle).size == area and mask_utils.area(rle) <= area
