@@ -69,7 +69,8 @@ def _noisy(ds, seed=0):
                                   np.ones((10 if len(cats) > 3 else 2, 1))], 1)
             out.append({"image_id": im["id"], "category_id": int(rng.choice(cats)),
                         "score": float(rng.random()), "bbox": [x, y, 15.0, 15.0],
-                        "segmentation": {"size": [im["height"], im["width"]], "counts": rle["counts"].decode()},
+                        "segmentation": {"size": [im["height"], im["width"]],
+                                         "counts": rle["counts"].decode()},
                         "keypoints": kps.reshape(-1).tolist()})
     return out
 

@@ -4,7 +4,6 @@ keypoints of image i come from SeedSequence([seed, i])."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np

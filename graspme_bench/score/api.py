@@ -9,8 +9,14 @@ from pathlib import Path
 from graspme_bench.errors import GraspmeError
 from graspme_bench.score.groundtruth import GroundTruth, load_ground_truth
 from graspme_bench.score.report import score
-from graspme_bench.score.validate import (DEFAULT_MAX_MB, Predictions, PredictionsError, read_json,
-                                          unwrap, validate_records)
+from graspme_bench.score.validate import (
+    DEFAULT_MAX_MB,
+    Predictions,
+    PredictionsError,
+    read_json,
+    unwrap,
+    validate_records,
+)
 
 
 def cache_dir() -> Path:
@@ -44,8 +50,9 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
     return load_ground_truth(sdir)
 
 
-def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB) -> Predictions:
-    value, digest = read_json(Path(path), max_mb)
+def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB,
+                     parsed: tuple | None = None) -> Predictions:
+    value, digest = parsed or read_json(Path(path), max_mb)
     raw, meta = unwrap(value)
     records, warnings = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
     return Predictions(records, digest, meta.get("split"), meta.get("subset"), meta.get("seed"), warnings)
@@ -58,8 +65,8 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
     path = Path(path)
     if not path.is_file():
         raise PredictionsError(f"no predictions file {path}")
-    value, _ = read_json(path, max_mb)
-    _, meta = unwrap(value)  # the wrapper may name the ground truth
+    parsed = read_json(path, max_mb)
+    _, meta = unwrap(parsed[0])  # the wrapper may name the ground truth
     if meta.get("split"):
         from graspme_bench.splits import split_names
 
@@ -71,7 +78,7 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
         if meta.get(key) and have and meta[key] != have:
             raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
                                    f"ground truth is {have!r}")
-    preds = load_predictions(path, gt, max_mb)
+    preds = load_predictions(path, gt, max_mb, parsed)
     for w in preds.warnings:
         log(f"warning: {w}")
     return score(gt, preds, class_agnostic)

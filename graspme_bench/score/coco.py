@@ -1,4 +1,4 @@
-"""COCO AP with pycocotools' COCOeval, avoiding its traps (docs/METRICS.md):
+"""COCO AP with COCOeval, avoiding pycocotools' traps (docs/METRICS.md):
 
 - class-agnostic scoring maps every category to one, in ground truth and predictions alike
   (COCOeval's useCats=0 breaks keypoint evaluation);
@@ -8,26 +8,47 @@
 - masks were checked against the image size before (COCOeval scores a mis-sized RLE as -1);
 - AP_kp_sym takes, for each prediction and ground truth, the best OKS over the type's allowed
   keypoint permutations.
+
+Two backends give the same numbers (tests/test_score.py checks it): faster-coco-eval (the
+default: pycocotools' algorithm with matching and accumulation in C++) and pycocotools itself
+(`GRASPME_COCO_BACKEND=pycocotools`, the reference).
 """
 
 from __future__ import annotations
 
 import contextlib
-import copy
 import io
+import os
 
 import numpy as np
+from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
 from graspme_bench.score.groundtruth import GroundTruth
 
 AGNOSTIC_ID = 1
+BACKENDS = ("faster", "pycocotools")
+
+
+def backend_name(name: str | None = None) -> str:
+    name = name or os.environ.get("GRASPME_COCO_BACKEND")
+    if name is None:
+        try:
+            import faster_coco_eval  # noqa: F401
+
+            return "faster"
+        except ImportError:
+            return "pycocotools"
+    if name not in BACKENDS:
+        raise ValueError(f"unknown COCO backend {name!r}; known: {', '.join(BACKENDS)}")
+    return name
 
 
 def gt_dataset(gt: GroundTruth, class_agnostic: bool) -> dict:
+    # Shallow copies: COCOeval only adds flags to an annotation's top level.
     d = {"info": gt.coco.get("info", {}), "images": gt.coco["images"],
-         "annotations": copy.deepcopy(gt.coco["annotations"]), "categories": gt.coco["categories"]}
+         "annotations": [dict(a) for a in gt.coco["annotations"]], "categories": gt.coco["categories"]}
     if class_agnostic:
         for a in d["annotations"]:
             a["_type"] = a["category_id"]
@@ -37,24 +58,61 @@ def gt_dataset(gt: GroundTruth, class_agnostic: bool) -> dict:
     return d
 
 
-def _coco(dataset: dict) -> COCO:
-    c = COCO()
+def _coco(dataset: dict, backend: str):
+    if backend == "faster":
+        from faster_coco_eval import COCO as FasterCOCO
+
+        c = FasterCOCO()
+    else:
+        c = COCO()
     c.dataset = dataset
     with contextlib.redirect_stdout(io.StringIO()):
         c.createIndex()
     return c
 
 
-class SymmetricCOCOeval(COCOeval):
-    """COCOeval whose OKS is the maximum over each ground truth's allowed keypoint orders."""
+def _load_results(coco_gt, dts: list[dict], iou_type: str, backend: str):
+    """What COCO.loadRes makes of `dts` for `iou_type` (ids from 1, area, bbox, iscrowd as
+    its branches compute them), with the per-record work done in batches."""
+    n = len(dts)
+    if iou_type == "bbox":
+        b = np.asarray([d["bbox"] for d in dts], dtype=np.float64).reshape(n, 4)
+        areas = (b[:, 2] * b[:, 3]).tolist()
+        for i, (d, a) in enumerate(zip(dts, areas, strict=True)):
+            d.update(area=a, id=i + 1, iscrowd=0)
+    elif iou_type == "segm":
+        rles = [{"size": d["segmentation"]["size"], "counts": d["segmentation"]["counts"].encode()}
+                for d in dts]
+        # in chunks: pycocotools' batch calls overflow a uint8 counter past 255 masks
+        areas, boxes = [], []
+        for s in range(0, n, 255):
+            areas += mask_utils.area(rles[s:s + 255]).tolist()
+            boxes += mask_utils.toBbox(rles[s:s + 255]).tolist()
+        for i, (d, a, bb) in enumerate(zip(dts, areas, boxes, strict=True)):
+            d.update(area=a, bbox=bb, id=i + 1, iscrowd=0)
+    else:
+        k = np.asarray([d["keypoints"] for d in dts], dtype=np.float64)
+        x, y = k[:, 0::3], k[:, 1::3]
+        x0, x1, y0, y1 = x.min(1), x.max(1), y.min(1), y.max(1)
+        areas = ((x1 - x0) * (y1 - y0)).tolist()
+        boxes = np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).tolist()
+        for i, (d, a, bb) in enumerate(zip(dts, areas, boxes, strict=True)):
+            d.update(area=a, bbox=bb, id=i + 1)
+    return _coco({"info": coco_gt.dataset.get("info", {}), "images": coco_gt.dataset["images"],
+                  "categories": coco_gt.dataset["categories"], "annotations": dts}, backend)
 
-    def __init__(self, *args, perms_of_gt: dict[int, list[list[int]]], **kwargs):
-        super().__init__(*args, **kwargs)
-        self.perms_of_gt = perms_of_gt
 
-    def computeOks(self, imgId, catId):  # noqa: N802  (pycocotools' name)
+class _SymmetricOks:
+    """computeOks as COCOeval's, but the maximum over each ground truth's keypoint orders."""
+
+    perms_of_gt: dict[int, list[list[int]]]
+
+    def _gt_dt(self, imgId, catId):  # noqa: N803
+        return self._gts[imgId, catId], self._dts[imgId, catId]
+
+    def computeOks(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
         p = self.params
-        gts, dts = self._gts[imgId, catId], self._dts[imgId, catId]
+        gts, dts = self._gt_dt(imgId, catId)
         inds = np.argsort([-d["score"] for d in dts], kind="mergesort")
         dts = [dts[i] for i in inds][: p.maxDets[-1]]
         if len(gts) == 0 or len(dts) == 0:
@@ -67,51 +125,77 @@ class SymmetricCOCOeval(COCOeval):
             kg = np.asarray(g["keypoints"], dtype=np.float64)
             xg, yg, vg = kg[0::3], kg[1::3], kg[2::3]
             vis = vg > 0
-            area = g["area"] + np.spacing(1)
             if not vis.any():  # never scored: COCOeval ignores ground truth with no keypoints
                 continue
+            area = g["area"] + np.spacing(1)
             best = np.zeros(len(dts))
             for perm in self.perms_of_gt.get(g["id"], [list(range(len(xg)))]):
                 order = list(perm) + list(range(len(perm), len(xg)))
-                dx, dy = xd[:, order] - xg, yd[:, order] - yg
-                e = (dx**2 + dy**2) / var / area / 2
+                e = ((xd[:, order] - xg) ** 2 + (yd[:, order] - yg) ** 2) / var / area / 2
                 best = np.maximum(best, np.exp(-e[:, vis]).sum(axis=1) / vis.sum())
             ious[:, j] = best
         return ious
 
 
+class SymmetricCOCOeval(_SymmetricOks, COCOeval):
+    def __init__(self, *args, perms_of_gt, **kwargs):
+        COCOeval.__init__(self, *args, **kwargs)
+        self.perms_of_gt = perms_of_gt
+
+
+def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms):
+    if backend == "faster":
+        from faster_coco_eval import COCOeval_faster
+
+        kw = {"kpt_oks_sigmas": sigmas} if sigmas is not None else {}
+        quiet = {"print_function": lambda *a, **k: None}
+        if perms is None:
+            return COCOeval_faster(coco_gt, coco_dt, iou_type, **quiet, **kw)
+
+        class FasterSymmetric(_SymmetricOks, COCOeval_faster):
+            def _gt_dt(self, imgId, catId):  # noqa: N803
+                return self.gt_dataset.get(imgId, catId), self.dt_dataset.get(imgId, catId)
+
+        E = FasterSymmetric(coco_gt, coco_dt, iou_type, **quiet, **kw)
+        E.perms_of_gt = perms
+        return E
+    if perms is not None:
+        E = SymmetricCOCOeval(coco_gt, coco_dt, iou_type, perms_of_gt=perms)
+    else:
+        E = COCOeval(coco_gt, coco_dt, iou_type)
+    if sigmas is not None:
+        E.params.kpt_oks_sigmas = np.asarray(sigmas)
+    return E
+
+
 def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
-             symmetric: bool = False) -> tuple[float | None, dict[int, float]]:
+             symmetric: bool = False, backend: str | None = None) -> tuple[float | None, dict]:
     """AP@[.5:.95] in percent (None when no record carries what `iou_type` needs) and the AP
     of each category (by ground-truth category id; {} when class-agnostic)."""
+    backend = backend_name(backend)
     field = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
-    dts = []
-    for r in records:
-        if field not in r:
-            continue
-        d = {"image_id": r["image_id"], "score": r["score"],
-             "category_id": AGNOSTIC_ID if class_agnostic else r["category_id"], field: r[field]}
-        dts.append(d)
+    dts = [{"image_id": r["image_id"], "score": r["score"], field: r[field],
+            "category_id": AGNOSTIC_ID if class_agnostic else r["category_id"]}
+           for r in records if field in r]
     if not dts:
         return None, {}
     dataset = gt_dataset(gt, class_agnostic)
-    coco_gt = _coco(dataset)
+    coco_gt = _coco(dataset, backend)
+    perms = None
+    if symmetric:
+        perms = {a["id"]: gt.permutations(a.get("_type", a["category_id"]))
+                 for a in dataset["annotations"]}
+    sigmas = np.full(gt.num_keypoints, gt.oks_sigma) if iou_type == "keypoints" else None
     with contextlib.redirect_stdout(io.StringIO()):
-        coco_dt = coco_gt.loadRes(dts)
-        if symmetric:
-            perms = {a["id"]: gt.permutations(a.get("_type", a["category_id"])) for a in dataset["annotations"]}
-            E = SymmetricCOCOeval(coco_gt, coco_dt, iou_type, perms_of_gt=perms)
-        else:
-            E = COCOeval(coco_gt, coco_dt, iou_type)
-        if iou_type == "keypoints":
-            E.params.kpt_oks_sigmas = np.full(gt.num_keypoints, gt.oks_sigma)
+        coco_dt = _load_results(coco_gt, dts, iou_type, backend)
+        E = _evaluator(backend, coco_gt, coco_dt, iou_type, sigmas, perms)
         E.evaluate()
         E.accumulate()
         E.summarize()
     per_cat = {}
     if not class_agnostic:
-        prec = E.eval["precision"][:, :, :, 0, -1]  # [T, R, K], area "all", 100 detections
+        prec = np.asarray(E.eval["precision"])[:, :, :, 0, -1]  # [T, R, K], area "all", 100 dets
         for k, cid in enumerate(E.params.catIds):
             pk = prec[:, :, k]
-            per_cat[cid] = float(np.mean(pk[pk > -1]) * 100) if (pk > -1).any() else None
+            per_cat[int(cid)] = float(np.mean(pk[pk > -1]) * 100) if (pk > -1).any() else None
     return max(0.0, float(E.stats[0]) * 100), per_cat

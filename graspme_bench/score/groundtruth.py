@@ -32,7 +32,8 @@ class GroundTruth:
         """Keypoint orders describing the same manifold (identity first), from the category's
         symmetry and its k real keypoints (docs/METRICS.md)."""
         c = self.categories[category_id]
-        return symmetry_permutations(c.get("symmetry", "none"), c.get("num_object_keypoints", self.num_keypoints))
+        k = c.get("num_object_keypoints", self.num_keypoints)
+        return symmetry_permutations(c.get("symmetry", "none"), k)
 
 
 def symmetry_permutations(symmetry: str, k: int) -> list[list[int]]:

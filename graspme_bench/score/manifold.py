@@ -55,18 +55,29 @@ def rasterize(points: np.ndarray, manifold: str, width: int, origin: tuple[int, 
     return np.asarray(img, dtype=bool)
 
 
-def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: int,
-                 limit: float) -> float:
-    """IoU of two rasterized manifolds (coordinates clipped to [-limit, 2 * limit])."""
-    allp = np.clip(np.concatenate([gt_pts, pred_pts]), -limit, 2 * limit)
-    gt_pts, pred_pts = allp[: len(gt_pts)], allp[len(gt_pts):]
+def manifold_ious(gt_pts: np.ndarray, preds: list[np.ndarray], manifold: str, width: int,
+                  limit: float) -> list[float]:
+    """IoU of the rasterized ground-truth manifold with each predicted one (coordinates
+    clipped to [-limit, 2 * limit]); the ground truth is drawn once."""
+    gt_pts = np.clip(gt_pts, -limit, 2 * limit)
+    preds = [np.clip(p, -limit, 2 * limit) for p in preds]
+    allp = np.concatenate([gt_pts, *preds])
     lo = np.floor(allp.min(axis=0) - width - 1).astype(int)
     hi = np.ceil(allp.max(axis=0) + width + 1).astype(int)
     size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
     a = rasterize(gt_pts, manifold, width, (lo[0], lo[1]), size)
-    b = rasterize(pred_pts, manifold, width, (lo[0], lo[1]), size)
-    union = np.logical_or(a, b).sum()
-    return float(np.logical_and(a, b).sum() / union) if union else 0.0
+    out = []
+    for p in preds:
+        b = rasterize(p, manifold, width, (lo[0], lo[1]), size)
+        union = np.logical_or(a, b).sum()
+        out.append(float(np.logical_and(a, b).sum() / union) if union else 0.0)
+    return out
+
+
+def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: int,
+                 limit: float) -> float:
+    """IoU of two rasterized manifolds."""
+    return manifold_ious(gt_pts, [pred_pts], manifold, width, limit)[0]
 
 
 def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -150,6 +161,9 @@ def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
     dist = np.linalg.norm(kp[:k] - g, axis=1).mean()
     dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
                    for perm in gt.permutations(pair.category_id))
-    return {"iou_clip": manifold_iou(g, kp[:k], manifold, w, limit),
-            "iou_full": manifold_iou(g, full, manifold, w, limit),
+    if len(full) == k and np.array_equal(full, kp[:k]):
+        iou_clip = iou_full = manifold_iou(g, full, manifold, w, limit)
+    else:
+        iou_clip, iou_full = manifold_ious(g, [kp[:k], full], manifold, w, limit)
+    return {"iou_clip": iou_clip, "iou_full": iou_full,
             "dist": float(dist), "dist_sym": float(dist_sym)}

@@ -78,7 +78,8 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
         "dataset": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                     "images": len(gt.coco["images"]), "objects": n_gt},
         "predictions": {"sha256": preds.sha256, "records": len(records),
-                        "with_keypoints": sum("keypoints" in r for r in records), "matched_pairs": len(pairs)},
+                        "with_keypoints": sum("keypoints" in r for r in records),
+                        "matched_pairs": len(pairs)},
         "notes": notes, "warnings": preds.warnings,
     }
 
@@ -95,7 +96,8 @@ def table(report: dict, per_category: bool = False) -> str:
     lines = [f"{ds['split']}/{ds['subset']}: {ds['images']} images, {ds['objects']} objects; "
              f"{report['predictions']['records']} predictions"
              f"{' (class-agnostic)' if report['class_agnostic'] else ''}",
-             "  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist         mDist_sym  matched",
+             "  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
+             "         mDist_sym  matched",
              f"  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  {f(m['AP_kp_sym']):>9}  "
              f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
              f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "

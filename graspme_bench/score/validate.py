@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass, field
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -73,8 +74,26 @@ def read_json(path: Path, max_mb: float = DEFAULT_MAX_MB) -> tuple[object, str]:
     return value, hashlib.sha256(data).hexdigest()
 
 
+_NUMBER_TYPES = {int, float}
+
+
 def _num(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+    try:
+        return type(v) in _NUMBER_TYPES and math.isfinite(v)
+    except OverflowError:  # an integer beyond any float
+        return False
+
+
+def _finite(values) -> bool:
+    try:
+        return bool(np.isfinite(np.asarray(values, dtype=np.float64)).all())
+    except OverflowError:
+        return False
+
+
+def _numbers(values: list) -> bool:
+    """All plain ints or floats (not bools, strings, ...), all finite."""
+    return set(map(type, values)) <= _NUMBER_TYPES and _finite(values)
 
 
 def _int(v) -> bool:
@@ -110,60 +129,76 @@ def unwrap(value) -> tuple[list, dict]:
 def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
                      num_keypoints: int) -> tuple[list[dict], list[str]]:
     """Check every record against the ground truth's images, categories and K.
-    Returns the clean records (at most 100 per image) and warnings."""
+    Returns the clean records (at most 100 per image) and warnings. The per-record checks are
+    plain Python; keypoints, boxes and masks are then checked in bulk (with a slow path that
+    only runs to name the first bad record)."""
     clean: list[dict] = []
-    rle_checks: list[tuple[int, bytes, int]] = []
+    boxes: list[tuple[int, list]] = []  # (record index, bbox)
+    kps: list[tuple[int, list]] = []
+    rles: list[tuple[int, dict]] = []
     for i, r in enumerate(raw):
-        where = f"prediction {i}"
-        if not isinstance(r, dict):
-            raise PredictionsError(f"{where}: must be an object")
-        for key in ("image_id", "category_id", "score"):
-            if key not in r:
-                raise PredictionsError(f"{where}: missing field {key!r}")
-        if not _int(r["image_id"]):
-            raise PredictionsError(f"{where}: image_id must be an integer")
-        if r["image_id"] not in images:
-            raise PredictionsError(f"{where}: image_id {r['image_id']} is not an image of this subset")
-        if not _int(r["category_id"]):
-            raise PredictionsError(f"{where}: category_id must be an integer")
-        if r["category_id"] not in category_ids:
-            raise PredictionsError(f"{where}: unknown category_id {r['category_id']} (known: "
+        if type(r) is not dict:
+            raise PredictionsError(f"prediction {i}: must be an object")
+        try:
+            image_id, category_id, score = r["image_id"], r["category_id"], r["score"]
+        except KeyError:
+            missing = next(k for k in ("image_id", "category_id", "score") if k not in r)
+            raise PredictionsError(f"prediction {i}: missing field {missing!r}") from None
+        if type(image_id) is not int:
+            raise PredictionsError(f"prediction {i}: image_id must be an integer")
+        if image_id not in images:
+            raise PredictionsError(f"prediction {i}: image_id {image_id} is not an image of this subset")
+        if type(category_id) is not int:
+            raise PredictionsError(f"prediction {i}: category_id must be an integer")
+        if category_id not in category_ids:
+            raise PredictionsError(f"prediction {i}: unknown category_id {category_id} (known: "
                                    f"{', '.join(map(str, sorted(category_ids)))})")
-        if not _num(r["score"]):
-            raise PredictionsError(f"{where}: score must be a finite number")
-        rec = {"image_id": r["image_id"], "category_id": r["category_id"], "score": float(r["score"]),
-               "_index": i}
+        if not _num(score):
+            raise PredictionsError(f"prediction {i}: score must be a finite number")
+        rec = {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
         if "bbox" in r:
-            b = r["bbox"]
-            if not isinstance(b, list) or len(b) != 4 or not all(_num(x) for x in b):
-                raise PredictionsError(f"{where}: bbox must be 4 finite numbers [x, y, w, h]")
-            if b[2] < 0 or b[3] < 0:
-                raise PredictionsError(f"{where}: bbox has a negative width or height")
-            rec["bbox"] = [float(x) for x in b]
+            rec["bbox"] = r["bbox"]
+            boxes.append((i, r["bbox"]))
         if "segmentation" in r:
-            rec["segmentation"] = _check_rle(r["segmentation"], images[r["image_id"]], where)
-            counts = rec["segmentation"]["counts"]
-            if isinstance(counts, str):
-                rle_checks.append((i, counts.encode("ascii"), len(clean)))
+            rec["segmentation"] = _check_rle(r["segmentation"], images[image_id], f"prediction {i}")
+            rles.append((i, rec["segmentation"]))
         if "keypoints" in r:
-            k = r["keypoints"]
-            if not isinstance(k, list) or len(k) != 3 * num_keypoints:
-                raise PredictionsError(f"{where}: keypoints must be a list of {3 * num_keypoints} "
-                                       f"numbers (x, y, v for K = {num_keypoints})")
-            if not all(_num(x) for x in k):
-                raise PredictionsError(f"{where}: keypoints must be finite numbers")
-            rec["keypoints"] = [float(x) for x in k]
-        if not ({"bbox", "segmentation", "keypoints"} & set(rec)):
-            raise PredictionsError(f"{where}: needs at least one of bbox, segmentation, keypoints")
+            rec["keypoints"] = r["keypoints"]
+            kps.append((i, r["keypoints"]))
+        if len(rec) == 4:
+            raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
         clean.append(rec)
-    if rle_checks:
-        ok = counts_ok([s for _, s, _ in rle_checks],
-                       [int(np.prod(clean[j]["segmentation"]["size"])) for _, _, j in rle_checks])
+    _check_numbers(boxes, 4, "bbox must be 4 finite numbers [x, y, w, h]", "bbox must be 4 finite numbers")
+    if boxes:
+        wh = np.asarray([b for _, b in boxes], dtype=np.float64)[:, 2:]
+        bad = np.flatnonzero((wh < 0).any(axis=1))
+        if len(bad):
+            raise PredictionsError(f"prediction {boxes[bad[0]][0]}: bbox has a negative width or height")
+    n = 3 * num_keypoints
+    _check_numbers(kps, n, f"keypoints must be a list of {n} numbers (x, y, v for K = {num_keypoints})",
+                   "keypoints must be finite numbers")
+    compressed = [(i, seg) for i, seg in rles if isinstance(seg["counts"], str)]
+    if compressed:
+        ok = counts_ok([seg["counts"].encode("ascii") for _, seg in compressed],
+                       [seg["size"][0] * seg["size"][1] for _, seg in compressed])
         bad = np.flatnonzero(~ok)
         if len(bad):
-            raise PredictionsError(f"prediction {rle_checks[bad[0]][0]}: segmentation: RLE counts "
+            raise PredictionsError(f"prediction {compressed[bad[0]][0]}: segmentation: RLE counts "
                                    f"are malformed or do not cover the image")
     return _top_per_image(clean)
+
+
+def _check_numbers(items: list[tuple[int, list]], length: int, shape_msg: str, value_msg: str) -> None:
+    """Every item a list of `length` plain, finite ints or floats; else name the first bad one."""
+    if not items:
+        return
+    if not all(type(v) is list and len(v) == length for _, v in items):
+        i = next(i for i, v in items if type(v) is not list or len(v) != length)
+        raise PredictionsError(f"prediction {i}: {shape_msg}")
+    if not set(map(type, chain.from_iterable(v for _, v in items))) <= _NUMBER_TYPES or \
+            not _finite([v for _, v in items]):
+        i = next(i for i, v in items if not _numbers(v))
+        raise PredictionsError(f"prediction {i}: {value_msg}")
 
 
 def _check_rle(seg, image: dict, where: str) -> dict:
