@@ -61,7 +61,8 @@ def synthetic(images: int, dets: int, seed: int = 0):
             kp[:, :2] = rng.uniform([x, y], [x + w, y + h], (K, 2))
             kp[:k, 2] = rng.choice([1, 2], k)
             anns.append({"id": im * 100 + o + 1, "image_id": im, "category_id": cid, "iscrowd": 0,
-                         "area": float(mask_utils.area(rle)), "bbox": [float(v) for v in mask_utils.toBbox(rle)],
+                         "area": float(mask_utils.area(rle)),
+                         "bbox": [float(v) for v in mask_utils.toBbox(rle)],
                          "segmentation": {"size": [SIZE, SIZE], "counts": rle["counts"].decode()},
                          "keypoints": [round(float(v), 3) for v in kp.reshape(-1)], "num_keypoints": k})
             boxes.append((cid, [x, y, w, h], kp))

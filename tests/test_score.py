@@ -193,3 +193,43 @@ def test_wrapper_names_the_ground_truth(tmp_path, part_root):
     r = score_file(p, data=part_root, subset="test", log=lambda m: None)
     assert r["metrics"]["AP_kp"] == pytest.approx(100)
     assert r["predictions"]["sha256"] and r["dataset"]["annotations_sha256"]
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_both_coco_backends_agree(tmp_path, part_ds, monkeypatch, agnostic):
+    pytest.importorskip("faster_coco_eval")
+    preds = _noisy(part_ds, seed=3)
+    reports = {}
+    for backend in ("pycocotools", "faster"):
+        monkeypatch.setenv("GRASPME_COCO_BACKEND", backend)
+        reports[backend] = _score(tmp_path, preds, part_ds, class_agnostic=agnostic)
+    a, b = reports["pycocotools"], reports["faster"]
+    for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym"):
+        assert a["metrics"][k] == pytest.approx(b["metrics"][k], abs=1e-4), k
+    for name in a["per_category"]:
+        for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym"):
+            assert a["per_category"][name][k] == pytest.approx(b["per_category"][name][k], abs=1e-4)
+
+
+def test_ground_truth_from_the_cache(tmp_path, part_root, monkeypatch):
+    """Named by split/subset/seed, the ground truth is generated into the cache once, then reused."""
+    import shutil
+
+    import graspme_bench.generate as gen
+    from graspme_bench.score.api import resolve_ground_truth
+
+    monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    calls = []
+
+    def fake_generate(req, **kw):  # the real one would make all 4,000 scenes
+        calls.append(req)
+        shutil.copytree(part_root, req.out, dirs_exist_ok=True)
+
+    monkeypatch.setattr(gen, "generate", fake_generate)
+    logs = []
+    gt = resolve_ground_truth(None, "test", "part", 0, log=logs.append)
+    assert len(calls) == 1 and calls[0].split == "part" and calls[0].subsets == ("test",)
+    assert calls[0].scenes == 4000 and str(calls[0].out).startswith(str(tmp_path / "cache"))
+    assert any("not cached" in m for m in logs)
+    again = resolve_ground_truth(None, "test", "part", 0, log=logs.append)
+    assert len(calls) == 1 and again.digest == gt.digest
