@@ -76,6 +76,8 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
         "metrics": _round({k: m.get(k) for k in METRIC_KEYS}),
         "per_category": per_category,
         "dataset": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
+                    "split_spec_sha256": gt.coco.get("info", {}).get("split_spec_sha256"),
+                    "seed": gt.coco.get("info", {}).get("seed"),
                     "images": len(gt.coco["images"]), "objects": n_gt},
         "predictions": {"sha256": preds.sha256, "records": len(records),
                         "with_keypoints": sum("keypoints" in r for r in records),
