@@ -244,5 +244,52 @@ def baseline_run(name, data, subset, output, boxes, seed) -> None:
     click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
 
 
+# -- lock and verify ---------------------------------------------------------------------------
+
+
+@cli.command()
+@click.option("--split", "splits", multiple=True, metavar="NAME",
+              help="Split(s) to lock (default: all four).")
+@click.option("--scenes", default=20, show_default=True, type=click.IntRange(1, 1000),
+              help="Scenes per subset the lock covers.")
+@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 256))
+@_user_errors
+def lock(splits, scenes, workers) -> None:
+    """Write splits/<split>.lock: the SHA-256 of every file of the first scenes of each
+    official subset (seed 0), made here. Commit it; verify and the tests compare with it."""
+    from graspme_bench.lock import make_lock, write_lock
+    from graspme_bench.splits import SPLITS
+
+    for split in splits or SPLITS:
+        path = write_lock(split, make_lock(split, scenes, workers, log=lambda m: click.echo(m, err=True)))
+        click.echo(f"wrote {path}")
+
+
+@cli.command()
+@click.argument("root", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--sample", default=3, show_default=True, type=click.IntRange(0),
+              help="Scenes per subset to regenerate here and compare byte for byte.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
+              help="Seed of the choice of sampled scenes.")
+@_user_errors
+def verify(root, sample, seed) -> None:
+    """Check a dataset folder: every file present with its recorded digest and nothing extra;
+    the official lock, where it is an official split; and that sampled scenes regenerate here
+    to the same bytes. Exits 1 on any mismatch, naming the file."""
+    from graspme_bench.verify import verify as run
+
+    if not root.is_dir():
+        raise GraspmeError(f"no dataset folder {root}")
+    rep = run(root, sample, seed, log=lambda m: click.echo(m, err=True))
+    for line in rep.lines:
+        click.echo(line)
+    for p in rep.problems[:50]:
+        click.echo(f"FAIL {p}")
+    if len(rep.problems) > 50:
+        click.echo(f"... and {len(rep.problems) - 50} more")
+    click.echo("verify: ok" if rep.ok else f"verify: {len(rep.problems)} problem(s)")
+    sys.exit(0 if rep.ok else 1)
+
+
 if __name__ == "__main__":
     main()

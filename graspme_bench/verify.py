@@ -1,0 +1,155 @@
+"""`graspme-bench verify DIR`: is a generated dataset whole, official, and reproducible here?
+
+1. Integrity: every file the index lists is present with its recorded SHA-256, nothing else is
+   in the folder, and annotations.json agrees with the index.
+2. Official data: if DIR is an official split (seed 0, 512 px, TinyRenderer, the shipped spec),
+   the scenes the lock covers must match it.
+3. Reproducibility: N sampled scenes are generated again here and must match byte for byte.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from graspme_bench.errors import GraspmeError
+from graspme_bench.lock import FILES, OFFICIAL_SEED, annotation_digest, read_lock, scene_digests
+
+MERGED = ("annotations.json", "scenes.parquet", "objects.parquet")
+
+
+@dataclass
+class VerifyReport:
+    problems: list[str] = field(default_factory=list)
+    lines: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def _sha(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def verify(root: Path, sample: int = 3, seed: int = 0,
+           log: Callable[[str], None] = lambda m: None) -> VerifyReport:
+    root = Path(root)
+    rep = VerifyReport()
+    try:
+        meta = json.loads((root / "dataset.json").read_bytes())
+    except (OSError, ValueError):
+        raise GraspmeError(f"{root} has no readable dataset.json: not a dataset made by generate") from None
+    subsets = meta.get("subsets", {})
+    expected_top = {"dataset.json", *subsets}
+    for p in sorted(root.iterdir()):
+        if p.name not in expected_top:
+            rep.problems.append(f"extra file: {p}")
+    digests: dict[str, dict[int, dict]] = {}
+    for subset, n in subsets.items():
+        sdir = root / subset
+        missing = [m for m in MERGED if not (sdir / m).is_file()]
+        if missing:
+            rep.problems.extend(f"missing file: {sdir / m}" for m in missing)
+            continue
+        try:
+            rows = pq.read_table(sdir / "scenes.parquet").to_pylist()
+            coco = json.loads((sdir / "annotations.json").read_bytes())
+            pq.read_table(sdir / "objects.parquet")
+        except Exception as e:  # a truncated or corrupted index file
+            rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
+            continue
+        listed = set(MERGED)
+        bad = 0
+        for r in rows:
+            for k in FILES:
+                rel = r[f"{k}_file"]
+                listed.add(rel)
+                f = sdir / rel
+                if not f.is_file():
+                    rep.problems.append(f"missing file: {f}")
+                    bad += 1
+                elif _sha(f) != r[f"{k}_sha256"]:
+                    rep.problems.append(f"changed file: {f} (SHA-256 differs from the index)")
+                    bad += 1
+        for f in sorted(p for p in sdir.rglob("*") if p.is_file()):
+            if str(f.relative_to(sdir)) not in listed:
+                rep.problems.append(f"extra file: {f}")
+        ids = [im["id"] for im in coco["images"]]
+        if ids != list(range(n)) or [r["index"] for r in rows] != list(range(n)):
+            rep.problems.append(f"{sdir}: the index and annotations.json do not hold scenes 0..{n - 1}")
+        per_image = {}
+        for a in coco["annotations"]:
+            per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
+        if any(per_image.get(r["index"], 0) != r["num_annotations"] for r in rows):
+            rep.problems.append(f"{sdir / 'annotations.json'}: annotation counts disagree with the index")
+        rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
+                         f"{'ok' if not bad else f'{bad} bad'}")
+        digests[subset] = scene_digests(sdir) if not missing else {}
+
+    _check_official(root, meta, digests, rep)
+    _check_reproducible(meta, digests, sample, seed, rep, log)
+    return rep
+
+
+def _check_official(root: Path, meta: dict, digests: dict, rep: VerifyReport) -> None:
+    split = meta.get("split")
+    lock = read_lock(split) if split else None
+    official = (lock is not None and meta.get("seed") == OFFICIAL_SEED and meta.get("renderer") == "tiny"
+                and meta.get("image_size") == lock["image_size"]
+                and meta.get("split_spec_sha256") == lock["split_spec_sha256"])
+    if lock is None:
+        rep.lines.append(f"official data: no splits/{split}.lock shipped; lock not applied")
+        return
+    if not official:
+        rep.lines.append("official data: not an official split (seed 0, 512 px, tiny renderer, "
+                         "shipped spec); lock not applied")
+        return
+    compared = 0
+    for subset, entries in lock["subsets"].items():
+        have = digests.get(subset, {})
+        for e in entries:
+            if e["index"] not in have:
+                continue
+            compared += 1
+            for k in (*FILES, "annotations"):
+                if have[e["index"]][k] != e[k]:
+                    what = f"{root / subset} scene {e['index']:06d} {k}"
+                    rep.problems.append(f"differs from the official lock: {what}")
+    rep.lines.append(f"official data: {compared} scenes compared with splits/{split}.lock")
+
+
+def _check_reproducible(meta: dict, digests: dict, sample: int, seed: int, rep: VerifyReport,
+                        log: Callable[[str], None]) -> None:
+    if sample <= 0 or not digests:
+        return
+    from graspme_bench.generate import run_shard
+
+    rng = np.random.default_rng(seed)
+    done = 0
+    for subset, have in digests.items():
+        if not have:
+            continue
+        picks = sorted(rng.choice(sorted(have), size=min(sample, len(have)), replace=False).tolist())
+        records, _ = run_shard(meta["split"], meta["seed"], subset, picks, None, meta["image_size"])
+        for rec in records:
+            i = rec["index"]
+            fresh = {**{k: rec["scene"][f"{k}_sha256"] for k in FILES},
+                     "annotations": annotation_digest(rec["image"], rec["annotations"])}
+            for k, v in fresh.items():
+                if have[i][k] != v:
+                    rep.problems.append(f"not reproducible here: {subset} scene {i:06d} {k}")
+            done += 1
+        log(f"regenerated {len(picks)} scenes of {subset}")
+    rep.lines.append(f"reproducibility: {done} sampled scenes regenerated, "
+                     f"{'identical' if not any('reproducible' in p for p in rep.problems) else 'DIFFERENT'}")

@@ -1,0 +1,84 @@
+"""The official bytes are guarded: fresh generation matches the committed lock, and verify
+catches changed, missing, extra and corrupted files."""
+
+import shutil
+
+import pytest
+from click.testing import CliRunner
+
+from graspme_bench.cli import cli
+from graspme_bench.generate import Request, generate, run_shard
+from graspme_bench.lock import FILES, annotation_digest, read_lock
+from graspme_bench.splits import SPLITS, get_split
+from graspme_bench.verify import verify
+
+
+@pytest.mark.parametrize("split", SPLITS)
+def test_fresh_generation_matches_the_lock(split):
+    """CI's guard: a changed renderer, dependency or code that alters the official bytes fails here."""
+    lock = read_lock(split)
+    assert lock is not None, f"splits/{split}.lock is missing: run graspme-bench lock"
+    assert lock["split_spec_sha256"] == get_split(split).digest, "the spec changed: re-lock and bump the version"
+    subset = sorted(lock["subsets"])[0]
+    entries = lock["subsets"][subset]
+    picks = [entries[0], entries[-1]]
+    records, _ = run_shard(split, 0, subset, [e["index"] for e in picks], None, lock["image_size"])
+    for e, rec in zip(picks, records, strict=True):
+        for k in FILES:
+            assert rec["scene"][f"{k}_sha256"] == e[k], (split, subset, e["index"], k)
+        assert annotation_digest(rec["image"], rec["annotations"]) == e["annotations"]
+
+
+@pytest.fixture()
+def copy_of(tmp_path, part_root):
+    out = tmp_path / "copy"
+    shutil.copytree(part_root, out)
+    return out
+
+
+def test_verify_passes_a_fresh_dataset(part_root):
+    rep = verify(part_root, sample=2)
+    assert rep.ok, rep.problems
+    assert any("2 sampled scenes regenerated, identical" in line for line in rep.lines)
+
+
+def test_verify_catches_a_changed_byte(copy_of):
+    f = copy_of / "test" / "depth" / "000003.png"
+    data = bytearray(f.read_bytes())
+    data[-20] ^= 1
+    f.write_bytes(bytes(data))
+    rep = verify(copy_of, sample=0)
+    assert any("changed file" in p and "000003.png" in p for p in rep.problems)
+
+
+def test_verify_catches_missing_and_extra_files(copy_of):
+    (copy_of / "test" / "images" / "000001.png").unlink()
+    (copy_of / "test" / "images" / "stray.png").write_bytes(b"x")
+    (copy_of / "notes.txt").write_text("x")
+    rep = verify(copy_of, sample=0)
+    assert any("missing file" in p and "000001.png" in p for p in rep.problems)
+    assert any("extra file" in p and "stray.png" in p for p in rep.problems)
+    assert any("extra file" in p and "notes.txt" in p for p in rep.problems)
+
+
+def test_verify_catches_a_truncated_index(copy_of):
+    p = copy_of / "test" / "scenes.parquet"
+    p.write_bytes(p.read_bytes()[:100])
+    rep = verify(copy_of, sample=0)
+    assert any("unreadable index" in x for x in rep.problems)
+
+
+def test_verify_cli_exit_status(copy_of):
+    assert CliRunner().invoke(cli, ["verify", str(copy_of), "--sample", "0"]).exit_code == 0
+    (copy_of / "test" / "segmentation" / "000002.png").write_bytes(b"tampered")
+    r = CliRunner().invoke(cli, ["verify", str(copy_of), "--sample", "0"])
+    assert r.exit_code == 1 and "FAIL changed file" in r.output and "000002.png" in r.output
+
+
+def test_verify_applies_the_lock_to_official_data(tmp_path):
+    out = tmp_path / "official"
+    generate(Request(split="unseen", seed=0, subsets=("val",), scenes=2, workers=1, out=out),
+             progress=False, log=lambda m: None)
+    rep = verify(out, sample=1)
+    assert rep.ok, rep.problems
+    assert any("2 scenes compared with splits/unseen.lock" in line for line in rep.lines)
