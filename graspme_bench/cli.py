@@ -291,5 +291,93 @@ def verify(root, sample, seed) -> None:
     sys.exit(0 if rep.ok else 1)
 
 
+# -- leaderboard -----------------------------------------------------------------------------
+
+_root_option = click.option("--root", type=click.Path(file_okay=False, path_type=Path), default=None,
+                            help="Leaderboard folder (default: leaderboard/ of this checkout).")
+
+
+@cli.group()
+def leaderboard() -> None:
+    """The leaderboard: entries in leaderboard/entries/, rendered to leaderboard/README.md."""
+
+
+@leaderboard.command("add")
+@click.argument("report", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", required=True, help="The method's name as it should appear.")
+@click.option("--url", default="", help="Link to the paper or code.")
+@click.option("--config", default="", help="Configuration, in a few words.")
+@_root_option
+@_user_errors
+def leaderboard_add(report, method, url, config, root) -> None:
+    """Add the score REPORT (graspme-bench score --json) as an entry."""
+    from graspme_bench import leaderboard as lb
+
+    click.echo(f"wrote {lb.add(report, method, url, config, root)}")
+
+
+@leaderboard.command("render")
+@_root_option
+@_user_errors
+def leaderboard_render(root) -> None:
+    """Write leaderboard/README.md (a table per split, sorted by AP_kp) and a bar chart per split."""
+    from graspme_bench import leaderboard as lb
+
+    click.echo(f"wrote {lb.render(root)}")
+
+
+@leaderboard.command("check")
+@_root_option
+@_user_errors
+def leaderboard_check(root) -> None:
+    """Re-validate every entry (schema, digests, metric version); exit 1 naming a bad one."""
+    from graspme_bench import leaderboard as lb
+
+    problems = lb.check(root)
+    n = len(lb.load_entries(root))
+    for p in problems:
+        click.echo(f"FAIL {p}")
+    click.echo(f"{n} entries, {'all valid' if not problems else f'{len(problems)} problem(s)'}")
+    sys.exit(1 if problems else 0)
+
+
+@leaderboard.command("record-official")
+@click.argument("data", type=click.Path(file_okay=False, path_type=Path))
+@_root_option
+@_user_errors
+def leaderboard_record_official(data, root) -> None:
+    """Record the annotations digests of an official dataset folder DATA (seed 0, 512 px),
+    after verifying it against the lock, in leaderboard/official.json."""
+    import hashlib
+    import json
+
+    from graspme_bench import leaderboard as lb
+    from graspme_bench.splits import get_split
+    from graspme_bench.verify import verify as run_verify
+
+    rep = run_verify(data, sample=1)
+    if not rep.ok or not any("compared with splits/" in line for line in rep.lines):
+        raise GraspmeError(f"{data} is not verified official data: {(rep.problems or rep.lines)[0]}")
+    meta = json.loads((data / "dataset.json").read_bytes())
+    root = root or lb.board_dir()
+    table = lb.official_digests(root)
+    for subset, n in meta["subsets"].items():
+        spec_n = get_split(meta["split"]).subset_size(subset)
+        if n != spec_n:
+            raise GraspmeError(f"{data}/{subset} has {n} of its {spec_n} scenes; generate all of them")
+        digest = hashlib.sha256((data / subset / "annotations.json").read_bytes()).hexdigest()
+        table[f"{meta['split']}/{subset}"] = digest
+        click.echo(f"{meta['split']}/{subset}: {digest}")
+    write_bytes_atomic_json(root / "official.json", dict(sorted(table.items())))
+
+
+def write_bytes_atomic_json(path: Path, obj) -> None:
+    import json
+
+    from graspme_bench.io import write_bytes_atomic
+
+    write_bytes_atomic(path, json.dumps(obj, indent=1).encode() + b"\n")
+
+
 if __name__ == "__main__":
     main()

@@ -18,7 +18,8 @@ def test_fresh_generation_matches_the_lock(split):
     """CI's guard: a changed renderer, dependency or code that alters the official bytes fails here."""
     lock = read_lock(split)
     assert lock is not None, f"splits/{split}.lock is missing: run graspme-bench lock"
-    assert lock["split_spec_sha256"] == get_split(split).digest, "the spec changed: re-lock and bump the version"
+    assert lock["split_spec_sha256"] == get_split(split).digest, \
+        "the spec changed: re-lock and bump the version"
     subset = sorted(lock["subsets"])[0]
     entries = lock["subsets"][subset]
     picks = [entries[0], entries[-1]]

@@ -1,0 +1,195 @@
+"""The leaderboard (leaderboard/): one JSON entry per (method, split, subset), rendered to
+leaderboard/README.md with a table and a bar chart per split, and re-validated by `check`.
+
+`leaderboard/official.json` holds the SHA-256 of the official subsets' annotations.json (seed
+0, 512 px), so an entry scored on anything else is refused. Each entry carries the digest of
+its own content, so an edited entry is caught.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import re
+from pathlib import Path
+
+from PIL import Image, ImageDraw
+
+from graspme_bench.errors import GraspmeError
+from graspme_bench.io import write_bytes_atomic
+from graspme_bench.resources import data_dir
+from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION
+from graspme_bench.splits import SPLITS, get_split
+
+ENTRY_KEYS = ("method", "url", "config", "split", "subset", "seed", "date", "metric_version",
+              "dataset_sha256", "split_spec_sha256", "predictions_sha256", "report")
+
+
+def board_dir() -> Path:
+    """leaderboard/ of the source checkout (entries are edited there and committed)."""
+    return data_dir("splits").parent / "leaderboard"
+
+
+def official_digests(root: Path | None = None) -> dict:
+    p = (root or board_dir()) / "official.json"
+    return json.loads(p.read_bytes()) if p.exists() else {}
+
+
+def _digest(entry: dict) -> str:
+    body = {k: entry[k] for k in ENTRY_KEYS}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "method"
+
+
+def make_entry(report: dict, method: str, url: str = "", config: str = "",
+               date: str | None = None) -> dict:
+    ds = report.get("dataset", {})
+    if not method.strip():
+        raise GraspmeError("--method must not be empty")
+    entry = {"method": method, "url": url, "config": config, "split": ds.get("split"),
+             "subset": ds.get("subset"), "seed": ds.get("seed"),
+             "date": date or datetime.date.today().isoformat(),
+             "metric_version": report.get("metric_version"), "dataset_sha256": ds.get("annotations_sha256"),
+             "split_spec_sha256": ds.get("split_spec_sha256"),
+             "predictions_sha256": report.get("predictions", {}).get("sha256"), "report": report}
+    entry["entry_sha256"] = _digest(entry)
+    return entry
+
+
+def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None) -> Path:
+    try:
+        report = json.loads(Path(report_path).read_bytes())
+    except (OSError, ValueError):
+        raise GraspmeError(f"{report_path} is not a score report (graspme-bench score --json)") from None
+    entry = make_entry(report, method, url, config)
+    problems = check_entry(entry, official_digests(root))
+    if problems:
+        raise GraspmeError(f"not added: {problems[0]}")
+    root = root or board_dir()
+    path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
+    write_bytes_atomic(path, json.dumps(entry, indent=1, sort_keys=True).encode() + b"\n")
+    return path
+
+
+def check_entry(entry: dict, official: dict) -> list[str]:
+    missing = [k for k in (*ENTRY_KEYS, "entry_sha256") if k not in entry]
+    if missing:
+        return [f"missing field {missing[0]!r}"]
+    if entry["entry_sha256"] != _digest(entry):
+        return ["its content does not match its entry_sha256 (edited by hand?)"]
+    out = []
+    if entry["metric_version"] != METRIC_VERSION:
+        out.append(f"metric version {entry['metric_version']} is not the scorer's {METRIC_VERSION}; re-score")
+    if entry["split"] not in SPLITS:
+        return out + [f"unknown split {entry['split']!r}"]
+    if entry["split_spec_sha256"] != get_split(entry["split"]).digest:
+        out.append(f"scored against another splits/{entry['split']}.toml")
+    key = f"{entry['split']}/{entry['subset']}"
+    if entry["seed"] != 0 or official.get(key) != entry["dataset_sha256"]:
+        out.append(f"not scored on the official {key} (seed 0, 512 px) ground truth")
+    rep = entry["report"]
+    if not isinstance(rep, dict) or set(METRIC_KEYS) - set(rep.get("metrics", {})):
+        out.append("the report lacks metrics")
+    elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \
+            rep.get("dataset", {}).get("annotations_sha256") != entry["dataset_sha256"]:
+        out.append("the digests disagree with the report")
+    return out
+
+
+def load_entries(root: Path | None = None) -> list[tuple[Path, dict]]:
+    out = []
+    for p in sorted(((root or board_dir()) / "entries").glob("*.json")):
+        try:
+            out.append((p, json.loads(p.read_bytes())))
+        except ValueError:
+            out.append((p, {}))
+    return out
+
+
+def check(root: Path | None = None) -> list[str]:
+    official = official_digests(root)
+    problems = []
+    for p, e in load_entries(root):
+        problems += [f"{p.name}: {x}" for x in check_entry(e, official)]
+    return problems
+
+
+COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
+           ("AP_kp_sym", "AP<sup>kp</sup><sub>sym</sub>"), ("IoU_clip", "IoU<sub>clip</sub>"),
+           ("IoU_full", "IoU<sub>full</sub>"), ("mDist", "mDist (px)"), ("mDist_sym", "mDist<sub>sym</sub>"),
+           ("matched", "matched %")]
+
+
+def _fmt(m: dict, key: str) -> str:
+    v = m.get(key)
+    if v is None:
+        return "-"
+    std = m.get(f"{key}_std")
+    return f"{v:.1f} ± {std:.1f}" if std is not None else f"{v:.1f}"
+
+
+def render(root: Path | None = None) -> Path:
+    root = root or board_dir()
+    entries = [e for _, e in load_entries(root) if e]
+    lines = ["# graspme-bench leaderboard", "",
+             "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",
+             f"(metric version {METRIC_VERSION}; docs/METRICS.md). Rows are sorted by AP<sup>kp</sup>.",
+             "Add a method: `graspme-bench score preds.json --split part --subset test --json report.json`,",
+             "then `graspme-bench leaderboard add report.json --method \"My model\" --url ...` and",
+             "`graspme-bench leaderboard render`; `graspme-bench leaderboard check` re-validates every",
+             "entry.", ""]
+    for split in SPLITS:
+        rows = [e for e in entries if e["split"] == split]
+        lines += [f"## {split}", ""]
+        if not rows:
+            lines += ["No entries yet.", ""]
+            continue
+        rows.sort(key=lambda e: (-(e["report"]["metrics"].get("AP_kp") or -1), e["method"]))
+        lines.append("| method | subset | " + " | ".join(c for _, c in COLUMNS) + " | config | date |")
+        lines.append("|" + " --- |" * (len(COLUMNS) + 4))
+        for e in rows:
+            m = e["report"]["metrics"]
+            name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
+            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_fmt(m, k) for k, _ in COLUMNS)
+                         + f" | {e['config'] or '-'} | {e['date']} |")
+        chart = root / f"{split}.png"
+        write_bytes_atomic(chart, _bar_chart(rows))
+        lines += ["", f"![{split}]({chart.name})", ""]
+    out = root / "README.md"
+    write_bytes_atomic(out, "\n".join(lines).encode() + b"\n")
+    return out
+
+
+def _bar_chart(rows: list[dict]) -> bytes:
+    """Grouped bars of AP_kp, AP_kp_sym, IoU_clip and matched per method (0-100)."""
+    import io
+
+    keys = [("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)), ("IoU_clip", (44, 160, 44)),
+            ("AP_segm", (148, 103, 189))]
+    bar, gap, left, top, height = 14, 26, 60, 30, 200
+    width = left + len(rows) * (len(keys) * bar + gap) + 20
+    img = Image.new("RGB", (max(width, 360), top + height + 60), (255, 255, 255))
+    d = ImageDraw.Draw(img)
+    for y in range(0, 101, 25):
+        yy = top + height - y * height / 100
+        d.line((left - 4, yy, img.width - 10, yy), fill=(225, 225, 225))
+        d.text((left - 30, yy - 6), str(y), fill=(0, 0, 0))
+    x = left + gap // 2
+    for e in rows:
+        m = e["report"]["metrics"]
+        for j, (k, color) in enumerate(keys):
+            v = m.get(k) or 0.0
+            d.rectangle((x + j * bar, top + height - v * height / 100, x + (j + 1) * bar - 2, top + height),
+                        fill=color)
+        d.text((x, top + height + 6), e["method"][:18], fill=(0, 0, 0))
+        x += len(keys) * bar + gap
+    for j, (k, color) in enumerate(keys):
+        d.rectangle((left + j * 90, 8, left + j * 90 + 10, 18), fill=color)
+        d.text((left + j * 90 + 14, 7), k, fill=(0, 0, 0))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG", optimize=True)
+    return buf.getvalue()

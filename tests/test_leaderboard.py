@@ -1,0 +1,68 @@
+"""leaderboard add / render / check round-trip, and check catches a tampered entry."""
+
+import hashlib
+import json
+
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from graspme_bench import leaderboard as lb
+from graspme_bench.baselines.oracle import plugin as oracle
+from graspme_bench.baselines.random_keypoints import plugin as random_baseline
+from graspme_bench.cli import cli
+from graspme_bench.errors import GraspmeError
+from graspme_bench.score.api import score_file
+
+
+@pytest.fixture()
+def board(tmp_path, part_ds):
+    """A leaderboard folder whose 'official' part/test is the test fixture's ground truth."""
+    root = tmp_path / "board"
+    (root / "entries").mkdir(parents=True)
+    digest = hashlib.sha256((part_ds / "annotations.json").read_bytes()).hexdigest()
+    (root / "official.json").write_text(json.dumps({"part/test": digest}))
+    reports = {}
+    for plugin in (oracle, random_baseline):
+        p = tmp_path / f"{plugin.name}.json"
+        p.write_text(json.dumps(plugin.predict(part_ds, {})))
+        r = tmp_path / f"{plugin.name}-report.json"
+        r.write_text(json.dumps(score_file(p, data=part_ds, log=lambda m: None)))
+        reports[plugin.name] = r
+    return root, reports
+
+
+def test_add_render_check_round_trip(board):
+    root, reports = board
+    runner = CliRunner()
+    for name, method in (("random", "Random (GT boxes)"), ("oracle", "Oracle")):
+        r = runner.invoke(cli, ["leaderboard", "add", str(reports[name]), "--method", method,
+                                "--root", str(root), "--config", "test"])
+        assert r.exit_code == 0, r.output
+    entries = lb.load_entries(root)
+    assert len(entries) == 2 and {e["method"] for _, e in entries} == {"Oracle", "Random (GT boxes)"}
+    r = runner.invoke(cli, ["leaderboard", "check", "--root", str(root)])
+    assert r.exit_code == 0 and "2 entries, all valid" in r.output
+    assert runner.invoke(cli, ["leaderboard", "render", "--root", str(root)]).exit_code == 0
+    page = (root / "README.md").read_text()
+    part = page.split("## part")[1].split("## unseen")[0]
+    assert part.index("Oracle") < part.index("Random")  # sorted by AP_kp
+    assert "## simple" in page and "No entries yet" in page
+    assert Image.open(root / "part.png").size[0] > 100
+
+
+def test_check_catches_a_tampered_entry(board):
+    root, reports = board
+    path = lb.add(reports["random"], "Random", root=root)
+    entry = json.loads(path.read_text())
+    entry["report"]["metrics"]["AP_kp"] = 99.0
+    path.write_text(json.dumps(entry))
+    r = CliRunner().invoke(cli, ["leaderboard", "check", "--root", str(root)])
+    assert r.exit_code == 1 and path.name in r.output and "entry_sha256" in r.output
+
+
+def test_entries_on_unofficial_data_are_refused(board, tmp_path):
+    root, reports = board
+    (root / "official.json").write_text(json.dumps({"part/test": "0" * 64}))
+    with pytest.raises(GraspmeError, match="not scored on the official part/test"):
+        lb.add(reports["oracle"], "Oracle", root=root)
