@@ -244,6 +244,53 @@ def baseline_run(name, data, subset, output, boxes, seed) -> None:
     click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
 
 
+# -- show ------------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.argument("subset_dir", type=click.Path(file_okay=False, path_type=Path))
+@click.option("--image", "image", type=int, default=None, help="One image id.")
+@click.option("--images", "images", default=None, help="Several: 0-15, or 1,4,9.")
+@click.option("--random", "random_n", type=click.IntRange(1, 64), default=None,
+              help="N images chosen at random (with --seed).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --random.")
+@click.option("--preds", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="A predictions file to show beside the ground truth.")
+@click.option("--view", type=click.Choice(["rgb", "depth", "segmentation"]), default="rgb",
+              show_default=True, help="What to draw the labels on.")
+@click.option("--score-min", type=float, default=0.5, show_default=True,
+              help="Show predictions scoring at least this.")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="PNG file to write.")
+@_user_errors
+def show(subset_dir, image, images, random_n, seed, preds, view, score_min, output) -> None:
+    """Draw scenes of SUBSET_DIR with their labels: masks, boxes, keypoints (filled when visible,
+    hollow when hidden) and the grasp manifold in black; predictions beside them."""
+    import json
+
+    import numpy as np
+
+    from graspme_bench.io import write_atomic
+    from graspme_bench.viz import parse_images
+    from graspme_bench.viz import show as draw
+
+    if sum(x is not None for x in (image, images, random_n)) != 1:
+        raise GraspmeError("choose the images with one of --image, --images or --random")
+    if image is not None:
+        ids = [image]
+    elif images is not None:
+        ids = parse_images(images)
+    else:
+        try:
+            n = len(json.loads((subset_dir / "annotations.json").read_bytes())["images"])
+        except OSError:
+            raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
+        ids = sorted(np.random.default_rng(seed).choice(n, min(random_n, n), replace=False).tolist())
+    img = draw(subset_dir, ids, preds, view, score_min)
+    write_atomic(output, lambda f: img.save(f, format="PNG"))
+    click.echo(f"wrote {output} ({len(ids)} image(s))")
+
+
 # -- lock and verify ---------------------------------------------------------------------------
 
 

@@ -1,0 +1,46 @@
+import io
+import json
+
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+from graspme_bench.baselines.random_keypoints import plugin as random_baseline
+from graspme_bench.cli import cli
+
+
+def _png(path):
+    img = Image.open(io.BytesIO(path.read_bytes()))
+    assert img.format == "PNG"
+    return img
+
+
+@pytest.mark.parametrize("view", ["rgb", "depth", "segmentation"])
+def test_show_ground_truth_each_view(tmp_path, part_ds, view):
+    out = tmp_path / f"{view}.png"
+    r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "2", "--view", view, "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    img = _png(out)
+    assert img.size[0] >= 128 and img.convert("L").getextrema()[1] > 100
+
+
+def test_show_with_predictions_side_by_side(tmp_path, part_ds):
+    preds = tmp_path / "p.json"
+    preds.write_text(json.dumps(random_baseline.predict(part_ds, {})))
+    one = tmp_path / "one.png"
+    r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "1", "-o", str(one)])
+    assert r.exit_code == 0
+    both = tmp_path / "both.png"
+    r = CliRunner().invoke(cli, ["show", str(part_ds), "--images", "0-3", "--preds", str(preds),
+                                 "--score-min", "0", "-o", str(both)])
+    assert r.exit_code == 0, r.output
+    assert _png(both).size[0] > 3 * _png(one).size[0]  # 2 scenes x (truth | predictions) a row
+
+
+def test_show_random_and_errors(tmp_path, part_ds):
+    out = tmp_path / "r.png"
+    assert CliRunner().invoke(cli, ["show", str(part_ds), "--random", "3", "-o", str(out)]).exit_code == 0
+    r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "999", "-o", str(out)])
+    assert r.exit_code == 2 and "no image 999" in r.output
+    r = CliRunner().invoke(cli, ["show", str(part_ds), "-o", str(out)])
+    assert r.exit_code == 2 and "one of --image, --images or --random" in r.output
