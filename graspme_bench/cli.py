@@ -291,6 +291,37 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, outp
     click.echo(f"wrote {output} ({len(ids)} image(s))")
 
 
+# -- export ----------------------------------------------------------------------------------
+
+
+@cli.group()
+def export() -> None:
+    """Export a generated dataset for other training tools."""
+
+
+@export.command("yolo-pose")
+@click.argument("data", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@_user_errors
+def export_yolo(data, out) -> None:
+    """An Ultralytics pose dataset (images, labels, data.yaml) from dataset folder DATA."""
+    from graspme_bench.export.yolo import export_yolo_pose
+
+    click.echo(f"wrote {export_yolo_pose(data, out)}; train with: yolo pose train data={out}/data.yaml")
+
+
+@export.command("parquet")
+@click.argument("data", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@_user_errors
+def export_parquet_cmd(data, out) -> None:
+    """Parquet shards with image bytes and all labels (Hugging Face datasets, pandas, DuckDB)."""
+    from graspme_bench.export.parquet_export import export_parquet
+
+    paths = export_parquet(data, out)
+    click.echo(f"wrote {len(paths)} shard(s) under {out}")
+
+
 # -- lock and verify ---------------------------------------------------------------------------
 
 

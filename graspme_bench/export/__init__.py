@@ -1,0 +1,1 @@
+"""Exports of generated subsets to the formats other training tools read."""
