@@ -23,7 +23,8 @@ def _user_errors(fn):
             click.echo(f"error: {e}", err=True)
             sys.exit(2)
         except KeyboardInterrupt:
-            click.echo("interrupted", err=True)
+            click.echo("interrupted; nothing half-written is left: run the same command again to "
+                       "resume", err=True)
             sys.exit(130)
 
     return wrapper
@@ -42,8 +43,8 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point: click's usage errors become one line and exit status 2."""
     try:
         cli.main(args=argv, prog_name="graspme-bench", standalone_mode=False)
-    except click.exceptions.Abort:
-        click.echo("interrupted", err=True)
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        click.echo("interrupted; run the same command again to resume", err=True)
         sys.exit(130)
     except click.ClickException as e:
         click.echo(f"error: {e.format_message()}", err=True)
@@ -140,9 +141,11 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
               help="Output folder (default: data/<split>).")
 @click.option("--image-size", type=int, default=None,
               help="Image side in pixels (default: the split's, 512). Not the official data if changed.")
+@click.option("--repair", is_flag=True,
+              help="Check the scenes already made against the index's digests and make damaged ones again.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
 @_user_errors
-def generate(split, seed, subsets, scenes, workers, out, image_size, quiet) -> None:
+def generate(split, seed, subsets, scenes, workers, out, image_size, repair, quiet) -> None:
     """Render a split's scenes with annotations into a folder (resumable, deterministic).
 
     The same split, seed, subset and scene index give the same bytes whatever the worker
@@ -156,7 +159,7 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, quiet) -> N
 
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
                   workers=workers if workers is not None else (os.cpu_count() or 1),
-                  out=out or Path("data") / split, image_size=image_size)
+                  out=out or Path("data") / split, image_size=image_size, repair=repair)
     run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 
 

@@ -38,6 +38,7 @@ SHARD_SIZE = 8
 # object, even across resetSimulation and reconnects), so a worker process is replaced after
 # this many shards, which bounds its memory growth (docs/BENCHMARKS.md).
 SHARDS_PER_WORKER = 10
+WORKER_RETRIES = 2  # a shard whose worker process died is made again, this many times at most
 RENDERERS = ("tiny",)
 IDENTITY = ("split", "seed", "image_size", "renderer", "benchmark_version", "split_spec_sha256")
 
@@ -53,6 +54,7 @@ class Request:
     image_size: int | None = None  # None: the split's size (512)
     renderer: str = "tiny"
     shard_size: int | None = None  # scenes per shard; None: up to SHARD_SIZE, small runs smaller
+    repair: bool = False  # check made scenes against the index and make damaged ones again
 
 
 # -- the worker side --------------------------------------------------------------------------
@@ -79,6 +81,7 @@ def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir
         records, total = [], Timings()
         out = Path(subset_dir) if subset_dir else None
         for i in indices:
+            _injected_fault(i)
             rec, t = make_scene(sim, spec, objects, seed, subset, i, image_size, out)
             records.append(rec)
             total.add(t)
@@ -86,6 +89,17 @@ def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir
         return records, total
     except GraspmeError as e:
         raise GraspmeError(str(e)) from None
+
+
+def _injected_fault(index: int) -> None:
+    """Fault injection for the reliability tests: GRASPME_CRASH_ONCE=<index>:<marker file> makes
+    the worker process that reaches scene <index> die, once (the marker records that it did)."""
+    spec = os.environ.get("GRASPME_CRASH_ONCE")
+    if spec:
+        at, marker = spec.split(":", 1)
+        if int(at) == index and not Path(marker).exists():
+            Path(marker).write_text("crashed")
+            os._exit(3)
 
 
 def _rss_mb() -> float:
@@ -186,6 +200,50 @@ def _check_identity(out: Path, ident: dict) -> dict:
     return meta
 
 
+def _repair(req: Request, subset: str, sdir: Path, have: int, image_size: int,
+            log: Callable[[str], None]) -> int:
+    """Make again the scenes whose files are missing or differ from the index's digests. An
+    unreadable index or annotations file means the whole subset is made again (returns 0)."""
+    import hashlib
+
+    import pyarrow.parquet as pq
+
+    try:
+        rows = pq.read_table(sdir / "scenes.parquet").to_pylist()
+        pq.read_table(sdir / "objects.parquet")
+        json.loads((sdir / "annotations.json").read_bytes())
+        if len(rows) != have:
+            raise ValueError("index length")
+    except Exception:  # truncated or corrupted merged files: they are rebuilt from scratch
+        log(f"{req.split}/{subset}: the index is damaged; making the subset again")
+        for name in ("annotations.json", "scenes.parquet", "objects.parquet"):
+            (sdir / name).unlink(missing_ok=True)
+        return 0
+    bad = []
+    for r in rows:
+        for k in ("rgb", "depth", "segmentation"):
+            p = sdir / r[f"{k}_file"]
+            if not p.is_file() or hashlib.sha256(p.read_bytes()).hexdigest() != r[f"{k}_sha256"]:
+                bad.append(r["index"])
+                break
+    if not bad:
+        log(f"{req.split}/{subset}: all {have} scenes match the index")
+        return have
+    log(f"{req.split}/{subset}: {len(bad)} damaged scene(s), making them again: {bad[:10]}")
+    by_index = {r["index"]: r for r in rows}
+
+    def check(indices, result):
+        for rec in result[0]:
+            r = by_index[rec["index"]]
+            if any(rec["scene"][f"{k}_sha256"] != r[f"{k}_sha256"] for k in ("rgb", "depth", "segmentation")):
+                raise GraspmeError(f"scene {rec['index']} of {sdir} does not regenerate to the bytes its "
+                                   f"index records (another pybullet or platform?); see graspme-bench verify")
+
+    _run(req, subset, [bad[i:i + SHARD_SIZE] for i in range(0, len(bad), SHARD_SIZE)], str(sdir),
+         image_size, check, log)
+    return have
+
+
 def _shard_name(indices: list[int]) -> str:
     return f"shard-{indices[0]:06d}-{indices[-1]:06d}.json"
 
@@ -223,6 +281,8 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
             n = req.scenes or spec.subset_size(subset)
             sdir = req.out / subset
             have = int(meta["subsets"].get(subset, 0)) if (sdir / "annotations.json").exists() else 0
+            if req.repair and have:
+                have = _repair(req, subset, sdir, have, image_size, log)
             if have >= n:
                 log(f"{spec.name}/{subset}: complete ({have} scenes), nothing to do")
                 continue
@@ -244,7 +304,7 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
                     on_shard(records, timings)
                 bar.update(len(indices))
 
-            _run(req, subset, shards, str(sdir), image_size, finish)
+            _run(req, subset, shards, str(sdir), image_size, finish, log)
             # Merge: earlier scenes from the merged files, the rest from the shard records,
             # always read back from disk so that a fresh and a resumed run take the same path.
             records = [r for r in read_subset_records(sdir) if r["index"] < have] if have else []
@@ -263,7 +323,7 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
 
 
 def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, image_size: int,
-         finish: Callable) -> None:
+         finish: Callable, log: Callable[[str], None] = print) -> None:
     """Run the shards on pools of worker processes (one pybullet client each). A pool makes at
     most SHARDS_PER_WORKER shards per worker and is then replaced: that bounds a worker's
     memory (Python 3.11's max_tasks_per_child can deadlock, so we recycle by batches). The
@@ -274,16 +334,31 @@ def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, im
     workers = max(1, min(req.workers, len(shards)))
     batch = workers * SHARDS_PER_WORKER
     for start in range(0, len(shards), batch):
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): idx
-                       for idx in shards[start:start + batch]}
-            try:
-                for fut in as_completed(futures):
-                    finish(futures[fut], fut.result())
-            except BrokenProcessPool:
-                raise GraspmeError("a worker process died (out of memory or killed); run the same "
-                                   "command again to resume") from None
-            except BaseException:
-                for f in futures:
-                    f.cancel()
-                raise
+        todo = shards[start:start + batch]
+        for attempt in range(1, WORKER_RETRIES + 2):
+            todo = _run_pool(ctx, workers, req, subset, todo, subset_dir, image_size, finish)
+            if not todo:
+                break
+            if attempt > WORKER_RETRIES:
+                raise GraspmeError(f"a worker process died {attempt} times (out of memory or killed); "
+                                   f"run the same command again to resume")
+            log(f"a worker process died; making its {len(todo)} unfinished shard(s) again")
+
+
+def _run_pool(ctx, workers, req, subset, shards, subset_dir, image_size, finish) -> list[list[int]]:
+    """Run shards on one pool; the shards left unfinished when a worker process dies."""
+    done: set[int] = set()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): n
+                   for n, idx in enumerate(shards)}
+        try:
+            for fut in as_completed(futures):
+                finish(shards[futures[fut]], fut.result())
+                done.add(futures[fut])
+        except BrokenProcessPool:
+            pass
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return [s for n, s in enumerate(shards) if n not in done]

@@ -1,0 +1,147 @@
+"""Faults during generation: kills at many points, Ctrl-C, a crashing worker, a full disk, and
+damaged files; every time the folder ends byte-identical to an uninterrupted run, or the user
+gets one clear line and nothing half-written."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from graspme_bench.verify import verify
+from tests.helpers import tree_digest
+
+ARGS = ["--split", "simple", "--subset", "test", "--scenes", "16", "--image-size", "64", "--quiet"]
+
+
+def _cmd(out, workers, *extra):
+    return [sys.executable, "-m", "graspme_bench", "generate", *ARGS, "--workers", str(workers),
+            "--out", str(out), *extra]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    subprocess.run(_cmd(out, 2), check=True, capture_output=True)
+    return tree_digest(out)
+
+
+def _shards(out: Path) -> int:
+    return len(list((out / "test" / ".shards").glob("shard-*.json")))
+
+
+# kill points: (workers, shard records written before the kill; -1: during start-up)
+KILLS = [(1, -1), (1, 0), (1, 1), (1, 3), (1, 5), (2, -1), (2, 0), (2, 2), (2, 4), (2, 6)]
+
+
+@pytest.mark.parametrize("workers, after", KILLS)
+def test_sigkill_then_rerun_is_byte_identical(tmp_path, reference, workers, after):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_cmd(out, workers), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    if after < 0:
+        time.sleep(0.4)
+    else:
+        while time.monotonic() < deadline and _shards(out) <= after and proc.poll() is None:
+            time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    subprocess.run(_cmd(out, workers), check=True, capture_output=True)
+    assert tree_digest(out) == reference  # and no .shards, .lock or temporary file is left
+
+
+def test_ctrl_c_stops_cleanly_and_resumes(tmp_path, reference):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_cmd(out, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _shards(out) < 1:
+        time.sleep(0.005)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    subprocess.run(_cmd(out, 2), check=True, capture_output=True)
+    assert tree_digest(out) == reference
+
+
+def test_a_crashed_worker_is_reported_and_its_shard_made_again(tmp_path, reference):
+    out = tmp_path / "run"
+    env = {**os.environ, "GRASPME_CRASH_ONCE": f"5:{tmp_path / 'crashed'}"}
+    r = subprocess.run([*_cmd(out, 2)[:-1], str(out)], env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "crashed").exists(), "the fault was not injected"
+    assert "a worker process died" in r.stderr
+    assert tree_digest(out) == reference
+
+
+@pytest.mark.parametrize("victim", ["test/images/000004.png", "test/depth/000009.png",
+                                    "test/scenes.parquet", "test/annotations.json"])
+def test_damaged_file_is_found_by_verify_and_repaired(tmp_path, reference, victim):
+    out = tmp_path / "run"
+    subprocess.run(_cmd(out, 2), check=True, capture_output=True)
+    p = out / victim
+    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])  # truncated
+    assert not verify(out, sample=0).ok
+    r = subprocess.run(_cmd(out, 2, "--repair"), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert tree_digest(out) == reference
+    assert verify(out, sample=0).ok
+
+
+@pytest.fixture()
+def tiny_disk(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=200k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_full_disk_gives_one_line_and_no_half_file(tiny_disk):
+    out = tiny_disk / "data"
+    r = subprocess.run(_cmd(out, 1)[:-2] + ["--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "No space left on device" in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.strip().count("\n") == 0
+    for f in out.rglob("*.png"):  # every PNG under a final name is whole
+        data = f.read_bytes()
+        assert data.endswith(b"IEND\xaeB`\x82"), f
+    assert not list(out.rglob("*.tmp"))
+
+
+def test_a_million_detections_on_one_image_are_cut_to_100(tmp_path, part_ds):
+    import json
+
+    from graspme_bench.score.api import score_file
+
+    rec = '{"image_id":0,"category_id":1,"score":%s,"bbox":[1,2,3,4]}'
+    p = tmp_path / "many.json"
+    p.write_text("[" + ",".join(rec % (i / 1e6) for i in range(10**6)) + "]")
+    rep = score_file(p, data=part_ds, log=lambda m: None)
+    assert rep["predictions"]["records"] == 100 and "more than 100" in rep["warnings"][0]
+    assert json.dumps(rep)
+
+
+def test_a_huge_file_is_refused_before_it_is_read(tmp_path, part_ds, monkeypatch):
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.score.api import score_file
+
+    p = tmp_path / "huge.json"
+    with open(p, "wb") as f:
+        f.truncate(1100 * 2**20)  # 1.1 GB, sparse: nothing is written
+    real = Path.read_bytes
+
+    def guarded(self):
+        assert self != p, "the huge file was read"
+        return real(self)
+
+    monkeypatch.setattr(Path, "read_bytes", guarded)
+    with pytest.raises(GraspmeError, match="more than the limit of 512 MB"):
+        score_file(p, data=part_ds, log=lambda m: None)
