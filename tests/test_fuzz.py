@@ -17,9 +17,10 @@ weird_numbers = st.one_of(
     st.sampled_from([-0.0, 1e308, -1e308, 5e-324, 0, 1, 2, 1e9]))
 weird_scalars = st.one_of(weird_numbers, st.booleans(), st.none(), st.text(max_size=8),
                           st.sampled_from(["", "ü", "😀", "0", "NaN"]))
-anything = st.recursive(weird_scalars, lambda c: st.one_of(st.lists(c, max_size=5),
-                                                          st.dictionaries(st.text(max_size=5), c, max_size=4)),
-                        max_leaves=20)
+anything = st.recursive(
+    weird_scalars,
+    lambda c: st.one_of(st.lists(c, max_size=5), st.dictionaries(st.text(max_size=5), c, max_size=4)),
+    max_leaves=20)
 
 
 @st.composite
@@ -34,8 +35,9 @@ def records(draw, images, cats, k):
                                st.lists(weird_numbers, max_size=3 * k + 3), anything),
         "segmentation": st.one_of(
             st.fixed_dictionaries({"size": st.just([128, 128]), "counts": st.text(max_size=12)}),
-            st.fixed_dictionaries({"size": st.lists(st.integers(-5, 300), max_size=3),
-                                   "counts": st.one_of(st.lists(st.integers(-3, 20000), max_size=4), anything)}),
+            st.fixed_dictionaries({
+                "size": st.lists(st.integers(-5, 300), max_size=3),
+                "counts": st.one_of(st.lists(st.integers(-3, 20000), max_size=4), anything)}),
             anything),
     }
     for key, strat in fields.items():
