@@ -30,7 +30,8 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        _, _, extras = timed_run(Path(tmp) / "long", args.scenes, args.workers, args.size, args.split, "train")
+        _, _, extras = timed_run(Path(tmp) / "long", args.scenes, args.workers, args.size,
+                                 args.split, "train")
         wall = time.perf_counter() - t
     per_pid: dict[int, list[float]] = {}
     for e in extras:
