@@ -141,11 +141,14 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
               help="Output folder (default: data/<split>).")
 @click.option("--image-size", type=int, default=None,
               help="Image side in pixels (default: the split's, 512). Not the official data if changed.")
+@click.option("--renderer", type=click.Choice(["tiny", "egl"]), default="tiny", show_default=True,
+              help="tiny: pybullet's TinyRenderer (CPU, canonical, the official data). egl: pybullet's "
+                   "EGL plugin (GPU or Mesa llvmpipe), faster; recorded in dataset.json, never official.")
 @click.option("--repair", is_flag=True,
               help="Check the scenes already made against the index's digests and make damaged ones again.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
 @_user_errors
-def generate(split, seed, subsets, scenes, workers, out, image_size, repair, quiet) -> None:
+def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, repair, quiet) -> None:
     """Render a split's scenes with annotations into a folder (resumable, deterministic).
 
     The same split, seed, subset and scene index give the same bytes whatever the worker
@@ -159,7 +162,8 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, repair, qui
 
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
                   workers=workers if workers is not None else (os.cpu_count() or 1),
-                  out=out or Path("data") / split, image_size=image_size, repair=repair)
+                  out=out or Path("data") / split, image_size=image_size, renderer=renderer,
+                  repair=repair)
     run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 
 

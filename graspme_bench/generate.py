@@ -39,7 +39,7 @@ SHARD_SIZE = 8
 # this many shards, which bounds its memory growth (docs/BENCHMARKS.md).
 SHARDS_PER_WORKER = 10
 WORKER_RETRIES = 2  # a shard whose worker process died is made again, this many times at most
-RENDERERS = ("tiny",)
+RENDERERS = ("tiny", "egl")  # tiny (TinyRenderer) is canonical; egl is never official
 IDENTITY = ("split", "seed", "image_size", "renderer", "benchmark_version", "split_spec_sha256")
 
 
@@ -62,22 +62,25 @@ class Request:
 _WORKER: dict = {}
 
 
-def _simulator():
+def _simulator(renderer: str = "tiny"):
     from graspme_bench.sim.physics import Simulator
 
-    if "sim" not in _WORKER:
-        _WORKER["sim"] = Simulator()
-    return _WORKER["sim"]
+    # One client per renderer and process, kept: pybullet's EGL plugin crashes when it is loaded
+    # again in a process that disconnected an EGL client before.
+    key = f"sim-{renderer}"
+    if key not in _WORKER:
+        _WORKER[key] = Simulator(renderer=renderer)
+    return _WORKER[key]
 
 
 def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir: str | None,
-              image_size: int) -> tuple[list[dict], Timings]:
+              image_size: int, renderer: str = "tiny") -> tuple[list[dict], Timings]:
     """Make the scenes `indices` (writing their PNGs under subset_dir); their records and timings.
     Errors come back as plain GraspmeError so they cross process boundaries intact."""
     try:
         spec = get_split(split)
         objects = split_objects(spec)
-        sim = _simulator()
+        sim = _simulator(renderer)
         records, total = [], Timings()
         out = Path(subset_dir) if subset_dir else None
         for i in indices:
@@ -266,6 +269,8 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
              on_shard: Callable[[list[dict], Timings], None] | None = None) -> dict:
     """Make (or complete) the requested subsets in req.out. Returns dataset.json's content."""
     validate(req)
+    if req.renderer == "egl":  # refuse here, clearly, rather than in every worker
+        _simulator("egl")
     spec = get_split(req.split)
     objects = split_objects(spec)
     image_size = req.image_size or spec.image_size
@@ -349,7 +354,8 @@ def _run_pool(ctx, workers, req, subset, shards, subset_dir, image_size, finish)
     """Run shards on one pool; the shards left unfinished when a worker process dies."""
     done: set[int] = set()
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size): n
+        futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size,
+                               req.renderer): n
                    for n, idx in enumerate(shards)}
         try:
             for fut in as_completed(futures):

@@ -161,17 +161,23 @@ def _check_reproducible(meta: dict, digests: dict, sample: int, seed: int, rep: 
 
     rng = np.random.default_rng(seed)
     done = 0
+    compare = ("rgb", "depth", "segmentation", "annotations")
+    if meta.get("renderer") == "egl":  # OpenGL's colour output is not bit-stable between renders
+        compare = ("depth", "segmentation", "annotations")
+        rep.lines.append("reproducibility: EGL data; comparing depth, segmentation and annotations "
+                         "(its RGB is not bit-stable, docs/SCALE.md)")
     for subset, have in digests.items():
         if not have:
             continue
         picks = sorted(rng.choice(sorted(have), size=min(sample, len(have)), replace=False).tolist())
-        records, _ = run_shard(meta["split"], meta["seed"], subset, picks, None, meta["image_size"])
+        records, _ = run_shard(meta["split"], meta["seed"], subset, picks, None, meta["image_size"],
+                               meta.get("renderer", "tiny"))
         for rec in records:
             i = rec["index"]
             fresh = {**{k: rec["scene"][f"{k}_sha256"] for k in FILES},
                      "annotations": annotation_digest(rec["image"], rec["annotations"])}
             for k, v in fresh.items():
-                if have[i][k] != v:
+                if k in compare and have[i][k] != v:
                     rep.problems.append(f"not reproducible here: {subset} scene {i:06d} {k}")
             done += 1
         log(f"regenerated {len(picks)} scenes of {subset}")

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 
 
-def _import_quietly():
-    if "pybullet" in sys.modules:
-        return sys.modules["pybullet"]
+@contextmanager
+def quiet():
+    """Silence what C code prints on stdout and stderr (pybullet's banner, the EGL plugin)."""
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
@@ -16,12 +17,19 @@ def _import_quietly():
     try:
         os.dup2(devnull, 1)
         os.dup2(devnull, 2)
-        import pybullet
+        yield
     finally:
         os.dup2(saved[0], 1)
         os.dup2(saved[1], 2)
         for fd in (*saved, devnull):
             os.close(fd)
+
+
+def _import_quietly():
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    with quiet():
+        import pybullet
     return pybullet
 
 

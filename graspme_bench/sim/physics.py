@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from graspme_bench.errors import GraspmeError
 from graspme_bench.objects.instance import ObjectInstance
-from graspme_bench.sim.bullet import pb
+from graspme_bench.sim.bullet import pb, quiet
 
 TIME_STEP = 1.0 / 240.0
 GRAVITY = -9.81
@@ -52,8 +53,11 @@ class Pose:
 class Simulator:
     """One pybullet client. Use as a context manager, or call close()."""
 
-    def __init__(self, mesh_dir: str | Path | None = None):
+    def __init__(self, mesh_dir: str | Path | None = None, renderer: str = "tiny"):
         self.client = pb.connect(pb.DIRECT)
+        self.renderer = renderer
+        if renderer == "egl":
+            self._load_egl()
         self._tmp = None if mesh_dir else tempfile.TemporaryDirectory(prefix="graspme-meshes-")
         self.mesh_dir = Path(mesh_dir or self._tmp.name)
         self._com: dict[int, np.ndarray] = {}
@@ -83,6 +87,22 @@ class Simulator:
         if self._tmp is not None:
             self._tmp.cleanup()
             self._tmp = None
+
+    def _load_egl(self) -> None:
+        """pybullet's EGL plugin (hardware OpenGL, or Mesa's llvmpipe on a CPU machine)."""
+        import pkgutil
+
+        loader = pkgutil.get_loader("eglRenderer")
+        plugin = -1
+        if loader is not None:
+            with quiet():
+                plugin = pb.loadPlugin(loader.get_filename(), "_eglRendererPlugin",
+                                       physicsClientId=self.client)
+        if plugin < 0:
+            pb.disconnect(self.client)
+            self.client = None
+            raise GraspmeError("the EGL renderer is not available here (pybullet's eglRenderer plugin "
+                               "did not load: no EGL/OpenGL driver); use --renderer tiny")
 
     def reset(self) -> None:
         c = self.client
@@ -123,9 +143,14 @@ class Simulator:
         c = self.client
         col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_file), physicsClientId=c)
         col_file.unlink(missing_ok=True)  # read once; the folder must not grow over long runs
-        vis = pb.createVisualShape(
-            pb.GEOM_MESH, vertices=inst.vertices.tolist(), indices=inst.faces.reshape(-1).tolist(),
-            rgbaColor=list(rgba), specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
+        if self.renderer == "egl":  # the EGL plugin draws only meshes loaded from files
+            vis_file = self._visual_file(inst)
+            vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(vis_file), rgbaColor=list(rgba),
+                                       specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
+        else:
+            vis = pb.createVisualShape(
+                pb.GEOM_MESH, vertices=inst.vertices.tolist(), indices=inst.faces.reshape(-1).tolist(),
+                rgbaColor=list(rgba), specularColor=[0.4, 0.4, 0.4], physicsClientId=c)
         com = np.asarray(inst.inertial_origin, float)
         # createMultiBody takes the link frame (our object frame) and the centre of mass
         # relative to it; getBasePositionAndOrientation then reports the centre of mass.
@@ -150,6 +175,16 @@ class Simulator:
                 # pybullet builds each convex hull from the vertices its faces use: a fan over all.
                 lines.extend(f"f {base} {base + j} {base + j + 1}" for j in range(1, len(piece) - 1))
                 base += len(piece)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text("\n".join(lines) + "\n")
+            os.replace(tmp, path)
+        return path
+
+    def _visual_file(self, inst: ObjectInstance) -> Path:
+        path = self.mesh_dir / f"{inst.digest()[:24]}-visual.obj"
+        if not path.exists():
+            lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in inst.vertices]
+            lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in inst.faces]
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text("\n".join(lines) + "\n")
             os.replace(tmp, path)

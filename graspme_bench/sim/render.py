@@ -40,7 +40,8 @@ def render(sim: Simulator, camera: Camera, light: Light = DEFAULT_LIGHT) -> Fram
         lightDirection=list(light.direction), lightColor=list(light.color),
         lightDistance=light.distance, shadow=int(light.shadows),
         lightAmbientCoeff=light.ambient, lightDiffuseCoeff=light.diffuse,
-        lightSpecularCoeff=light.specular, renderer=pb.ER_TINY_RENDERER,
+        lightSpecularCoeff=light.specular,
+        renderer=pb.ER_BULLET_HARDWARE_OPENGL if sim.renderer == "egl" else pb.ER_TINY_RENDERER,
         physicsClientId=sim.client)
     rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3].copy()
     depth = camera.depth_to_metric(np.asarray(depth, dtype=np.float64).reshape(h, w))
