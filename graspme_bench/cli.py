@@ -144,11 +144,20 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
 @click.option("--renderer", type=click.Choice(["tiny", "egl"]), default="tiny", show_default=True,
               help="tiny: pybullet's TinyRenderer (CPU, canonical, the official data). egl: pybullet's "
                    "EGL plugin (GPU or Mesa llvmpipe), faster; recorded in dataset.json, never official.")
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="local: a process pool on this machine. ray: each shard a Ray task (pip install "
+                   "'graspme-bench[ray]'); the same bytes.")
+@click.option("--address", default=None,
+              help="With --executor ray: the cluster's address (default: start Ray here).")
+@click.option("--ray-return-files", is_flag=True,
+              help="With --executor ray: workers send their files to this machine (for workers that "
+                   "do not share its file system).")
 @click.option("--repair", is_flag=True,
               help="Check the scenes already made against the index's digests and make damaged ones again.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
 @_user_errors
-def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, repair, quiet) -> None:
+def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, executor, address,
+             ray_return_files, repair, quiet) -> None:
     """Render a split's scenes with annotations into a folder (resumable, deterministic).
 
     The same split, seed, subset and scene index give the same bytes whatever the worker
@@ -163,6 +172,7 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, r
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
                   workers=workers if workers is not None else (os.cpu_count() or 1),
                   out=out or Path("data") / split, image_size=image_size, renderer=renderer,
+                  executor=executor, address=address, ray_return_files=ray_return_files,
                   repair=repair)
     run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 

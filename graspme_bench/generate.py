@@ -53,6 +53,9 @@ class Request:
     workers: int = 1
     image_size: int | None = None  # None: the split's size (512)
     renderer: str = "tiny"
+    executor: str = "local"  # local (process pool) or ray
+    address: str | None = None  # Ray cluster address; None: a local Ray instance
+    ray_return_files: bool = False  # Ray workers send their files to the driver (no shared disk)
     shard_size: int | None = None  # scenes per shard; None: up to SHARD_SIZE, small runs smaller
     repair: bool = False  # check made scenes against the index and make damaged ones again
 
@@ -74,7 +77,8 @@ def _simulator(renderer: str = "tiny"):
 
 
 def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir: str | None,
-              image_size: int, renderer: str = "tiny") -> tuple[list[dict], Timings]:
+              image_size: int, renderer: str = "tiny",
+              files: dict[str, bytes] | None = None) -> tuple[list[dict], Timings]:
     """Make the scenes `indices` (writing their PNGs under subset_dir); their records and timings.
     Errors come back as plain GraspmeError so they cross process boundaries intact."""
     try:
@@ -85,7 +89,7 @@ def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir
         out = Path(subset_dir) if subset_dir else None
         for i in indices:
             _injected_fault(i)
-            rec, t = make_scene(sim, spec, objects, seed, subset, i, image_size, out)
+            rec, t = make_scene(sim, spec, objects, seed, subset, i, image_size, out, files)
             records.append(rec)
             total.add(t)
         total.extra = {"pid": os.getpid(), "rss_mb": _rss_mb(), "bullet_s": sim.bullet_seconds}
@@ -143,6 +147,8 @@ def validate(req: Request) -> None:
         raise GraspmeError(f"--workers must be >= 1, got {req.workers}")
     if req.image_size is not None and not 32 <= req.image_size <= 4096:
         raise GraspmeError(f"--image-size must lie in [32, 4096], got {req.image_size}")
+    if req.executor not in ("local", "ray"):
+        raise GraspmeError(f"unknown executor {req.executor!r}; known: local, ray")
     if req.renderer not in RENDERERS:
         raise GraspmeError(f"unknown renderer {req.renderer!r}; known: {', '.join(RENDERERS)}")
     known = [s for s, _ in spec.subsets]
@@ -334,6 +340,8 @@ def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, im
     memory (Python 3.11's max_tasks_per_child can deadlock, so we recycle by batches). The
     forkserver forks workers from a clean process that has our modules imported: cheap to
     start, and no pybullet state is inherited."""
+    if req.executor == "ray":
+        return _run_ray(req, subset, shards, subset_dir, image_size, finish)
     ctx = get_context("forkserver")
     ctx.set_forkserver_preload(["graspme_bench.generate", "graspme_bench.pipeline"])
     workers = max(1, min(req.workers, len(shards)))
@@ -348,6 +356,55 @@ def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, im
                 raise GraspmeError(f"a worker process died {attempt} times (out of memory or killed); "
                                    f"run the same command again to resume")
             log(f"a worker process died; making its {len(todo)} unfinished shard(s) again")
+
+
+def _ray_shard(split, seed, subset, indices, subset_dir, image_size, renderer, return_files):
+    """A shard as a Ray task: writes its files where the driver's disk is shared, or returns them."""
+    files: dict[str, bytes] | None = {} if return_files else None
+    records, timings = run_shard(split, seed, subset, indices, None if return_files else subset_dir,
+                                 image_size, renderer, files)
+    return records, timings, files
+
+
+def _run_ray(req: Request, subset: str, shards: list[list[int]], subset_dir: str, image_size: int,
+             finish: Callable) -> None:
+    """Each shard a Ray task (retried when its worker dies; a worker process, with its pybullet
+    client, serves SHARDS_PER_WORKER shards and is then replaced). Completion order does not
+    matter: the merge reads the shard records back from disk in index order."""
+    try:
+        import ray
+    except ImportError:
+        raise GraspmeError("--executor ray needs Ray: pip install 'graspme-bench[ray]'") from None
+    from graspme_bench.io import write_bytes_atomic
+
+    if not ray.is_initialized():
+        kw = {"address": req.address} if req.address else {"num_cpus": req.workers}
+        try:
+            ray.init(include_dashboard=False, log_to_driver=False, logging_level="warning", **kw)
+        except Exception as e:  # a wrong address, a cluster that is down
+            raise GraspmeError(f"cannot start or reach Ray ({req.address or 'local'}): {e}") from None
+    task = ray.remote(num_cpus=1, max_retries=WORKER_RETRIES, max_calls=SHARDS_PER_WORKER)(_ray_shard)
+    refs = {task.remote(req.split, req.seed, subset, idx, subset_dir, image_size, req.renderer,
+                        req.ray_return_files): idx for idx in shards}
+    pending = list(refs)
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            for ref in done:
+                try:
+                    records, timings, files = ray.get(ref)
+                except ray.exceptions.RayTaskError as e:
+                    cause = e.cause if isinstance(getattr(e, "cause", None), GraspmeError) else None
+                    raise (cause or GraspmeError(f"a Ray task failed: {e}")) from None
+                except ray.exceptions.RayError as e:
+                    raise GraspmeError(f"a Ray task failed {WORKER_RETRIES + 1} times: {e}") from None
+                for rel, data in (files or {}).items():
+                    write_bytes_atomic(Path(subset_dir) / rel, data, durable=False)
+                finish(refs[ref], (records, timings))
+    except BaseException:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        raise
 
 
 def _run_pool(ctx, workers, req, subset, shards, subset_dir, image_size, finish) -> list[list[int]]:

@@ -43,8 +43,10 @@ def scene_files(index: int) -> dict[str, str]:
 
 
 def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: int, subset: str,
-               index: int, image_size: int, subset_dir: Path | None) -> tuple[dict, Timings]:
-    """Generate scene `index` and (when `subset_dir` is given) write its three PNGs.
+               index: int, image_size: int, subset_dir: Path | None,
+               files: dict[str, bytes] | None = None) -> tuple[dict, Timings]:
+    """Generate scene `index` and (when `subset_dir` is given) write its three PNGs; or put
+    them in `files` (relative path -> bytes) for someone else to write.
     Returns its record (image entry, annotations, index rows) and where the time went."""
     t = Timings()
     t0 = time.perf_counter()
@@ -80,18 +82,20 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
     blobs = {"rgb": encode_png(frame.rgb), "depth": encode_png(depth_units),
              "segmentation": encode_png(inst)}
     t4 = time.perf_counter()
-    files = scene_files(index)
+    names = scene_files(index)
+    if files is not None:
+        files.update({names[k]: v for k, v in blobs.items()})
     if subset_dir is not None:
         for key, data in blobs.items():
             # No fsync per image: a kill cannot leave a partial file under a final name, and a
             # power cut is caught by verify (the index holds every file's digest).
-            write_bytes_atomic(subset_dir / files[key], data, durable=False)
+            write_bytes_atomic(subset_dir / names[key], data, durable=False)
     t5 = time.perf_counter()
 
     light = scene.plan.light
     image = {
-        "id": index, "file_name": files["rgb"], "width": image_size, "height": image_size,
-        "depth_file": files["depth"], "segmentation_file": files["segmentation"],
+        "id": index, "file_name": names["rgb"], "width": image_size, "height": image_size,
+        "depth_file": names["depth"], "segmentation_file": names["segmentation"],
         "depth_scale": DEPTH_SCALE_MM, "K": K.tolist(), "world_to_camera": T.tolist(),
         "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg,
     }
@@ -105,8 +109,8 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
         "light_ambient": light.ambient, "light_diffuse": light.diffuse,
         "light_specular": light.specular, "shadows": light.shadows,
         "table_size": scene.plan.table_size, "table_rgba": list(scene.plan.table_rgba),
-        "rgb_file": files["rgb"], "depth_file": files["depth"],
-        "segmentation_file": files["segmentation"],
+        "rgb_file": names["rgb"], "depth_file": names["depth"],
+        "segmentation_file": names["segmentation"],
         **{f"{k}_sha256": hashlib.sha256(v).hexdigest() for k, v in blobs.items()},
         "num_objects": len(scene.plan.objects), "num_annotations": len(anns),
     }
