@@ -10,8 +10,13 @@
 3. `--rss-scenes` scenes (at `--rss-size` px, to keep it short) with one worker: every worker
    process's resident memory after its first shard and at its last (workers are recycled);
    `rss_growth_mb` is the largest growth of any worker.
+4. Where available, the same scenes with `--renderer egl` (1 worker) and with `--executor ray`
+   (2 workers): `egl_speedup` = time(tiny) / time(egl), `ray_over_local` = throughput of ray /
+   throughput of the local pool at 2 workers; `scaling_per_core` = speedup_2_workers / 2; and
+   `full_benchmark_hours`: 128,000 scenes at the 2-worker rate.
 The last line is one JSON object with the figures. Targets: overhead_ratio <= 1.15,
-speedup_2_workers >= 1.8 on 2 cores, rss_growth_mb < 50.
+speedup_2_workers >= 1.8 on 2 cores, rss_growth_mb < 50, ray_over_local >= 0.9,
+scaling_per_core >= 0.9.
 """
 
 from __future__ import annotations
@@ -27,7 +32,8 @@ from graspme_bench.generate import SHARDS_PER_WORKER, Request, generate
 from graspme_bench.pipeline import Timings
 
 
-def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subset: str = "test"):
+def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subset: str = "test",
+              **request):
     total, extras = Timings(), []
 
     def on_shard(records, tm):
@@ -36,7 +42,7 @@ def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subse
 
     t = time.perf_counter()
     generate(Request(split=split, seed=0, subsets=(subset,), scenes=scenes, workers=workers, out=out,
-                     image_size=size), progress=False, log=lambda m: None, on_shard=on_shard)
+                     image_size=size, **request), progress=False, log=lambda m: None, on_shard=on_shard)
     return time.perf_counter() - t, total, extras
 
 
@@ -47,6 +53,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--rss-scenes", type=int, default=2000)
     ap.add_argument("--rss-size", type=int, default=128)
+    ap.add_argument("--no-extras", action="store_true", help="Skip the EGL and Ray measurements.")
     args = ap.parse_args()
     n = args.scenes
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,6 +79,10 @@ def main() -> None:
         speedup = wall1 / wall2
         print(f"2 workers: {wall2:.1f} s, speedup {speedup:.2f} (on {os.cpu_count()} cores)")
 
+        extra: dict = {}
+        if not args.no_extras:
+            extra = _extras(tmp, n, args, wall1, wall2)
+
         t0 = time.perf_counter()
         _, _, extras = timed_run(tmp / "rss", args.rss_scenes, 1, args.rss_size, args.split, "train")
         per_pid: dict[int, list[float]] = {}
@@ -86,8 +97,34 @@ def main() -> None:
         "scenes_per_s": round(n / wall1, 3), "speedup_2_workers": round(speedup, 3),
         "overhead_ratio": round(overhead, 3), "rss_growth_mb": round(growth, 1),
         "rss_peak_mb": round(peak, 1), "rss_scenes": args.rss_scenes, "image_size": args.size,
-        "scenes": n, "cpus": os.cpu_count(),
+        "scenes": n, "cpus": os.cpu_count(), "scaling_per_core": round(speedup / 2, 3),
+        "full_benchmark_hours": round(128000 / (n / wall2) / 3600, 2), **extra,
     }))
+
+
+def _extras(tmp: Path, n: int, args, wall1: float, wall2: float) -> dict:
+    out = {}
+    try:
+        from graspme_bench.generate import _simulator
+
+        _simulator("egl")
+        wall_egl, _, _ = timed_run(tmp / "egl", n, 1, args.size, args.split, renderer="egl")
+        out["egl_speedup"] = round(wall1 / wall_egl, 3)
+        print(f"EGL renderer, 1 worker: {wall_egl:.1f} s, {wall1 / wall_egl:.2f}x TinyRenderer's pipeline")
+    except Exception as e:  # no EGL here
+        print(f"EGL renderer: not measured ({e})")
+    try:
+        import ray
+
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="warning")
+        timed_run(tmp / "ray-warm", 4, 2, args.size, args.split, "val", executor="ray")
+        wall_ray, _, _ = timed_run(tmp / "ray", n, 2, args.size, args.split, executor="ray")
+        ray.shutdown()
+        out["ray_over_local"] = round(wall2 / wall_ray, 3)
+        print(f"Ray executor, 2 workers: {wall_ray:.1f} s; ray / local throughput {wall2 / wall_ray:.2f}")
+    except ImportError:
+        print("Ray executor: not measured (ray is not installed)")
+    return out
 
 
 if __name__ == "__main__":
