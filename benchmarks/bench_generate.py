@@ -46,6 +46,16 @@ def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subse
     return time.perf_counter() - t, total, extras
 
 
+def rss_summary(extras: list[dict]) -> tuple[int, float, float]:
+    """(worker processes, largest RSS growth within one, peak RSS) from the shards' reports:
+    each worker's first shard is its baseline."""
+    per_pid: dict[int, list[float]] = {}
+    for e in extras:
+        per_pid.setdefault(e["pid"], []).append(e["rss_mb"])
+    return (len(per_pid), max(max(v) - v[0] for v in per_pid.values()),
+            max(max(v) for v in per_pid.values()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--split", default="part")
@@ -85,13 +95,9 @@ def main() -> None:
 
         t0 = time.perf_counter()
         _, _, extras = timed_run(tmp / "rss", args.rss_scenes, 1, args.rss_size, args.split, "train")
-        per_pid: dict[int, list[float]] = {}
-        for e in extras:
-            per_pid.setdefault(e["pid"], []).append(e["rss_mb"])
-        growth = max(max(v) - v[0] for v in per_pid.values())
-        peak = max(max(v) for v in per_pid.values())
+        nproc, growth, peak = rss_summary(extras)
         print(f"{args.rss_scenes} scenes at {args.rss_size} px, 1 worker ({time.perf_counter() - t0:.0f} s):"
-              f" {len(per_pid)} worker processes ({SHARDS_PER_WORKER} shards each), peak RSS "
+              f" {nproc} worker processes ({SHARDS_PER_WORKER} shards each), peak RSS "
               f"{peak:.0f} MB, largest growth within a worker {growth:.1f} MB")
     print(json.dumps({
         "scenes_per_s": round(n / wall1, 3), "speedup_2_workers": round(speedup, 3),

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from bench_generate import timed_run  # noqa: E402
+from bench_generate import rss_summary, timed_run  # noqa: E402
 
 from graspme_bench.generate import SHARDS_PER_WORKER  # noqa: E402
 
@@ -33,16 +33,12 @@ def main() -> None:
         _, _, extras = timed_run(Path(tmp) / "long", args.scenes, args.workers, args.size,
                                  args.split, "train")
         wall = time.perf_counter() - t
-    per_pid: dict[int, list[float]] = {}
-    for e in extras:
-        per_pid.setdefault(e["pid"], []).append(e["rss_mb"])
-    growth = max(max(v) - v[0] for v in per_pid.values())
-    peak = max(max(v) for v in per_pid.values())
+    nproc, growth, peak = rss_summary(extras)
     print(f"{args.scenes} scenes at {args.size} px, {args.workers} workers, {wall:.0f} s: "
-          f"{len(per_pid)} worker processes ({SHARDS_PER_WORKER} shards each), peak RSS {peak:.0f} MB, "
+          f"{nproc} worker processes ({SHARDS_PER_WORKER} shards each), peak RSS {peak:.0f} MB, "
           f"largest growth within a worker {growth:.1f} MB")
     print(json.dumps({"scenes": args.scenes, "image_size": args.size, "workers": args.workers,
-                      "seconds": round(wall, 1), "worker_processes": len(per_pid),
+                      "seconds": round(wall, 1), "worker_processes": nproc,
                       "rss_growth_mb": round(growth, 1), "rss_peak_mb": round(peak, 1)}))
 
 

@@ -22,3 +22,21 @@ def load_coco(subset_dir: Path) -> dict:
 
 def read_png(path: Path) -> np.ndarray:
     return np.array(Image.open(path))
+
+
+# A minimal valid object definition, for tests that break it on purpose.
+STICK_DEF = """
+name = "stick"
+set = "simple"
+manifold = "line"
+symmetry = "reversible"
+[params]
+length = [0.1, 0.2]
+[[parts]]
+kind = "box"
+size = ["length", 0.02, 0.02]
+[[keypoints]]
+at = ["-length/2", 0, 0]
+[[keypoints]]
+at = ["length/2", 0, 0]
+"""

@@ -10,22 +10,7 @@ from graspme_bench.errors import DefinitionError
 from graspme_bench.expr import ExpressionError, evaluate
 from graspme_bench.resources import data_dir
 from graspme_bench.specs import load_object_def, load_split_spec
-
-GOOD = """
-name = "stick"
-set = "simple"
-manifold = "line"
-symmetry = "reversible"
-[params]
-length = [0.1, 0.2]
-[[parts]]
-kind = "box"
-size = ["length", 0.02, 0.02]
-[[keypoints]]
-at = ["-length/2", 0, 0]
-[[keypoints]]
-at = ["length/2", 0, 0]
-"""
+from tests.helpers import STICK_DEF as GOOD  # noqa: E402
 
 KP = '[[keypoints]]\nat = [0, 0, 0.01]\n'
 

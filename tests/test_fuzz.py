@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from graspme_bench.errors import DefinitionError, GraspmeError
 from graspme_bench.score.api import score_file
 from graspme_bench.specs import load_object_def, load_split_spec
+from tests.helpers import STICK_DEF
 
 weird_numbers = st.one_of(
     st.integers(-10**30, 10**30), st.floats(allow_nan=False, allow_infinity=False),
@@ -84,20 +85,7 @@ def test_hostile_predictions_end_in_a_report_or_a_documented_error(tmp_path_fact
     assert m["mDist"] is None or np.isfinite(m["mDist"])
 
 
-GOOD = """name = "stick"
-set = "simple"
-manifold = "line"
-symmetry = "reversible"
-[params]
-length = [0.1, 0.2]
-[[parts]]
-kind = "box"
-size = ["length", 0.02, 0.02]
-[[keypoints]]
-at = ["-length/2", 0, 0]
-[[keypoints]]
-at = ["length/2", 0, 0]
-"""
+GOOD = STICK_DEF
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
