@@ -170,9 +170,9 @@ def _bar_chart(rows: list[dict]) -> bytes:
 
     keys = [("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)), ("IoU_clip", (44, 160, 44)),
             ("AP_segm", (148, 103, 189))]
-    bar, gap, left, top, height = 14, 26, 60, 30, 200
+    bar, gap, left, top, height = 22, 70, 60, 34, 200
     width = left + len(rows) * (len(keys) * bar + gap) + 20
-    img = Image.new("RGB", (max(width, 360), top + height + 60), (255, 255, 255))
+    img = Image.new("RGB", (max(width, 470), top + height + 60), (255, 255, 255))
     d = ImageDraw.Draw(img)
     for y in range(0, 101, 25):
         yy = top + height - y * height / 100
@@ -185,11 +185,13 @@ def _bar_chart(rows: list[dict]) -> bytes:
             v = m.get(k) or 0.0
             d.rectangle((x + j * bar, top + height - v * height / 100, x + (j + 1) * bar - 2, top + height),
                         fill=color)
-        d.text((x, top + height + 6), e["method"][:18], fill=(0, 0, 0))
+        name = e["method"]
+        for line_no, start in enumerate(range(0, min(len(name), 48), 16)):  # wrapped under its bars
+            d.text((x, top + height + 6 + 12 * line_no), name[start:start + 16], fill=(0, 0, 0))
         x += len(keys) * bar + gap
     for j, (k, color) in enumerate(keys):
-        d.rectangle((left + j * 90, 8, left + j * 90 + 10, 18), fill=color)
-        d.text((left + j * 90 + 14, 7), k, fill=(0, 0, 0))
+        d.rectangle((left + j * 100, 10, left + j * 100 + 10, 20), fill=color)
+        d.text((left + j * 100 + 14, 9), k, fill=(0, 0, 0))
     buf = io.BytesIO()
     img.save(buf, format="PNG", optimize=True)
     return buf.getvalue()

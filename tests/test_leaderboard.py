@@ -66,3 +66,13 @@ def test_entries_on_unofficial_data_are_refused(board, tmp_path):
     (root / "official.json").write_text(json.dumps({"part/test": "0" * 64}))
     with pytest.raises(GraspmeError, match="not scored on the official part/test"):
         lb.add(reports["oracle"], "Oracle", root=root)
+
+
+def test_the_shipped_leaderboard_is_valid():
+    """Every committed entry passes check (schema, digest, official ground truth, metric version)."""
+    entries = lb.load_entries()
+    assert entries, "the leaderboard ships the oracle and random entries"
+    assert lb.check() == []
+    splits = {(e["split"], e["method"]) for _, e in entries}
+    for split in ("simple", "complex", "part", "unseen"):
+        assert (split, "Oracle (ground truth)") in splits and (split, "Random (ground-truth boxes)") in splits
