@@ -72,7 +72,17 @@ def _simulator(renderer: str = "tiny"):
     # again in a process that disconnected an EGL client before.
     key = f"sim-{renderer}"
     if key not in _WORKER:
-        _WORKER[key] = Simulator(renderer=renderer)
+        _WORKER[key] = sim = Simulator(renderer=renderer)
+        if renderer == "egl":  # the plugin prints when it is unloaded: close it quietly at exit
+            import atexit
+
+            from graspme_bench.sim.bullet import quiet
+
+            def close_quietly():
+                with quiet():
+                    sim.close()
+
+            atexit.register(close_quietly)
     return _WORKER[key]
 
 
