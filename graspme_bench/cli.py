@@ -245,8 +245,13 @@ def baseline_list() -> None:
 @click.option("--boxes", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="random: take the boxes of this predictions file instead of the ground truth's.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of a random baseline.")
+@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="maskrcnn: the trained model (RUN/model_final.pt).")
+@click.option("--device", default="cpu", show_default=True, help="maskrcnn: cpu or cuda.")
+@click.option("--batch-size", type=click.IntRange(1, 256), default=2, show_default=True,
+              help="maskrcnn: images per forward pass.")
 @_user_errors
-def baseline_run(name, data, subset, output, boxes, seed) -> None:
+def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, batch_size) -> None:
     """Run baseline NAME on a generated subset and write its predictions."""
     from graspme_bench.baselines import registry
     from graspme_bench.dataset.writer import dumps
@@ -256,9 +261,54 @@ def baseline_run(name, data, subset, output, boxes, seed) -> None:
     if not (sdir / "annotations.json").exists():
         raise GraspmeError(f"no subset at {sdir}; give --data DIR --subset S")
     plugin = registry.get(name)
-    preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed})
+    preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed, "checkpoint": checkpoint,
+                                  "device": device, "batch_size": batch_size})
     write_bytes_atomic(output, dumps(preds))
     click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
+
+
+@baseline.command("configs")
+@_user_errors
+def baseline_configs() -> None:
+    """The Mask R-CNN configs (the paper's Table I) and their schedules."""
+    from graspme_bench.baselines.maskrcnn.config import load_configs
+
+    for c in load_configs().values():
+        click.echo(f"{c.name:<12} {c.backbone:<9} {c.split:<8} "
+                   f"{'class-agnostic' if c.class_agnostic else 'per class':<14} {c.iterations:>6} it  "
+                   f"lr {c.lr:g} /10 at {', '.join(map(str, c.lr_steps))}  batch {c.batch_size}  "
+                   f"{c.image_size} px")
+
+
+@baseline.command("train")
+@click.argument("name")
+@click.option("--config", "config_name", required=True, help="A config of `baseline configs`.")
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="A dataset folder (its train subset is used) or a subset folder.")
+@click.option("--iterations", type=click.IntRange(1), default=None, help="Override (small runs).")
+@click.option("--image-size", type=click.IntRange(32, 4096), default=None, help="Override.")
+@click.option("--batch-size", type=click.IntRange(1, 512), default=None, help="Override.")
+@click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Override.")
+@click.option("--device", default="cpu", show_default=True, help="cpu or cuda.")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Run folder (default: runs/<config>); a killed run resumes from its last checkpoint.")
+@_user_errors
+def baseline_train(name, config_name, data, iterations, image_size, batch_size, checkpoint_every,
+                   device, out) -> None:
+    """Train baseline NAME (maskrcnn) from scratch; writes RUN/model_final.pt."""
+    if name != "maskrcnn":
+        raise GraspmeError(f"only the maskrcnn baseline is trained; {name!r} is not")
+    from graspme_bench.baselines.maskrcnn.config import get_config
+    from graspme_bench.baselines.maskrcnn.plugin import require_torch
+
+    cfg = get_config(config_name).with_overrides(iterations=iterations, image_size=image_size,
+                                                 batch_size=batch_size, checkpoint_every=checkpoint_every)
+    require_torch()
+    from graspme_bench.baselines.maskrcnn.train import train
+
+    final = train(cfg, data, out or Path("runs") / cfg.name, device=device,
+                  log=lambda m: click.echo(m, err=True))
+    click.echo(f"wrote {final}")
 
 
 # -- show ------------------------------------------------------------------------------------

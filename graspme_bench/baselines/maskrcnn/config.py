@@ -1,0 +1,69 @@
+"""Mask R-CNN configs: frozen dataclasses read from configs.toml (no torch needed)."""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from graspme_bench.errors import GraspmeError
+
+_FILE = Path(__file__).with_name("configs.toml")
+AUGMENTATIONS = ("flip", "lighting", "saturation", "brightness", "contrast")
+
+
+@dataclass(frozen=True)
+class MaskRCNNConfig:
+    name: str
+    backbone: str  # resnet50 | resnet101 (with an FPN)
+    split: str
+    class_agnostic: bool
+    iterations: int
+    lr_steps: tuple[int, ...]
+    lr: float
+    momentum: float
+    weight_decay: float
+    batch_size: int
+    rpn_batch_size_per_image: int
+    box_batch_size_per_image: int
+    image_size: int
+    augmentations_per_batch: int
+    augmentations: tuple[str, ...]
+    checkpoint_every: int
+    seed: int
+
+    def with_overrides(self, **kw) -> MaskRCNNConfig:
+        """A copy with the non-None overrides (for small runs), the lr steps scaled with them."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        if "iterations" in kw and "lr_steps" not in kw:
+            scale = kw["iterations"] / self.iterations
+            kw["lr_steps"] = tuple(max(1, round(s * scale)) for s in self.lr_steps)
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
+    data = tomllib.loads(path.read_text())
+    defaults = data.pop("defaults")
+    out = {}
+    for name, table in data.items():
+        merged = {**defaults, **table}
+        try:
+            cfg = MaskRCNNConfig(name=name, **{k: tuple(v) if isinstance(v, list) else v
+                                               for k, v in merged.items()})
+        except TypeError as e:
+            raise GraspmeError(f"{path}: [{name}]: {e}") from None
+        if cfg.backbone not in ("resnet50", "resnet101") or set(cfg.augmentations) - set(AUGMENTATIONS):
+            raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
+        out[name] = cfg
+    return out
+
+
+def get_config(name: str) -> MaskRCNNConfig:
+    configs = load_configs()
+    if name not in configs:
+        raise GraspmeError(f"unknown config {name!r}; known: {', '.join(configs)}")
+    return configs[name]

@@ -1,0 +1,57 @@
+"""Predictions of a trained Mask R-CNN on a subset, as a COCO results list `score` accepts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from pycocotools import mask as mask_utils
+
+from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
+from graspme_bench.baselines.maskrcnn.model import build_model
+from graspme_bench.errors import GraspmeError
+from graspme_bench.torch_data import GraspmeDataset
+
+
+def load_model(checkpoint: Path, device: str = "cpu"):
+    try:
+        ck = torch.load(checkpoint, map_location=device, weights_only=True)
+    except (OSError, RuntimeError) as e:
+        raise GraspmeError(f"cannot read checkpoint {checkpoint}: {e}") from None
+    if "num_classes" not in ck:
+        raise GraspmeError(f"{checkpoint} is not a model_final.pt of graspme-bench baseline train")
+    cfg = MaskRCNNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()})
+    model = build_model(cfg, num_classes=ck["num_classes"], num_keypoints=ck["num_keypoints"])
+    model.load_state_dict(ck["model"])
+    return model.to(device).eval(), cfg, ck
+
+
+@torch.no_grad()
+def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2) -> list[dict]:
+    model, cfg, ck = load_model(checkpoint, device)
+    ds = GraspmeDataset(subset_dir)
+    if ds.num_keypoints != ck["num_keypoints"]:
+        raise GraspmeError(f"the model predicts {ck['num_keypoints']} keypoints, {subset_dir} has K = "
+                           f"{ds.num_keypoints}")
+    first_cat = ds.categories[0]["id"]
+    out = []
+    for s in range(0, len(ds), batch_size):
+        items = [ds[i] for i in range(s, min(s + batch_size, len(ds)))]
+        results = model([x[0].to(device) for x in items])
+        for (_, t), r in zip(items, results, strict=True):
+            masks = (r["masks"][:, 0] > 0.5).cpu().numpy().astype(np.uint8)
+            for j in range(len(r["scores"])):
+                x1, y1, x2, y2 = (float(v) for v in r["boxes"][j])
+                rle = mask_utils.encode(np.asfortranarray(masks[j]))
+                kp = r["keypoints"][j].cpu().numpy()
+                kp[:, 2] = 1.0
+                label = int(r["labels"][j])
+                out.append({"image_id": t["image_id"], "score": round(float(r["scores"][j]), 5),
+                            # a class-agnostic model's one class: any valid id, score with --class-agnostic
+                            "category_id": first_cat if cfg.class_agnostic else label,
+                            "bbox": [round(x1, 2), round(y1, 2), round(x2 - x1, 2), round(y2 - y1, 2)],
+                            "segmentation": {"size": [int(v) for v in rle["size"]],
+                                             "counts": rle["counts"].decode("ascii")},
+                            "keypoints": [round(float(v), 2) for v in kp.reshape(-1)]})
+    return out

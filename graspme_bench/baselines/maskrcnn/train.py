@@ -1,0 +1,136 @@
+"""Training the Mask R-CNN baseline: seeded, checkpointed, resumable.
+
+Every iteration's batch and augmentations come from Generator(PCG64(SeedSequence([seed, it]))),
+and the checkpoint holds the model, optimiser, scheduler and torch's RNG state, so a run killed
+and resumed from its last checkpoint ends with the same weights as an uninterrupted one (CPU).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
+from graspme_bench.baselines.maskrcnn.model import build_model
+from graspme_bench.errors import GraspmeError
+from graspme_bench.io import write_bytes_atomic
+from graspme_bench.torch_data import GraspmeDataset
+
+
+def _rng(seed: int, it: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, it])))
+
+
+def augment(images, targets, names, rng):
+    """Apply each named augmentation to every image of the batch (its own strength per image).
+    A horizontal flip mirrors boxes, masks and keypoint x (grasp keypoints have no left/right)."""
+    out_i, out_t = [], []
+    for img, t in zip(images, targets, strict=True):
+        t = dict(t)
+        w = img.shape[-1]
+        for name in names:
+            f = float(rng.uniform(0.6, 1.4))
+            if name == "flip":
+                img = img.flip(-1)
+                b = t["boxes"].clone()
+                b[:, 0], b[:, 2] = w - t["boxes"][:, 2], w - t["boxes"][:, 0]
+                t["boxes"], t["masks"] = b, t["masks"].flip(-1)
+                k = t["keypoints"].clone()
+                k[..., 0] = w - k[..., 0]
+                t["keypoints"] = k
+            elif name == "brightness":
+                img = img * f
+            elif name == "contrast":
+                img = (img - img.mean()) * f + img.mean()
+            elif name == "saturation":
+                grey = img.mean(dim=0, keepdim=True)
+                img = (img - grey) * f + grey
+            elif name == "lighting":  # a random colour cast
+                img = img * torch.tensor(rng.uniform(0.85, 1.15, 3), dtype=img.dtype)[:, None, None]
+            img = img.clamp(0, 1)
+        out_i.append(img)
+        out_t.append(t)
+    return out_i, out_t
+
+
+def _train_dir(data: Path) -> Path:
+    data = Path(data)
+    return data if (data / "annotations.json").exists() else data / "train"
+
+
+def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
+          log: Callable[[str], None] = print, stop_after: int | None = None,
+          history: list[float] | None = None) -> Path:
+    """Train `cfg` on the train subset of dataset folder `data` into run folder `out`.
+    Returns the path of model_final.pt (or of the last checkpoint when stopped early)."""
+    sdir = _train_dir(data)
+    ds = GraspmeDataset(sdir, class_agnostic=cfg.class_agnostic)
+    data_digest = hashlib.sha256((sdir / "annotations.json").read_bytes()).hexdigest()
+    torch.manual_seed(cfg.seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    model = build_model(cfg, num_classes=ds.num_classes, num_keypoints=ds.num_keypoints).to(device)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.lr_steps), gamma=0.1)
+    out = Path(out)
+    start = 0
+    last = out / "last.pt"
+    if last.exists():
+        ck = torch.load(last, map_location=device, weights_only=True)
+        if ck["config"] != cfg.to_dict() or ck["data_sha256"] != data_digest:
+            raise GraspmeError(f"{out} holds a run of another config or data; choose another --out")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        torch.set_rng_state(ck["torch_rng"])
+        start = ck["iteration"]
+        log(f"resuming {cfg.name} at iteration {start}")
+    model.train()
+    t0, done = time.monotonic(), 0
+    for it in range(start, cfg.iterations):
+        rng = _rng(cfg.seed, it)
+        idx = rng.choice(len(ds), size=cfg.batch_size, replace=len(ds) < cfg.batch_size)
+        names = rng.choice(list(cfg.augmentations), size=cfg.augmentations_per_batch, replace=False)
+        items = [ds[int(i)] for i in idx]
+        images, targets = augment([x[0] for x in items], [x[1] for x in items], list(names), rng)
+        targets = [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
+        losses = model([i.to(device) for i in images], targets)
+        loss = sum(losses.values())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        done += 1
+        if history is not None:
+            history.append(float(loss.item()))
+        if (it + 1) % max(1, cfg.iterations // 20) == 0 or it + 1 == cfg.iterations:
+            rate = done / max(time.monotonic() - t0, 1e-9)
+            log(f"{cfg.name}: iteration {it + 1}/{cfg.iterations}  loss {loss.item():.4f}  "
+                f"{rate:.2f} it/s  lr {sched.get_last_lr()[0]:.2e}")
+        if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations or it + 1 == stop_after:
+            _save(last, {"model": model.state_dict(), "optimizer": opt.state_dict(),
+                         "scheduler": sched.state_dict(), "torch_rng": torch.get_rng_state(),
+                         "iteration": it + 1, "config": cfg.to_dict(), "data_sha256": data_digest})
+        if stop_after is not None and it + 1 >= stop_after:
+            return last
+    final = out / "model_final.pt"
+    _save(final, {"model": model.state_dict(), "config": cfg.to_dict(), "data_sha256": data_digest,
+                  "num_classes": ds.num_classes, "num_keypoints": ds.num_keypoints,
+                  "categories": ds.categories, "iterations": cfg.iterations})
+    write_bytes_atomic(out / "model_final.json", json.dumps(
+        {"config": cfg.to_dict(), "data_sha256": data_digest,
+         "model_sha256": hashlib.sha256(final.read_bytes()).hexdigest()}, indent=1).encode())
+    return final
+
+
+def _save(path: Path, obj: dict) -> None:
+    buf = io.BytesIO()
+    torch.save(obj, buf)
+    write_bytes_atomic(path, buf.getvalue())
