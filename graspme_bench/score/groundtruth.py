@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 from graspme_bench.errors import GraspmeError
@@ -20,11 +21,11 @@ class GroundTruth:
     split: str | None
     subset: str | None
 
-    @property
+    @cached_property  # built once: the matching asks for it for every pair
     def images(self) -> dict[int, dict]:
         return {im["id"]: im for im in self.coco["images"]}
 
-    @property
+    @cached_property
     def categories(self) -> dict[int, dict]:
         return {c["id"]: c for c in self.coco["categories"]}
 
