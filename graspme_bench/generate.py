@@ -223,9 +223,9 @@ def _repair(req: Request, subset: str, sdir: Path, have: int, image_size: int,
             log: Callable[[str], None]) -> int:
     """Make again the scenes whose files are missing or differ from the index's digests. An
     unreadable index or annotations file means the whole subset is made again (returns 0)."""
-    import hashlib
-
     import pyarrow.parquet as pq
+
+    from graspme_bench.verify import damaged_files
 
     try:
         rows = pq.read_table(sdir / "scenes.parquet").to_pylist()
@@ -238,13 +238,7 @@ def _repair(req: Request, subset: str, sdir: Path, have: int, image_size: int,
         for name in ("annotations.json", "scenes.parquet", "objects.parquet"):
             (sdir / name).unlink(missing_ok=True)
         return 0
-    bad = []
-    for r in rows:
-        for k in ("rgb", "depth", "segmentation"):
-            p = sdir / r[f"{k}_file"]
-            if not p.is_file() or hashlib.sha256(p.read_bytes()).hexdigest() != r[f"{k}_sha256"]:
-                bad.append(r["index"])
-                break
+    bad = sorted({i for i, _, _ in damaged_files(sdir, rows)})
     if not bad:
         log(f"{req.split}/{subset}: all {have} scenes match the index")
         return have

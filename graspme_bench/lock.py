@@ -32,13 +32,18 @@ def annotation_digest(image: dict, annotations: list[dict]) -> str:
     return hashlib.sha256(dumps({"image": image, "annotations": annotations})).hexdigest()
 
 
-def scene_digests(subset_dir: Path) -> dict[int, dict[str, str]]:
-    """Per scene index: the SHA-256 of its three PNGs (from the index) and of its COCO entries."""
-    coco = json.loads((subset_dir / "annotations.json").read_bytes())
+def scene_digests(subset_dir: Path, coco: dict | None = None,
+                  rows: list[dict] | None = None) -> dict[int, dict[str, str]]:
+    """Per scene index: the SHA-256 of its three PNGs (from the index) and of its COCO entries.
+    `coco` and `rows` (annotations.json, scenes.parquet) are read unless given."""
+    if coco is None:
+        coco = json.loads((subset_dir / "annotations.json").read_bytes())
+    if rows is None:
+        rows = pq.read_table(subset_dir / "scenes.parquet").to_pylist()
     by_image: dict[int, list] = {}
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)
-    rows = {r["index"]: r for r in pq.read_table(subset_dir / "scenes.parquet").to_pylist()}
+    rows = {r["index"]: r for r in rows}
     return {im["id"]: {**{k: rows[im["id"]][f"{k}_sha256"] for k in FILES},
                        "annotations": annotation_digest(im, by_image.get(im["id"], []))}
             for im in coco["images"]}

@@ -42,6 +42,20 @@ def _sha(path: Path) -> str:
     return h.hexdigest()
 
 
+def damaged_files(subset_dir: Path, rows: list[dict]) -> list[tuple[int, Path, str]]:
+    """(scene index, file, "missing" | "changed") for every scene file the index lists that is
+    absent or whose SHA-256 is not the recorded one."""
+    out = []
+    for r in rows:
+        for k in FILES:
+            f = subset_dir / r[f"{k}_file"]
+            if not f.is_file():
+                out.append((r["index"], f, "missing"))
+            elif _sha(f) != r[f"{k}_sha256"]:
+                out.append((r["index"], f, "changed"))
+    return out
+
+
 def verify(root: Path, sample: int = 3, seed: int = 0,
            log: Callable[[str], None] = lambda m: None) -> VerifyReport:
     root = Path(root)
@@ -69,19 +83,12 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
         except Exception as e:  # a truncated or corrupted index file
             rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
             continue
-        listed = set(MERGED)
-        bad = 0
-        for r in rows:
-            for k in FILES:
-                rel = r[f"{k}_file"]
-                listed.add(rel)
-                f = sdir / rel
-                if not f.is_file():
-                    rep.problems.append(f"missing file: {f}")
-                    bad += 1
-                elif _sha(f) != r[f"{k}_sha256"]:
-                    rep.problems.append(f"changed file: {f} (SHA-256 differs from the index)")
-                    bad += 1
+        listed = set(MERGED) | {r[f"{k}_file"] for r in rows for k in FILES}
+        damaged = damaged_files(sdir, rows)
+        bad = len(damaged)
+        for _, f, what in damaged:
+            rep.problems.append(f"missing file: {f}" if what == "missing" else
+                                f"changed file: {f} (SHA-256 differs from the index)")
         for f in sorted(p for p in sdir.rglob("*") if p.is_file()):
             if str(f.relative_to(sdir)) not in listed:
                 rep.problems.append(f"extra file: {f}")
@@ -95,7 +102,7 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
             rep.problems.append(f"{sdir / 'annotations.json'}: annotation counts disagree with the index")
         rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
                          f"{'ok' if not bad else f'{bad} bad'}")
-        digests[subset] = scene_digests(sdir) if not missing else {}
+        digests[subset] = scene_digests(sdir, coco, rows)
 
     _check_environment(meta, rep)
     _check_official(root, meta, digests, rep)
