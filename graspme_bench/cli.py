@@ -497,6 +497,7 @@ def leaderboard_record_official(data, root) -> None:
     import json
 
     from graspme_bench import leaderboard as lb
+    from graspme_bench.io import write_json_atomic
     from graspme_bench.splits import get_split
     from graspme_bench.verify import verify as run_verify
 
@@ -513,15 +514,7 @@ def leaderboard_record_official(data, root) -> None:
         digest = hashlib.sha256((data / subset / "annotations.json").read_bytes()).hexdigest()
         table[f"{meta['split']}/{subset}"] = digest
         click.echo(f"{meta['split']}/{subset}: {digest}")
-    write_bytes_atomic_json(root / "official.json", dict(sorted(table.items())))
-
-
-def write_bytes_atomic_json(path: Path, obj) -> None:
-    import json
-
-    from graspme_bench.io import write_bytes_atomic
-
-    write_bytes_atomic(path, json.dumps(obj, indent=1).encode() + b"\n")
+    write_json_atomic(root / "official.json", dict(sorted(table.items())))
 
 
 if __name__ == "__main__":

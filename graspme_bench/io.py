@@ -41,3 +41,10 @@ def _discard(tmp: Path) -> None:
 
 def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = True) -> None:
     write_atomic(path, lambda f: f.write(data), durable)
+
+
+def write_json_atomic(path: str | Path, obj, sort_keys: bool = False) -> None:
+    """Indented JSON for files people read and commit (locks, leaderboard entries)."""
+    import json
+
+    write_bytes_atomic(path, json.dumps(obj, indent=1, sort_keys=sort_keys).encode() + b"\n")

@@ -17,7 +17,7 @@ from pathlib import Path
 from PIL import Image, ImageDraw
 
 from graspme_bench.errors import GraspmeError
-from graspme_bench.io import write_bytes_atomic
+from graspme_bench.io import write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
 from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION
 from graspme_bench.splits import SPLITS, get_split
@@ -71,7 +71,7 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
         raise GraspmeError(f"not added: {problems[0]}")
     root = root or board_dir()
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
-    write_bytes_atomic(path, json.dumps(entry, indent=1, sort_keys=True).encode() + b"\n")
+    write_json_atomic(path, entry, sort_keys=True)
     return path
 
 

@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 
 from graspme_bench.dataset.writer import dumps
 from graspme_bench.errors import GraspmeError
-from graspme_bench.io import write_bytes_atomic
+from graspme_bench.io import write_json_atomic
 from graspme_bench.resources import data_dir
 from graspme_bench.splits import get_split
 
@@ -78,7 +78,7 @@ def make_lock(split: str, scenes: int = LOCK_SCENES, workers: int = 2,
 
 def write_lock(split: str, lock: dict, path: Path | None = None) -> Path:
     path = path or lock_path(split)
-    write_bytes_atomic(path, json.dumps(lock, indent=1).encode() + b"\n")
+    write_json_atomic(path, lock)
     return path
 
 
