@@ -289,12 +289,19 @@ def baseline_configs() -> None:
 @click.option("--image-size", type=click.IntRange(32, 4096), default=None, help="Override.")
 @click.option("--batch-size", type=click.IntRange(1, 512), default=None, help="Override.")
 @click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Override.")
+@click.option("--lr", type=click.FloatRange(0, 10, min_open=True), default=None,
+              help="Override the base learning rate (from-scratch short runs need more than 0.001).")
+@click.option("--warmup", type=click.IntRange(0), default=None,
+              help="Override: linear lr warm-up over the first N iterations (default 0).")
+@click.option("--roi-samples", type=click.IntRange(4, 4096), default=None,
+              help="Override the ROI samples per image (128); a quarter are positives, and the mask "
+                   "and keypoint heads run on those: the bulk of a CPU iteration.")
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Run folder (default: runs/<config>); a killed run resumes from its last checkpoint.")
 @_user_errors
 def baseline_train(name, config_name, data, iterations, image_size, batch_size, checkpoint_every,
-                   device, out) -> None:
+                   lr, warmup, roi_samples, device, out) -> None:
     """Train baseline NAME (maskrcnn) from scratch; writes RUN/model_final.pt."""
     if name != "maskrcnn":
         raise GraspmeError(f"only the maskrcnn baseline is trained; {name!r} is not")
@@ -302,7 +309,9 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
     from graspme_bench.baselines.maskrcnn.plugin import require_torch
 
     cfg = get_config(config_name).with_overrides(iterations=iterations, image_size=image_size,
-                                                 batch_size=batch_size, checkpoint_every=checkpoint_every)
+                                                 batch_size=batch_size, checkpoint_every=checkpoint_every,
+                                                 lr=lr, warmup_iterations=warmup,
+                                                 box_batch_size_per_image=roi_samples)
     require_torch()
     from graspme_bench.baselines.maskrcnn.train import train
 

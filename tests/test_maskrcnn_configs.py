@@ -26,3 +26,16 @@ def test_overrides_scale_the_schedule():
     assert c.iterations == 800 and c.lr_steps == (300, 600) and c.image_size == 128
 
 
+
+
+def test_learning_rate_schedule():
+    c = get_config("R50-S-M-80")
+    assert c.warmup_iterations == 0  # the paper's schedules fine-tune: no warm-up
+    assert [c.lr_factor(i) for i in (0, 29999)] == [1.0, 1.0]
+    assert abs(c.lr_factor(30000) - 0.1) < 1e-12 and abs(c.lr_factor(79999) - 0.01) < 1e-12
+    w = c.with_overrides(iterations=1000, warmup_iterations=100, lr=0.01)
+    assert w.lr_steps == (375, 750) and w.lr == 0.01
+    assert abs(w.lr_factor(0) - 0.001) < 1e-12 and abs(w.lr_factor(50) - 0.5005) < 1e-12
+    assert w.lr_factor(100) == 1.0 and abs(w.lr_factor(375) - 0.1) < 1e-12
+    ramp = [w.lr_factor(i) for i in range(101)]
+    assert ramp == sorted(ramp)

@@ -32,6 +32,17 @@ class MaskRCNNConfig:
     augmentations: tuple[str, ...]
     checkpoint_every: int
     seed: int
+    # Linear warm-up from lr/1000 over the first N iterations: 0 in the paper's schedules
+    # (they fine-tune); from-scratch runs at a higher lr need it to stay stable.
+    warmup_iterations: int = 0
+
+    def lr_factor(self, it: int) -> float:
+        """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""
+        f = 0.1 ** sum(it >= s for s in self.lr_steps)
+        if it < self.warmup_iterations:
+            a = it / self.warmup_iterations
+            f *= 0.001 * (1 - a) + a
+        return f
 
     def with_overrides(self, **kw) -> MaskRCNNConfig:
         """A copy with the non-None overrides (for small runs), the lr steps scaled with them."""

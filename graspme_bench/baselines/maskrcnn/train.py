@@ -78,7 +78,7 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
     model = build_model(cfg, num_classes=ds.num_classes, num_keypoints=ds.num_keypoints).to(device)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.MultiStepLR(opt, milestones=list(cfg.lr_steps), gamma=0.1)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, cfg.lr_factor)
     out = Path(out)
     start = 0
     last = out / "last.pt"
@@ -103,6 +103,9 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
         targets = [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
         losses = model([i.to(device) for i in images], targets)
         loss = sum(losses.values())
+        if not torch.isfinite(loss):
+            raise GraspmeError(f"the loss diverged at iteration {it + 1} ({loss.item()}); "
+                               f"lower --lr or raise --warmup")
         opt.zero_grad()
         loss.backward()
         opt.step()
