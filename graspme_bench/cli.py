@@ -320,6 +320,57 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
     click.echo(f"wrote {final}")
 
 
+# -- grasp-eval ------------------------------------------------------------------------------
+
+
+@cli.command("grasp-eval")
+@click.argument("preds", type=click.Path(path_type=Path))
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="A subset folder made by generate, or a dataset folder with --subset.")
+@click.option("--subset", default=None, help="Subset of a dataset folder given with --data.")
+@click.option("--grasps-per-object", default=5, show_default=True, type=click.IntRange(1, 1000),
+              help="Grasps sampled along each matched object's manifold, per method.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the sampling.")
+@click.option("--approach", type=click.Choice(["camera", "top"]), default="camera", show_default=True,
+              help="camera: along the view ray, from the camera's side; top: straight down.")
+@click.option("--scenes", type=click.IntRange(1), default=None,
+              help="Only the first N images of the subset (default: all).")
+@click.option("--class-agnostic", is_flag=True, help="Match predictions to objects of any category.")
+@click.option("--workers", type=click.IntRange(1, 512), default=1, show_default=True,
+              help="Processes; the report does not depend on it.")
+@click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the full report (summary and every trial) here.")
+@click.option("--quiet", is_flag=True, help="No progress line.")
+@_user_errors
+def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scenes, class_agnostic,
+                   workers, json_out, quiet) -> None:
+    """Do the predicted manifolds give grasps that hold? Rebuild each scene in pybullet, sample
+    grasps along the manifold of every object a prediction matches (and along the ground truth's
+    and random ones, the ceiling and the floor), and try each with a parallel gripper: approach,
+    close, lift 10 cm, hold 1 s (docs/GRASPING.md)."""
+    from graspme_bench.grasp.evaluate import grasp_eval, table, write_report
+    from graspme_bench.progress import Progress
+
+    sdir = data / subset if subset else data
+    if not Path(preds).is_file():
+        raise GraspmeError(f"no predictions file {preds}")
+    bar: list = []
+
+    def progress(done: int, total: int) -> None:
+        if not bar:
+            bar.append(Progress(total, "grasp-eval", unit="images", enabled=not quiet))
+        if done > bar[0].done:
+            bar[0].update(done - bar[0].done)
+
+    report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
+                        scenes=scenes, class_agnostic=class_agnostic, workers=workers, progress=progress,
+                        log=lambda m: click.echo(m, err=True))
+    click.echo(table(report))
+    if json_out:
+        write_report(report, json_out)
+        click.echo(f"wrote {json_out}")
+
+
 # -- show ------------------------------------------------------------------------------------
 
 
@@ -336,10 +387,16 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
               show_default=True, help="What to draw the labels on.")
 @click.option("--score-min", type=float, default=0.5, show_default=True,
               help="Show predictions scoring at least this.")
+@click.option("--grasps", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="A grasp-eval --json report: draw its grasps (green held, red failed); without "
+                   "--image(s) or --random, its first 4 images.")
+@click.option("--grasp-method", type=click.Choice(["predictions", "ground_truth", "random"]),
+              default="predictions", show_default=True, help="Whose grasps --grasps draws.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="PNG file to write.")
 @_user_errors
-def show(subset_dir, image, images, random_n, seed, preds, view, score_min, output) -> None:
+def show(subset_dir, image, images, random_n, seed, preds, view, score_min, grasps, grasp_method,
+         output) -> None:
     """Draw scenes of SUBSET_DIR with their labels: masks, boxes, keypoints (filled when visible,
     hollow when hidden) and the grasp manifold in black; predictions beside them."""
     import json
@@ -350,6 +407,15 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, outp
     from graspme_bench.viz import parse_images
     from graspme_bench.viz import show as draw
 
+    trials = None
+    if grasps is not None:
+        from graspme_bench.grasp.evaluate import read_report
+
+        trials = [t for t in read_report(grasps)["trials"] if t["method"] == grasp_method]
+        if all(x is None for x in (image, images, random_n)):
+            images = ",".join(map(str, sorted({t["image_id"] for t in trials})[:4])) or None
+            if images is None:
+                raise GraspmeError(f"{grasps} has no {grasp_method} grasps to draw")
     if sum(x is not None for x in (image, images, random_n)) != 1:
         raise GraspmeError("choose the images with one of --image, --images or --random")
     if image is not None:
@@ -362,7 +428,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, outp
         except OSError:
             raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
         ids = sorted(np.random.default_rng(seed).choice(n, min(random_n, n), replace=False).tolist())
-    img = draw(subset_dir, ids, preds, view, score_min)
+    img = draw(subset_dir, ids, preds, view, score_min, grasps=trials, grasp_label=grasp_method)
     write_atomic(output, lambda f: img.save(f, format="PNG"))
     click.echo(f"wrote {output} ({len(ids)} image(s))")
 

@@ -102,8 +102,24 @@ def parse_images(spec: str) -> list[int]:
     return ids
 
 
+def draw_grasps(img: Image.Image, trials: list[dict]) -> Image.Image:
+    """Each grasp as its closing line between the open fingers' projections and a dot at the
+    sampled pixel: green when the object was held, red when not (collided, slipped or missed)."""
+    img = img.copy()
+    d = ImageDraw.Draw(img)
+    for t in trials:
+        colour = (40, 200, 60) if t["held"] else (230, 40, 40)
+        if "fingers_uv" in t:
+            (a, b), (c, e) = t["fingers_uv"]
+            d.line([a, b, c, e], fill=colour, width=2)
+        u, v = t["uv"]
+        d.ellipse([u - 2, v - 2, u + 2, v + 2], fill=colour)
+    return img
+
+
 def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None, view: str = "rgb",
-         score_min: float = 0.5, columns: int | None = None) -> Image.Image:
+         score_min: float = 0.5, columns: int | None = None, grasps: list[dict] | None = None,
+         grasp_label: str = "predictions") -> Image.Image:
     subset_dir = Path(subset_dir)
     if view not in VIEWS:
         raise GraspmeError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
@@ -136,5 +152,11 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
             pc = overlay(base, mine, cats, masks=view == "rgb")
             label(pc, f"{i}: predictions (score >= {score_min:g})")
             cells.append(pc)
-    per_row = columns or (2 if preds is not None else 1) * (1 if len(image_ids) == 1 else 2)
+        if grasps is not None:
+            mine = [t for t in grasps if t["image_id"] == i]
+            gc = draw_grasps(base, mine)
+            label(gc, f"{i}: {grasp_label} grasps ({sum(t['held'] for t in mine)}/{len(mine)} held)")
+            cells.append(gc)
+    per_cell = 1 + (preds is not None) + (grasps is not None)
+    per_row = columns or per_cell * (1 if len(image_ids) == 1 else 2)
     return grid(cells, columns=min(per_row, len(cells)))

@@ -54,6 +54,8 @@ class Simulator:
     """One pybullet client. Use as a context manager, or call close()."""
 
     def __init__(self, mesh_dir: str | Path | None = None, renderer: str = "tiny"):
+        """renderer: "tiny" or "egl" (how visual shapes are made), or "none" for physics only
+        (no visual shapes: grasp trials)."""
         self.client = pb.connect(pb.DIRECT)
         self.renderer = renderer
         if renderer == "egl":
@@ -143,7 +145,9 @@ class Simulator:
         c = self.client
         col = pb.createCollisionShape(pb.GEOM_MESH, fileName=str(col_file), physicsClientId=c)
         col_file.unlink(missing_ok=True)  # read once; the folder must not grow over long runs
-        if self.renderer == "egl":  # the EGL plugin draws only meshes loaded from files
+        if self.renderer == "none":
+            vis = -1
+        elif self.renderer == "egl":  # the EGL plugin draws only meshes loaded from files
             vis_file = self._visual_file(inst)
             vis = pb.createVisualShape(pb.GEOM_MESH, fileName=str(vis_file), rgbaColor=list(rgba),
                                        specularColor=[0.4, 0.4, 0.4], physicsClientId=c)

@@ -35,6 +35,8 @@ class MaskRCNNConfig:
     # Linear warm-up from lr/1000 over the first N iterations: 0 in the paper's schedules
     # (they fine-tune); from-scratch runs at a higher lr need it to stay stable.
     warmup_iterations: int = 0
+    # Gradient-norm clipping (0: off): from-scratch training's early gradients are large.
+    clip_grad_norm: float = 10.0
 
     def lr_factor(self, it: int) -> float:
         """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""

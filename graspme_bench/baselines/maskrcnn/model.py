@@ -1,28 +1,55 @@
 """torchvision's Mask R-CNN with a keypoint branch in the same ROI heads: one model predicts
-class, box, mask and K keypoints. Built from scratch (no weights can be downloaded): the
-backbone's norm layers are trainable BatchNorm (the frozen ones torchvision uses for fine-tuning
-would keep their random statistics), all layers trainable."""
+class, box, mask and K keypoints. Built from scratch (no weights can be downloaded), which
+needs normalization the fine-tuning recipe does without:
+- the backbone's norm layers are trainable BatchNorm (the frozen ones torchvision uses for
+  fine-tuning would keep their random statistics), all layers trainable;
+- the mask head's 4 convs and the keypoint head's 8 convs each get a GroupNorm (32 groups, as
+  in He et al., "Rethinking ImageNet Pre-training", which trains Mask R-CNN from scratch):
+  without it their randomly initialised stacks start with mask logits in the tens and the
+  loss diverges within a few dozen iterations. GroupNorm does not depend on how many ROIs a
+  batch has. The training loop also clips the gradient norm (`clip_grad_norm`)."""
 
 from __future__ import annotations
 
 import torch
+from torch import nn
 from torchvision.models.detection import MaskRCNN
 from torchvision.models.detection.backbone_utils import resnet_fpn_backbone
-from torchvision.models.detection.keypoint_rcnn import KeypointRCNNHeads, KeypointRCNNPredictor
+from torchvision.models.detection.keypoint_rcnn import KeypointRCNNPredictor
+from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
 from torchvision.ops import MultiScaleRoIAlign
 
 from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
+
+
+def _group_norm(channels: int) -> nn.GroupNorm:
+    return nn.GroupNorm(32, channels)
+
+
+class KeypointHeadGN(nn.Sequential):
+    """torchvision's KeypointRCNNHeads (3 x 3 convs + ReLU) with a GroupNorm after each conv."""
+
+    def __init__(self, in_channels: int, layers: tuple[int, ...]):
+        mods: list[nn.Module] = []
+        for out in layers:
+            conv = nn.Conv2d(in_channels, out, 3, stride=1, padding=1, bias=False)
+            nn.init.kaiming_normal_(conv.weight, mode="fan_out", nonlinearity="relu")
+            mods += [conv, _group_norm(out), nn.ReLU(inplace=True)]
+            in_channels = out
+        super().__init__(*mods)
 
 
 def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) -> MaskRCNN:
     """Mask R-CNN + keypoint head. num_classes counts the background (2 when class-agnostic)."""
     backbone = resnet_fpn_backbone(backbone_name=cfg.backbone, weights=None,
                                    norm_layer=torch.nn.BatchNorm2d, trainable_layers=5)
+    mask_head = MaskRCNNHeads(backbone.out_channels, [256, 256, 256, 256], 1, norm_layer=_group_norm)
     model = MaskRCNN(backbone, num_classes=num_classes, min_size=cfg.image_size, max_size=cfg.image_size,
                      rpn_batch_size_per_image=cfg.rpn_batch_size_per_image,
-                     box_batch_size_per_image=cfg.box_batch_size_per_image, box_detections_per_img=100)
+                     box_batch_size_per_image=cfg.box_batch_size_per_image, box_detections_per_img=100,
+                     mask_head=mask_head)
     model.roi_heads.keypoint_roi_pool = MultiScaleRoIAlign(["0", "1", "2", "3"], output_size=14,
                                                            sampling_ratio=2)
-    model.roi_heads.keypoint_head = KeypointRCNNHeads(backbone.out_channels, tuple([512] * 8))
+    model.roi_heads.keypoint_head = KeypointHeadGN(backbone.out_channels, tuple([512] * 8))
     model.roi_heads.keypoint_predictor = KeypointRCNNPredictor(512, num_keypoints)
     return model

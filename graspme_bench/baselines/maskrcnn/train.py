@@ -108,6 +108,8 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
                                f"lower --lr or raise --warmup")
         opt.zero_grad()
         loss.backward()
+        if cfg.clip_grad_norm > 0:
+            torch.nn.utils.clip_grad_norm_(params, cfg.clip_grad_norm)
         opt.step()
         sched.step()
         done += 1

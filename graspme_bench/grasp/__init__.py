@@ -1,0 +1,1 @@
+"""Grasp evaluation: grasps sampled from predicted manifolds, tried on the rebuilt scenes."""

@@ -1,0 +1,217 @@
+"""`grasp-eval`: try grasps sampled from predicted manifolds on the rebuilt scenes.
+
+For every ground-truth object the scorer's matching pairs with a prediction, N points are
+sampled along three manifolds of that object: the prediction's, the ground truth's (the
+ceiling) and the random baseline's (k keypoints uniform in the ground-truth box: the floor).
+Each point becomes one grasp trial (geometry.py, trial.py). The random numbers of object o of
+image i for method m come from SeedSequence([seed, i, o, m]), and every trial starts from the
+scene's saved state, so the report depends on the seed alone (not on workers or order).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from graspme_bench.errors import GraspmeError
+from graspme_bench.grasp.geometry import APPROACHES, INWARD, Camera, depth_at, grasp_pose, sample_manifold
+from graspme_bench.grasp.gripper import DEFAULT
+from graspme_bench.grasp.trial import GraspScene, scene_objects
+from graspme_bench.score.groundtruth import load_ground_truth
+from graspme_bench.score.manifold import match
+
+REPORT_VERSION = "1.0"
+METHODS = ("predictions", "ground_truth", "random")
+
+
+@dataclass(frozen=True)
+class Target:
+    """One matched ground-truth object and the k-point manifold of each method."""
+
+    annotation_id: int
+    instance_id: int
+    category_id: int
+    manifold: str
+    points: dict[str, list[list[float]]]  # method -> [k, 2]
+
+
+def wilson(held: int, n: int, z: float = 1.96) -> list[float]:
+    """95 % Wilson score interval of a success rate (sensible at 0 and n successes)."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = held / n
+    d = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / d
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def _rng(*key: int) -> np.random.Generator:
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(list(key))))
+
+
+def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> dict[int, list[Target]]:
+    """Per image id, the matched objects with their predicted, true and random manifolds."""
+    out: dict[int, list[Target]] = {}
+    for pair in match(gt, records, class_agnostic):
+        if "keypoints" not in pair.pred:
+            continue
+        a, cat = pair.gt, gt.categories[pair.category_id]
+        kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        k = int((kg[:, 2] > 0).sum())
+        x, y, w, h = a["bbox"]
+        rand = _rng(seed, a["image_id"], a["id"], 2).random((k, 2)) * [w, h] + [x, y]
+        pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
+               "ground_truth": kg[:k, :2], "random": rand}
+        out.setdefault(a["image_id"], []).append(Target(
+            a["id"], a["instance_id"], a["category_id"], cat.get("manifold", "line"),
+            {m: np.round(p, 4).tolist() for m, p in pts.items()}))
+    return out
+
+
+def _image_trials(job: tuple) -> list[dict]:
+    """All trials of one image (runs in a worker)."""
+    subset_dir, image, table_size, objects, tgts, n, seed, approach = job
+    depth_png = np.asarray(Image.open(Path(subset_dir) / image["depth_file"]), dtype=np.float64)
+    depth_m = depth_png * image["depth_scale"] / 1000.0
+    far = float(image["far"])
+    cam = Camera(np.asarray(image["K"], float), np.asarray(image["world_to_camera"], float))
+    opening = DEFAULT.opening
+    trials = []
+    with GraspScene(table_size, objects) as scene:
+        for t in tgts:
+            for code, method in enumerate(METHODS):
+                uvs, dirs = sample_manifold(np.asarray(t.points[method]), t.manifold, n,
+                                            _rng(seed, image["id"], t.annotation_id, code + 10))
+                z = depth_at(depth_m, uvs)
+                for uv, d, zi in zip(uvs, dirs, z, strict=True):
+                    rec = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
+                           "category_id": t.category_id, "uv": [round(float(v), 2) for v in uv]}
+                    inside = 0 <= uv[0] < image["width"] and 0 <= uv[1] < image["height"]
+                    if not inside or zi >= far * 0.999:  # nothing under the pixel to grasp
+                        trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
+                                       "no_surface": True})
+                        continue
+                    g = grasp_pose(cam, uv, d, float(zi), approach)
+                    tips = cam.project(np.stack([g.position - g.closing * opening / 2,
+                                                 g.position + g.closing * opening / 2]))
+                    rec["fingers_uv"] = np.round(tips, 2).tolist()
+                    trials.append({**rec, **scene.trial(t.instance_id, g).to_dict()})
+    return trials
+
+
+def _summary(trials: list[dict]) -> dict:
+    n = len(trials)
+    held = sum(t["held"] for t in trials)
+    lo, hi = wilson(held, n)
+    return {"trials": n, "held": held, "success": round(held / n, 4) if n else None,
+            "ci95": [round(lo, 4), round(hi, 4)],
+            "collided": round(sum(t["collided"] for t in trials) / n, 4) if n else None,
+            "no_surface": round(sum(bool(t.get("no_surface")) for t in trials) / n, 4) if n else None}
+
+
+def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
+    out = {}
+    for m in METHODS:
+        mine = [t for t in trials if t["method"] == m]
+        per_cat = {c["name"]: _summary([t for t in mine if t["category_id"] == cid])
+                   for cid, c in categories.items() if any(t["category_id"] == cid for t in mine)}
+        out[m] = {"overall": _summary(mine), "per_category": per_cat}
+    return out
+
+
+def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
+               approach: str = "camera", scenes: int | None = None, class_agnostic: bool = False,
+               workers: int = 1, progress: Callable[[int, int], None] | None = None,
+               log: Callable[[str], None] = print) -> dict:
+    """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""
+    from graspme_bench.score.api import load_predictions
+
+    subset_dir = Path(subset_dir)
+    if approach not in APPROACHES:
+        raise GraspmeError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")
+    for f in ("annotations.json", "objects.parquet", "scenes.parquet"):
+        if not (subset_dir / f).is_file():
+            raise GraspmeError(f"no {f} in {subset_dir}: give a subset folder made by generate")
+    gt = load_ground_truth(subset_dir)
+    preds = load_predictions(Path(preds_path), gt)
+    for w in preds.warnings:
+        log(f"warning: {w}")
+    image_ids = sorted(gt.images)[:scenes] if scenes else sorted(gt.images)
+    chosen = set(image_ids)
+    tg = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
+    tables, objects = scene_objects(subset_dir)
+    jobs = [(str(subset_dir), gt.images[i], tables[i], objects.get(i, []), tg[i], grasps_per_object, seed,
+             approach) for i in image_ids if i in tg]
+    trials: list[dict] = []
+    t0 = time.perf_counter()
+    if progress:
+        progress(0, len(jobs))
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
+            for done, res in enumerate(ex.map(_image_trials, jobs, chunksize=4), 1):
+                trials.extend(res)
+                if progress:
+                    progress(done, len(jobs))
+    else:
+        for done, job in enumerate(jobs, 1):
+            trials.extend(_image_trials(job))
+            if progress:
+                progress(done, len(jobs))
+    seconds = time.perf_counter() - t0
+    tried = sum(1 for t in trials if not t.get("no_surface"))
+    log(f"{len(trials)} grasps ({tried} simulated) on {len(jobs)} images in {seconds:.1f} s: "
+        f"{seconds / max(tried, 1) * workers:.3f} s per simulated grasp and worker")
+    n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)
+    return {
+        "grasp_eval_version": REPORT_VERSION,
+        "predictions": {"file": Path(preds_path).name,
+                        "sha256": hashlib.sha256(Path(preds_path).read_bytes()).hexdigest()},
+        "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
+                         "images": len(image_ids), "objects": n_gt,
+                         "matched": sum(len(v) for v in tg.values())},
+        "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
+                     "inward_m": INWARD, "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
+        "methods": summarize(trials, gt.categories),
+        "trials": trials,
+    }
+
+
+def write_report(report: dict, path: Path) -> None:
+    from graspme_bench.io import write_bytes_atomic
+
+    write_bytes_atomic(Path(path), (json.dumps(report, indent=1) + "\n").encode())
+
+
+def read_report(path: Path) -> dict:
+    try:
+        report = json.loads(Path(path).read_bytes())
+    except (OSError, ValueError) as e:
+        raise GraspmeError(f"cannot read grasp report {path}: {e}") from None
+    if not isinstance(report, dict) or "grasp_eval_version" not in report or \
+            not isinstance(report.get("trials"), list):
+        raise GraspmeError(f"{path} is not a report of graspme-bench grasp-eval --json")
+    return report
+
+
+def table(report: dict) -> str:
+    """A plain-text summary: success (95 % interval) and collisions per method and category."""
+    lines = [f"{'':<14} {'method':<13} {'grasps':>7} {'held %':>7} {'95 % interval':>15} {'collided %':>11}"]
+    for m, res in report["methods"].items():
+        for name, s in [("all", res["overall"]), *res["per_category"].items()]:
+            if not s["trials"]:
+                continue
+            lo, hi = s["ci95"]
+            lines.append(f"{name:<14} {m:<13} {s['trials']:>7} {100 * s['success']:>7.1f} "
+                         f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f}")
+    return "\n".join(lines)

@@ -1,0 +1,166 @@
+"""From a manifold in the image to a 3-D gripper pose: sample points along the manifold, lift
+them with the depth image and camera, and orient the gripper.
+
+Conventions (docs/GRASPING.md): a grasp point is the visible surface point under the pixel,
+moved INWARD (1 cm) further along the view ray, since the closing point lies inside the object.
+The fingers close across the manifold: the closing direction is perpendicular to the manifold's
+local image direction, the jaw axis parallel to it. Approach `camera`: along the view ray
+(the gripper comes from the camera's side); `top`: straight down, the closing direction
+horizontal and perpendicular to the manifold's direction on the table plane.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from trimesh.transformations import quaternion_from_matrix
+
+INWARD = 0.01  # m past the visible surface, along the view ray
+APPROACHES = ("camera", "top")
+
+
+def sample_line(points: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniform by arc length along the polyline `points` [k, 2], and the unit
+    direction of the segment each lies on. A polyline of no length gives its first point."""
+    pts = np.asarray(points, float)
+    seg = np.diff(pts, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    total = float(lengths.sum())
+    if len(pts) < 2 or total < 1e-9:
+        return np.repeat(pts[:1], n, axis=0), np.tile([1.0, 0.0], (n, 1))
+    s = rng.uniform(0.0, total, n)
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    idx = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    idx = np.where(lengths[idx] > 0, idx, np.argmax(lengths))  # never a zero-length segment
+    t = (s - cum[idx]) / lengths[idx]
+    along = pts[idx] + t[:, None] * seg[idx]
+    return along, seg[idx] / lengths[idx][:, None]
+
+
+def _inside(poly: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Even-odd rule: which of points p [m, 2] lie inside polygon poly [k, 2]."""
+    x, y = p[:, 0:1], p[:, 1:2]
+    a, b = poly, np.roll(poly, -1, axis=0)
+    crosses = (a[:, 1] > y) != (b[:, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xi = a[:, 0] + (y - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    return ((crosses & (x < xi)).sum(axis=1) % 2) == 1
+
+
+def sample_surface(points: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """n points uniform inside the closed polygon `points` [k, 2] (rejection from its box; a
+    polygon with no area gives points along its outline), each with the polygon's principal
+    axis as the manifold direction."""
+    pts = np.asarray(points, float)
+    centred = pts - pts.mean(axis=0)
+    _, vecs = np.linalg.eigh(centred.T @ centred)
+    axis = vecs[:, -1]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    got = np.zeros((0, 2))
+    for _ in range(50):
+        cand = rng.uniform(lo, hi + 1e-9, (max(4 * n, 16), 2))
+        got = np.concatenate([got, cand[_inside(pts, cand)]])
+        if len(got) >= n:
+            return got[:n], np.tile(axis, (n, 1))
+    along, _ = sample_line(np.concatenate([pts, pts[:1]]), n - len(got), rng)
+    return np.concatenate([got, along])[:n], np.tile(axis, (n, 1))
+
+
+def sample_manifold(points: np.ndarray, manifold: str, n: int, rng: np.random.Generator):
+    if manifold == "surface" and len(points) >= 3:
+        return sample_surface(points, n, rng)
+    return sample_line(points, n, rng)
+
+
+@dataclass(frozen=True)
+class Camera:
+    K: np.ndarray  # [3, 3]
+    world_to_camera: np.ndarray  # [4, 4]
+
+    @property
+    def eye(self) -> np.ndarray:
+        R, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
+        return -R.T @ t
+
+    def ray(self, uv: np.ndarray) -> np.ndarray:
+        """World directions (unit) of the rays through pixels uv [N, 2]."""
+        uv = np.atleast_2d(uv)
+        d_cam = np.linalg.solve(self.K, np.column_stack([uv, np.ones(len(uv))]).T).T
+        d = d_cam @ self.world_to_camera[:3, :3]  # R^T d for each row
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    def lift(self, uv: np.ndarray, depth_m: np.ndarray) -> np.ndarray:
+        """World points at pixels uv [N, 2] with optical-axis depths z [N] (m)."""
+        uv = np.atleast_2d(uv)
+        rays = np.linalg.solve(self.K, np.column_stack([uv, np.ones(len(uv))]).T).T
+        cam = rays * np.asarray(depth_m)[:, None]  # K^-1 (u, v, 1) has z = 1
+        R, t = self.world_to_camera[:3, :3], self.world_to_camera[:3, 3]
+        return (cam - t) @ R  # R^T (X - t)
+
+    def project(self, X: np.ndarray) -> np.ndarray:
+        cam = np.atleast_2d(X) @ self.world_to_camera[:3, :3].T + self.world_to_camera[:3, 3]
+        uvw = cam @ self.K.T
+        return uvw[:, :2] / uvw[:, 2:3]
+
+
+def depth_at(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The depth image's value at the pixels containing uv (COCO's continuous coordinates;
+    points outside the image take the nearest border pixel)."""
+    h, w = depth_m.shape
+    cols = np.clip(np.floor(uv[:, 0]).astype(int), 0, w - 1)
+    rows = np.clip(np.floor(uv[:, 1]).astype(int), 0, h - 1)
+    return depth_m[rows, cols]
+
+
+@dataclass(frozen=True)
+class GraspPose:
+    position: np.ndarray  # the closing point, world (m)
+    rotation: np.ndarray  # [3, 3], columns: closing (x), jaw (y), approach (z)
+
+    @property
+    def quaternion(self) -> np.ndarray:
+        """(x, y, z, w), pybullet's order."""
+        m = np.eye(4)
+        m[:3, :3] = self.rotation
+        w, x, y, z = quaternion_from_matrix(m)
+        return np.array([x, y, z, w])
+
+    @property
+    def approach(self) -> np.ndarray:
+        return self.rotation[:, 2]
+
+    @property
+    def closing(self) -> np.ndarray:
+        return self.rotation[:, 0]
+
+
+def frame(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """Right-handed rotation with z = approach and x = closing made perpendicular to it."""
+    z = approach / np.linalg.norm(approach)
+    x = closing - z * (closing @ z)
+    x = x / np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float,
+               approach: str = "camera", inward: float = INWARD) -> GraspPose:
+    """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2]."""
+    surface = cam.lift(uv[None], np.array([depth_m]))[0]
+    ray = cam.ray(uv[None])[0]
+    point = surface + inward * ray
+    # The image line through uv along `direction` back-projects to a plane through the camera
+    # centre; its normal is perpendicular to the manifold and (for `camera`) to the approach.
+    r2 = cam.ray((uv + direction)[None])[0]
+    normal = np.cross(ray, r2)
+    if np.linalg.norm(normal) < 1e-12:
+        normal = np.cross(ray, [0.0, 0.0, 1.0])
+    if approach == "camera":
+        return GraspPose(point, frame(ray, normal))
+    if approach == "top":
+        down = np.array([0.0, 0.0, -1.0])
+        along = np.cross(normal, down)  # the manifold's direction on a horizontal plane
+        if np.linalg.norm(along) < 1e-9:
+            along = np.array([1.0, 0.0, 0.0])
+        return GraspPose(point, frame(down, np.cross(down, along)))
+    raise ValueError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")

@@ -1,0 +1,119 @@
+"""A grasp trial in a scene rebuilt from the dataset's index, exactly as it was rendered.
+
+The scene (table, objects at their recorded resting poses, the gripper parked far above) is
+built once and saved with pybullet's saveState; every trial starts from restoreState, so a
+trial's outcome does not depend on which trials ran before it.
+
+A trial: sweep the open gripper from 10 cm before the grasp pose to it along the approach
+direction (kinematically, 21 poses; any overlap with the table or an object > 0.5 mm is a
+collision and the trial fails), close the fingers with the bounded force for 0.4 s, lift
+10 cm in 0.5 s and hold for 1 s. Held: the target rose at least 5 cm and still touches the
+gripper.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from graspme_bench.grasp.geometry import GraspPose
+from graspme_bench.grasp.gripper import DEFAULT, Gripper, GripperSpec
+from graspme_bench.objects.catalog import default_catalog
+from graspme_bench.objects.instance import ObjectInstance, build_instance
+from graspme_bench.sim.bullet import pb
+from graspme_bench.sim.physics import TIME_STEP, Pose, Simulator
+
+PRE_GRASP = 0.10  # m before the grasp pose, along the approach
+APPROACH_POSES = 21
+CLOSE_S, LIFT_S, HOLD_S = 0.4, 0.5, 1.0
+LIFT = 0.10  # m
+HELD_RISE = 0.05  # m the target must have risen
+TABLE_THICKNESS = 0.05  # only the top face (z = 0) matters
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    instance_id: int
+    instance: ObjectInstance
+    pose: Pose
+
+
+@dataclass(frozen=True)
+class Outcome:
+    held: bool
+    collided: bool  # on the approach
+    rise: float  # m the target's origin rose
+
+    def to_dict(self) -> dict:
+        return {"held": self.held, "collided": self.collided, "rise": round(self.rise, 4)}
+
+
+def scene_objects(subset_dir: Path) -> tuple[dict[int, float], dict[int, list[SceneObject]]]:
+    """Per scene index: the table size, and the objects as the index records them."""
+    subset_dir = Path(subset_dir)
+    cat = default_catalog()
+    tables = {s["index"]: s["table_size"] for s in
+              pq.read_table(subset_dir / "scenes.parquet", columns=["index", "table_size"]).to_pylist()}
+    objects: dict[int, list[SceneObject]] = {}
+    cols = ["scene_index", "instance_id", "type", "params", "position", "orientation"]
+    for o in pq.read_table(subset_dir / "objects.parquet", columns=cols).to_pylist():
+        inst = build_instance(cat[o["type"]], json.loads(o["params"]))
+        objects.setdefault(o["scene_index"], []).append(
+            SceneObject(o["instance_id"], inst, Pose(tuple(o["position"]), tuple(o["orientation"]))))
+    return tables, objects
+
+
+class GraspScene:
+    """One scene in its own pybullet client, ready for trials."""
+
+    def __init__(self, table_size: float, objects: list[SceneObject], spec: GripperSpec = DEFAULT,
+                 sim: Simulator | None = None):
+        self.sim = sim or Simulator(renderer="none")
+        self._own = sim is None
+        self.sim.reset()
+        c = self.sim.client
+        self.table = self.sim.add_table(table_size, table_size, TABLE_THICKNESS, (0.5, 0.5, 0.5, 1.0))
+        self.bodies = {o.instance_id: self.sim.add_object(o.instance, o.pose, (0.5, 0.5, 0.5, 1.0))
+                       for o in objects}
+        self.gripper = Gripper(c, spec)
+        self.sim.step(24)  # let the contacts of the re-created bodies form
+        self.state = pb.saveState(physicsClientId=c)
+
+    def close(self) -> None:
+        if self._own:
+            self.sim.close()
+
+    def __enter__(self) -> GraspScene:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _height(self, body: int) -> float:
+        return float(pb.getBasePositionAndOrientation(body, physicsClientId=self.sim.client)[0][2])
+
+    def trial(self, instance_id: int, grasp: GraspPose) -> Outcome:
+        c = self.sim.client
+        pb.restoreState(self.state, physicsClientId=c)
+        target = self.bodies[instance_id]
+        others = [self.table, *self.bodies.values()]
+        q = grasp.quaternion
+        g = self.gripper
+        for s in np.linspace(1.0, 0.0, APPROACH_POSES):
+            g.place(grasp.position - grasp.approach * PRE_GRASP * s, q)
+            if any(g.penetrates(b) for b in others):
+                return Outcome(False, True, 0.0)
+        z0 = self._height(target)
+        g.close()
+        self.sim.step(round(CLOSE_S / TIME_STEP))
+        n = round(LIFT_S / TIME_STEP)
+        for i in range(1, n + 1):
+            g.hold(grasp.position + np.array([0.0, 0.0, LIFT * i / n]), q)
+            self.sim.step()
+        self.sim.step(round(HOLD_S / TIME_STEP))
+        rise = self._height(target) - z0
+        return Outcome(bool(rise >= HELD_RISE and g.touches(target)), False, float(rise))
