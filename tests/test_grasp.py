@@ -1,0 +1,167 @@
+"""grasp-eval: the geometry of a grasp, the gripper on known objects, and the evaluation."""
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from graspme_bench.grasp.evaluate import grasp_eval, wilson
+from graspme_bench.grasp.geometry import Camera, GraspPose, frame, grasp_pose, sample_line, sample_surface
+from graspme_bench.grasp.trial import GraspScene, SceneObject
+from graspme_bench.objects.catalog import default_catalog
+from graspme_bench.objects.instance import build_instance
+from graspme_bench.sim.camera import hemisphere_camera
+from graspme_bench.sim.physics import Pose
+
+DOWN = np.array([0.0, 0.0, -1.0])
+
+
+def _lying_cylinder(length, diameter):
+    inst = build_instance(default_catalog()["cylinder"], {"length": length, "diameter": diameter})
+    s = np.sqrt(0.5)  # 90 degrees about x: the cylinder's axis (its z) along the world's y
+    return SceneObject(1, inst, Pose((0.0, 0.0, diameter / 2), (s, 0.0, 0.0, s)))
+
+
+def test_a_lying_cylinder_grasped_across_its_axis_from_above_holds():
+    obj = _lying_cylinder(0.2, 0.05)
+    with GraspScene(0.8, [obj]) as scene:
+        out = scene.trial(1, GraspPose(np.array([0.0, 0.0, 0.025]), frame(DOWN, np.array([1.0, 0, 0]))))
+    assert out.held and not out.collided and out.rise > 0.09
+
+
+def test_the_same_grasp_turned_90_degrees_fails_on_a_cylinder_longer_than_the_opening():
+    obj = _lying_cylinder(0.2, 0.05)  # 20 cm between the caps; the gripper opens 8.5 cm
+    with GraspScene(0.8, [obj]) as scene:
+        out = scene.trial(1, GraspPose(np.array([0.0, 0.0, 0.025]), frame(DOWN, np.array([0, 1.0, 0]))))
+    assert not out.held and out.collided
+
+
+def test_a_grasp_beside_the_object_does_not_lift_it():
+    obj = _lying_cylinder(0.2, 0.05)
+    with GraspScene(0.8, [obj]) as scene:
+        # 6 cm beside the axis: the fingers close on air (the near one clear of the body)
+        out = scene.trial(1, GraspPose(np.array([0.1, 0.0, 0.03]), frame(DOWN, np.array([1.0, 0, 0]))))
+    assert not out.held and out.rise < 0.01
+
+
+def test_trials_do_not_depend_on_the_ones_before():
+    obj = _lying_cylinder(0.16, 0.04)
+    good = GraspPose(np.array([0.0, 0.03, 0.02]), frame(DOWN, np.array([1.0, 0.1, 0])))
+    bad = GraspPose(np.array([0.0, 0.0, 0.02]), frame(DOWN, np.array([0, 1.0, 0])))
+    with GraspScene(0.8, [obj]) as scene:
+        first = scene.trial(1, good)
+        scene.trial(1, bad)
+        again = scene.trial(1, good)
+    assert first == again
+
+
+def test_sample_line_is_uniform_by_length_and_on_the_polyline():
+    pts = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 30.0]])  # lengths 10 and 30
+    uv, d = sample_line(pts, 4000, np.random.default_rng(0))
+    first = uv[:, 1] < 1e-9
+    assert abs(first.mean() - 0.25) < 0.03
+    assert np.allclose(d[first], [1, 0]) and np.allclose(d[~first], [0, 1])
+    assert np.all((uv[first, 0] >= 0) & (uv[first, 0] <= 10)) and np.allclose(uv[~first, 0], 10)
+
+
+def test_sample_surface_stays_inside_the_polygon():
+    tri = np.array([[0.0, 0.0], [40.0, 0.0], [0.0, 10.0]])
+    uv, d = sample_surface(tri, 500, np.random.default_rng(1))
+    assert np.all(uv[:, 0] >= 0) and np.all(uv[:, 1] >= 0)
+    assert np.all(uv[:, 0] / 40 + uv[:, 1] / 10 <= 1 + 1e-9)
+    assert abs(abs(d[0, 0]) - 1) < 0.05  # the principal axis is about x
+
+
+def _camera(size=256):
+    cam = hemisphere_camera(30.0, 60.0, 0.7, (0.0, 0.0, 0.0), 42.0, size, 0.05, 3.0)
+    return Camera(cam.intrinsics(), cam.world_to_camera())
+
+
+def test_lift_inverts_the_projection():
+    cam = _camera()
+    X = np.array([[0.05, -0.02, 0.03], [-0.1, 0.08, 0.0]])
+    uv = cam.project(X)
+    z = (X @ cam.world_to_camera[:3, :3].T + cam.world_to_camera[:3, 3])[:, 2]
+    assert np.allclose(cam.lift(uv, z), X, atol=1e-9)
+
+
+@pytest.mark.parametrize("approach", ["camera", "top"])
+def test_the_fingers_close_across_the_manifold(approach):
+    cam = _camera()
+    uv, d = np.array([120.0, 140.0]), np.array([0.8, 0.6])
+    X = cam.lift(uv[None], np.array([0.6]))[0]
+    g = grasp_pose(cam, uv, d, 0.6, approach)
+    assert abs(np.linalg.det(g.rotation) - 1) < 1e-9 and abs(g.closing @ g.approach) < 1e-9
+    # the point lies 1 cm past the surface along the view ray
+    assert abs(np.linalg.norm(g.position - X) - 0.01) < 1e-9
+    if approach == "camera":
+        assert np.allclose(g.approach, (X - cam.eye) / np.linalg.norm(X - cam.eye))
+        # the closing line's image is perpendicular to the manifold's image direction
+        a, b = cam.project(np.stack([g.position - 0.01 * g.closing, g.position + 0.01 * g.closing]))
+        c = (b - a) / np.linalg.norm(b - a)
+        assert abs(c @ d) < 1e-3
+    else:
+        assert np.allclose(g.approach, DOWN) and abs(g.closing[2]) < 1e-12
+
+
+def test_wilson_interval():
+    assert wilson(0, 0) == [0.0, 1.0]
+    lo, hi = wilson(0, 10)
+    assert lo == 0.0 and abs(hi - 0.2775) < 1e-3
+    lo, hi = wilson(50, 100)
+    assert abs(lo - 0.4038) < 1e-3 and abs(hi - 0.5962) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def oracle_preds(simple_ds, tmp_path_factory):
+    from graspme_bench.baselines.oracle import plugin
+
+    path = tmp_path_factory.mktemp("grasp") / "oracle.json"
+    path.write_text(json.dumps(plugin.predict(simple_ds, {})))
+    return path
+
+
+@pytest.fixture(scope="module")
+def report(simple_ds, oracle_preds):
+    return grasp_eval(oracle_preds, simple_ds, grasps_per_object=3, seed=0, approach="top",
+                      log=lambda m: None)
+
+
+def test_ground_truth_manifolds_hold_far_more_often_than_random_points(report):
+    m = report["methods"]
+    gt, rnd = m["ground_truth"]["overall"], m["random"]["overall"]
+    assert gt["trials"] == rnd["trials"] >= 60
+    assert gt["success"] >= 0.5 and gt["success"] - rnd["success"] >= 0.3, (gt, rnd)
+    assert gt["ci95"][0] > rnd["ci95"][1]  # the intervals do not overlap
+    assert report["ground_truth"]["matched"] == report["ground_truth"]["objects"]  # oracle: all
+
+
+def test_the_same_seed_gives_the_same_report_whatever_the_workers(report, simple_ds, oracle_preds):
+    again = grasp_eval(oracle_preds, simple_ds, grasps_per_object=3, seed=0, approach="top",
+                       workers=2, log=lambda m: None)
+    assert json.dumps(again) == json.dumps(report)
+    other = grasp_eval(oracle_preds, simple_ds, grasps_per_object=3, seed=1, approach="top",
+                       scenes=3, log=lambda m: None)
+    mine = [t["uv"] for t in report["trials"] if t["image_id"] < 3]
+    assert [t["uv"] for t in other["trials"]] != mine
+
+
+def test_cli_grasp_eval_and_show(simple_ds, oracle_preds, tmp_path):
+    from PIL import Image
+
+    from graspme_bench.cli import cli
+
+    out = tmp_path / "g.json"
+    r = CliRunner().invoke(cli, ["grasp-eval", str(oracle_preds), "--data", str(simple_ds), "--scenes", "2",
+                                 "--grasps-per-object", "1", "--json", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "ground_truth" in r.output and json.loads(out.read_text())["ground_truth"]["images"] == 2
+    png = tmp_path / "g.png"
+    r = CliRunner().invoke(cli, ["show", str(simple_ds), "--grasps", str(out), "-o", str(png)])
+    assert r.exit_code == 0, r.output
+    assert Image.open(png).size[0] > 128
+    bad = tmp_path / "bad.json"
+    bad.write_text("[{\"image_id\": 0}]")
+    r = CliRunner().invoke(cli, ["grasp-eval", str(bad), "--data", str(simple_ds)])
+    assert r.exit_code != 0 and "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
