@@ -250,8 +250,13 @@ def baseline_list() -> None:
 @click.option("--device", default="cpu", show_default=True, help="maskrcnn: cpu or cuda.")
 @click.option("--batch-size", type=click.IntRange(1, 256), default=2, show_default=True,
               help="maskrcnn: images per forward pass.")
+@click.option("--max-detections", type=click.IntRange(1, 100), default=100, show_default=True,
+              help="maskrcnn: detections kept per image (the mask and keypoint heads run on each).")
+@click.option("--score-min", type=click.FloatRange(0, 1), default=0.05, show_default=True,
+              help="maskrcnn: drop detections scoring below this (torchvision's box_score_thresh).")
 @_user_errors
-def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, batch_size) -> None:
+def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, batch_size, max_detections,
+                 score_min) -> None:
     """Run baseline NAME on a generated subset and write its predictions."""
     from graspme_bench.baselines import registry
     from graspme_bench.dataset.writer import dumps
@@ -262,7 +267,8 @@ def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, ba
         raise GraspmeError(f"no subset at {sdir}; give --data DIR --subset S")
     plugin = registry.get(name)
     preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed, "checkpoint": checkpoint,
-                                  "device": device, "batch_size": batch_size})
+                                  "device": device, "batch_size": batch_size,
+                                  "max_detections": max_detections, "score_min": score_min})
     write_bytes_atomic(output, dumps(preds))
     click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
 

@@ -81,7 +81,7 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> dict[in
 
 def _image_trials(job: tuple) -> list[dict]:
     """All trials of one image (runs in a worker)."""
-    subset_dir, image, table_size, objects, tgts, n, seed, approach = job
+    subset_dir, image, table_size, objects, tgts, n, seed, approach, methods = job
     depth_png = np.asarray(Image.open(Path(subset_dir) / image["depth_file"]), dtype=np.float64)
     depth_m = depth_png * image["depth_scale"] / 1000.0
     far = float(image["far"])
@@ -91,6 +91,8 @@ def _image_trials(job: tuple) -> list[dict]:
     with GraspScene(table_size, objects) as scene:
         for t in tgts:
             for code, method in enumerate(METHODS):
+                if method not in methods:
+                    continue
                 uvs, dirs = sample_manifold(np.asarray(t.points[method]), t.manifold, n,
                                             _rng(seed, image["id"], t.annotation_id, code + 10))
                 z = depth_at(depth_m, uvs)
@@ -133,7 +135,7 @@ def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
                approach: str = "camera", scenes: int | None = None, class_agnostic: bool = False,
                workers: int = 1, progress: Callable[[int, int], None] | None = None,
-               log: Callable[[str], None] = print) -> dict:
+               log: Callable[[str], None] = print, methods: tuple[str, ...] = METHODS) -> dict:
     """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""
     from graspme_bench.score.api import load_predictions
 
@@ -151,8 +153,10 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     chosen = set(image_ids)
     tg = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
     tables, objects = scene_objects(subset_dir)
+    if set(methods) - set(METHODS):
+        raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
     jobs = [(str(subset_dir), gt.images[i], tables[i], objects.get(i, []), tg[i], grasps_per_object, seed,
-             approach) for i in image_ids if i in tg]
+             approach, tuple(methods)) for i in image_ids if i in tg]
     trials: list[dict] = []
     t0 = time.perf_counter()
     if progress:
@@ -182,7 +186,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
                          "matched": sum(len(v) for v in tg.values())},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
                      "inward_m": INWARD, "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
-        "methods": summarize(trials, gt.categories),
+        "methods": {m: v for m, v in summarize(trials, gt.categories).items() if m in methods},
         "trials": trials,
     }
 

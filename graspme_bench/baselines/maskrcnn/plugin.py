@@ -28,7 +28,10 @@ class MaskRCNNBaseline:
         from graspme_bench.baselines.maskrcnn.predict import predict
 
         return predict(Path(options["checkpoint"]), Path(subset_dir), options.get("device") or "cpu",
-                       int(options.get("batch_size") or 2))
+                       int(options.get("batch_size") or 2),
+                       max_detections=int(options.get("max_detections") or 100),
+                       score_min=float(options.get("score_min") if options.get("score_min") is not None
+                                       else 0.05), progress=True)
 
 
 plugin = MaskRCNNBaseline()

@@ -28,14 +28,22 @@ def load_model(checkpoint: Path, device: str = "cpu"):
 
 
 @torch.no_grad()
-def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2) -> list[dict]:
+def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2, *,
+            max_detections: int = 100, score_min: float = 0.05, progress: bool = False) -> list[dict]:
+    """Top `max_detections` per image scoring at least `score_min`; on a CPU the mask and keypoint
+    heads' cost grows with the detections kept (8 convs of 512 channels per keypoint ROI)."""
+    from graspme_bench.progress import Progress
+
     model, cfg, ck = load_model(checkpoint, device)
+    model.roi_heads.detections_per_img = max_detections
+    model.roi_heads.score_thresh = score_min
     ds = GraspmeDataset(subset_dir)
     if ds.num_keypoints != ck["num_keypoints"]:
         raise GraspmeError(f"the model predicts {ck['num_keypoints']} keypoints, {subset_dir} has K = "
                            f"{ds.num_keypoints}")
     first_cat = ds.categories[0]["id"]
     out = []
+    bar = Progress(len(ds), "maskrcnn", unit="images", enabled=progress)
     for s in range(0, len(ds), batch_size):
         items = [ds[i] for i in range(s, min(s + batch_size, len(ds)))]
         results = model([x[0].to(device) for x in items])
@@ -54,4 +62,5 @@ def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size:
                             "segmentation": {"size": [int(v) for v in rle["size"]],
                                              "counts": rle["counts"].decode("ascii")},
                             "keypoints": [round(float(v), 2) for v in kp.reshape(-1)]})
+        bar.update(len(items))
     return out
