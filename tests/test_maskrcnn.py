@@ -12,7 +12,10 @@ pytest.importorskip("torchvision")
 
 
 def _tiny(iterations, **kw):
-    over = {"iterations": iterations, "image_size": 128, "batch_size": 2, "checkpoint_every": 2, **kw}
+    # 32 ROI samples per image (not 128): the mask and keypoint heads, most of a CPU iteration,
+    # run on a quarter of them.
+    over = {"iterations": iterations, "image_size": 128, "batch_size": 2, "checkpoint_every": 2,
+            "box_batch_size_per_image": 32, **kw}
     return get_config("R50-P-M-40").with_overrides(**over)
 
 
@@ -24,13 +27,21 @@ def _equal(a, b):
     return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_two_iterations_write_the_final_model(tmp_path, part_root):
+@pytest.fixture(scope="module")
+def two_iterations(tmp_path_factory, part_root):
     from graspme_bench.baselines.maskrcnn.train import train
 
-    final = train(_tiny(2), part_root / "test", tmp_path / "run", log=lambda m: None)
-    assert final.name == "model_final.pt"
-    meta = json.loads((tmp_path / "run" / "model_final.json").read_text())
+    run = tmp_path_factory.mktemp("maskrcnn") / "run"
+    return train(_tiny(2), part_root / "test", run, log=lambda m: None)
+
+
+def test_two_iterations_write_the_final_model(two_iterations):
+    final = two_iterations
+    assert final.name == "model_final.pt" and final.is_file()
+    meta = json.loads((final.parent / "model_final.json").read_text())
     assert meta["config"]["iterations"] == 2 and len(meta["data_sha256"]) == 64
+    ck = torch.load(final, weights_only=True)
+    assert ck["num_keypoints"] == 10 and ck["num_classes"] == 2
 
 
 def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root):
@@ -51,22 +62,27 @@ def test_thirty_iterations_lower_the_loss(tmp_path, part_root):
     from graspme_bench.baselines.maskrcnn.train import train
 
     losses = []
-    train(_tiny(30, checkpoint_every=100), part_root / "test", tmp_path / "run", log=lambda m: None,
-          history=losses)
+    train(_tiny(30, checkpoint_every=100, lr=0.005, warmup_iterations=5), part_root / "test",
+          tmp_path / "run", log=lambda m: None, history=losses)
     assert len(losses) == 30
     assert sum(losses[-5:]) / 5 < 0.8 * sum(losses[:5]) / 5
 
 
-def test_predictions_pass_validation_and_score(tmp_path, part_root):
+def test_predictions_pass_validation_and_score(tmp_path, part_root, two_iterations):
     from click.testing import CliRunner
 
-    from graspme_bench.baselines.maskrcnn.train import train
     from graspme_bench.cli import cli
 
-    final = train(_tiny(2), part_root / "test", tmp_path / "run", log=lambda m: None)
     preds = tmp_path / "preds.json"
     r = CliRunner().invoke(cli, ["baseline", "run", "maskrcnn", "--data", str(part_root), "--subset",
-                                 "test", "--checkpoint", str(final), "-o", str(preds)])
+                                 "test", "--checkpoint", str(two_iterations), "-o", str(preds),
+                                 "--max-detections", "20"])
     assert r.exit_code == 0, r.output
+    records = json.loads(preds.read_text())
+    per_image = {}
+    for p in records:
+        per_image[p["image_id"]] = per_image.get(p["image_id"], 0) + 1
+        assert len(p["keypoints"]) == 30 and set(p["segmentation"]) == {"size", "counts"}
+    assert max(per_image.values(), default=0) <= 20
     r = CliRunner().invoke(cli, ["score", str(preds), "--data", str(part_root / "test"), "--class-agnostic"])
     assert r.exit_code == 0, r.output
