@@ -254,9 +254,11 @@ def baseline_list() -> None:
               help="maskrcnn: detections kept per image (the mask and keypoint heads run on each).")
 @click.option("--score-min", type=click.FloatRange(0, 1), default=0.05, show_default=True,
               help="maskrcnn: drop detections scoring below this (torchvision's box_score_thresh).")
+@click.option("--proposals", type=click.IntRange(1, 10000), default=1000, show_default=True,
+              help="maskrcnn: RPN proposals kept after NMS per image (the box head runs on each).")
 @_user_errors
 def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, batch_size, max_detections,
-                 score_min) -> None:
+                 score_min, proposals) -> None:
     """Run baseline NAME on a generated subset and write its predictions."""
     from graspme_bench.baselines import registry
     from graspme_bench.dataset.writer import dumps
@@ -268,7 +270,8 @@ def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, ba
     plugin = registry.get(name)
     preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed, "checkpoint": checkpoint,
                                   "device": device, "batch_size": batch_size,
-                                  "max_detections": max_detections, "score_min": score_min})
+                                  "max_detections": max_detections, "score_min": score_min,
+                                  "proposals": proposals})
     write_bytes_atomic(output, dumps(preds))
     click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
 

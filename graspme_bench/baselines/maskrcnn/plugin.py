@@ -31,7 +31,8 @@ class MaskRCNNBaseline:
                        int(options.get("batch_size") or 2),
                        max_detections=int(options.get("max_detections") or 100),
                        score_min=float(options.get("score_min") if options.get("score_min") is not None
-                                       else 0.05), progress=True)
+                                       else 0.05),
+                       proposals=int(options.get("proposals") or 1000), progress=True)
 
 
 plugin = MaskRCNNBaseline()

@@ -29,14 +29,18 @@ def load_model(checkpoint: Path, device: str = "cpu"):
 
 @torch.no_grad()
 def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2, *,
-            max_detections: int = 100, score_min: float = 0.05, progress: bool = False) -> list[dict]:
-    """Top `max_detections` per image scoring at least `score_min`; on a CPU the mask and keypoint
-    heads' cost grows with the detections kept (8 convs of 512 channels per keypoint ROI)."""
+            max_detections: int = 100, score_min: float = 0.05, proposals: int = 1000,
+            progress: bool = False) -> list[dict]:
+    """Top `max_detections` per image scoring at least `score_min`, from the best `proposals` RPN
+    boxes. On a CPU the keypoint head's cost grows with the detections kept (8 convs of 512
+    channels on each ROI, about 7 GFLOP), the box head's with the proposals."""
     from graspme_bench.progress import Progress
 
     model, cfg, ck = load_model(checkpoint, device)
     model.roi_heads.detections_per_img = max_detections
     model.roi_heads.score_thresh = score_min
+    model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps them in this dict
+    model.rpn._pre_nms_top_n["testing"] = max(proposals, model.rpn._pre_nms_top_n["testing"])
     ds = GraspmeDataset(subset_dir)
     if ds.num_keypoints != ck["num_keypoints"]:
         raise GraspmeError(f"the model predicts {ck['num_keypoints']} keypoints, {subset_dir} has K = "
