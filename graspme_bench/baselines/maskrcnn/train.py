@@ -117,7 +117,8 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
             history.append(float(loss.item()))
         if (it + 1) % max(1, cfg.iterations // 20) == 0 or it + 1 == cfg.iterations:
             rate = done / max(time.monotonic() - t0, 1e-9)
-            log(f"{cfg.name}: iteration {it + 1}/{cfg.iterations}  loss {loss.item():.4f}  "
+            parts = " ".join(f"{k.removeprefix('loss_')} {v.item():.3f}" for k, v in losses.items())
+            log(f"{cfg.name}: iteration {it + 1}/{cfg.iterations}  loss {loss.item():.4f} ({parts})  "
                 f"{rate:.2f} it/s  lr {sched.get_last_lr()[0]:.2e}")
         if (it + 1) % cfg.checkpoint_every == 0 or it + 1 == cfg.iterations or it + 1 == stop_after:
             _save(last, {"model": model.state_dict(), "optimizer": opt.state_dict(),
