@@ -15,6 +15,7 @@ import fcntl
 import json
 import os
 import shutil
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -110,7 +111,11 @@ def run_shard(split: str, seed: int, subset: str, indices: list[int], subset_dir
 
 def _injected_fault(index: int) -> None:
     """Fault injection for the reliability tests: GRASPME_CRASH_ONCE=<index>:<marker file> makes
-    the worker process that reaches scene <index> die, once (the marker records that it did)."""
+    the worker process that reaches scene <index> die, once (the marker records that it did);
+    GRASPME_SCENE_DELAY=<s> makes each scene take s seconds longer (the bytes are the same)."""
+    delay = os.environ.get("GRASPME_SCENE_DELAY")  # seconds: keeps a short test run going
+    if delay:
+        time.sleep(float(delay))
     spec = os.environ.get("GRASPME_CRASH_ONCE")
     if spec:
         at, marker = spec.split(":", 1)

@@ -56,8 +56,11 @@ def test_sigkill_then_rerun_is_byte_identical(tmp_path, reference, workers, afte
 
 def test_ctrl_c_stops_cleanly_and_resumes(tmp_path, reference):
     out = tmp_path / "run"
+    # each scene 0.25 s slower, so that the run is still going when the signal lands (on a loaded
+    # machine the poll below may see the first shard late)
+    env = {**os.environ, "GRASPME_SCENE_DELAY": "0.25"}
     proc = subprocess.Popen(_cmd(out, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env=env)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and _shards(out) < 1:
         time.sleep(0.005)
