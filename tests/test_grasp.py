@@ -165,3 +165,20 @@ def test_cli_grasp_eval_and_show(simple_ds, oracle_preds, tmp_path):
     bad.write_text("[{\"image_id\": 0}]")
     r = CliRunner().invoke(cli, ["grasp-eval", str(bad), "--data", str(simple_ds)])
     assert r.exit_code != 0 and "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+
+
+def test_poses_are_backed_off_until_the_open_gripper_clears_the_table():
+    from graspme_bench.grasp.geometry import TABLE_CLEARANCE, clear_of_table
+    from graspme_bench.grasp.gripper import DEFAULT
+
+    corners = DEFAULT.corners()
+    tilted = frame(np.array([0.3, 0.0, -1.0]), np.array([0.0, 0.0, 1.0]))  # one finger lower
+    low = GraspPose(np.array([0.0, 0.0, 0.01]), tilted)
+    fixed = clear_of_table(low, corners)
+    world = corners @ fixed.rotation.T + fixed.position
+    assert abs(world[:, 2].min() - TABLE_CLEARANCE) < 1e-9
+    assert np.array_equal(fixed.rotation, low.rotation)
+    moved = fixed.position - low.position
+    assert np.allclose(np.cross(moved, low.approach), 0, atol=1e-12) and moved @ low.approach < 0
+    high = GraspPose(np.array([0.0, 0.0, 0.2]), tilted)
+    assert clear_of_table(high, corners) is high

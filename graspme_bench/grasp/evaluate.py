@@ -24,7 +24,15 @@ import numpy as np
 from PIL import Image
 
 from graspme_bench.errors import GraspmeError
-from graspme_bench.grasp.geometry import APPROACHES, INWARD, Camera, depth_at, grasp_pose, sample_manifold
+from graspme_bench.grasp.geometry import (
+    APPROACHES,
+    INWARD,
+    TABLE_CLEARANCE,
+    Camera,
+    depth_at,
+    grasp_pose,
+    sample_manifold,
+)
 from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, scene_objects
 from graspme_bench.score.groundtruth import load_ground_truth
@@ -87,6 +95,7 @@ def _image_trials(job: tuple) -> list[dict]:
     far = float(image["far"])
     cam = Camera(np.asarray(image["K"], float), np.asarray(image["world_to_camera"], float))
     opening = DEFAULT.opening
+    corners = DEFAULT.corners()
     trials = []
     with GraspScene(table_size, objects) as scene:
         for t in tgts:
@@ -104,7 +113,7 @@ def _image_trials(job: tuple) -> list[dict]:
                         trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
                                        "no_surface": True})
                         continue
-                    g = grasp_pose(cam, uv, d, float(zi), approach)
+                    g = grasp_pose(cam, uv, d, float(zi), approach, corners=corners)
                     tips = cam.project(np.stack([g.position - g.closing * opening / 2,
                                                  g.position + g.closing * opening / 2]))
                     rec["fingers_uv"] = np.round(tips, 2).tolist()
@@ -185,7 +194,8 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
                          "images": len(image_ids), "objects": n_gt,
                          "matched": sum(len(v) for v in tg.values())},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
-                     "inward_m": INWARD, "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
+                     "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
+                     "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
         "methods": {m: v for m, v in summarize(trials, gt.categories).items() if m in methods},
         "trials": trials,
     }

@@ -2,7 +2,8 @@
 them with the depth image and camera, and orient the gripper.
 
 Conventions (docs/GRASPING.md): a grasp point is the visible surface point under the pixel,
-moved INWARD (1 cm) further along the view ray, since the closing point lies inside the object.
+moved INWARD (1 cm) further along the view ray, since the closing point lies inside the object,
+then backed off along the approach if the open gripper would reach below the table top.
 The fingers close across the manifold: the closing direction is perpendicular to the manifold's
 local image direction, the jaw axis parallel to it. Approach `camera`: along the view ray
 (the gripper comes from the camera's side); `top`: straight down, the closing direction
@@ -17,6 +18,7 @@ import numpy as np
 from trimesh.transformations import quaternion_from_matrix
 
 INWARD = 0.01  # m past the visible surface, along the view ray
+TABLE_CLEARANCE = 0.002  # m between the open gripper's lowest corner and the table top
 APPROACHES = ("camera", "top")
 
 
@@ -143,9 +145,29 @@ def frame(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
     return np.column_stack([x, np.cross(z, x), z])
 
 
+def clear_of_table(pose: GraspPose, corners: np.ndarray, clearance: float = TABLE_CLEARANCE) -> GraspPose:
+    """Back the pose off along its approach until the open gripper's lowest corner is
+    `clearance` above the table top (z = 0): a robot knows where its table is, and fingertips
+    driven into it are no test of the manifold. Poses already clear, or approaching within
+    about 3 degrees of horizontal, are kept."""
+    low = float((corners @ pose.rotation.T + pose.position)[:, 2].min())
+    down = -pose.approach[2]  # the rise of the closing point per metre backed off
+    if low >= clearance or down < 0.05:
+        return pose
+    return GraspPose(pose.position - pose.approach * (clearance - low) / down, pose.rotation)
+
+
 def grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float,
-               approach: str = "camera", inward: float = INWARD) -> GraspPose:
-    """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2]."""
+               approach: str = "camera", inward: float = INWARD,
+               corners: np.ndarray | None = None) -> GraspPose:
+    """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2]
+    (kept clear of the table when the gripper's `corners` are given)."""
+    pose = _grasp_pose(cam, uv, direction, depth_m, approach, inward)
+    return pose if corners is None else clear_of_table(pose, corners)
+
+
+def _grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float, approach: str,
+                inward: float) -> GraspPose:
     surface = cam.lift(uv[None], np.array([depth_m]))[0]
     ray = cam.ray(uv[None])[0]
     point = surface + inward * ray

@@ -33,6 +33,20 @@ class GripperSpec:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def corners(self) -> np.ndarray:
+        """The corners [24, 3] of the open fingers and the palm, in the gripper frame."""
+        t, w, L = self.finger_thickness, self.finger_width, self.finger_length
+        out = []
+        for sign in (-1, 1):
+            x0 = sign * (self.opening / 2 + t / 2)
+            out += [(x0 + dx * t / 2, dy * w / 2, self.tip_beyond - L / 2 + dz * L / 2)
+                    for dx in (-1, 1) for dy in (-1, 1) for dz in (-1, 1)]
+        px, py, pz = self.palm_size
+        zc = -(L - self.tip_beyond) - pz / 2
+        signs = [(dx, dy, dz) for dx in (-1, 1) for dy in (-1, 1) for dz in (-1, 1)]
+        out += [(dx * px / 2, dy * py / 2, zc + dz * pz / 2) for dx, dy, dz in signs]
+        return np.array(out)
+
 
 DEFAULT = GripperSpec()
 
