@@ -59,8 +59,11 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path, reference):
     # each scene 0.25 s slower, so that the run is still going when the signal lands (on a loaded
     # machine the poll below may see the first shard late)
     env = {**os.environ, "GRASPME_SCENE_DELAY": "0.25"}
+    # A shell without job control starts background jobs with SIGINT ignored, and the child
+    # would inherit that (Python then installs no KeyboardInterrupt handler): give it the default.
     proc = subprocess.Popen(_cmd(out, 2), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, env=env)
+                            start_new_session=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and _shards(out) < 1:
         time.sleep(0.005)
