@@ -182,3 +182,14 @@ def test_poses_are_backed_off_until_the_open_gripper_clears_the_table():
     assert np.allclose(np.cross(moved, low.approach), 0, atol=1e-12) and moved @ low.approach < 0
     high = GraspPose(np.array([0.0, 0.0, 0.2]), tilted)
     assert clear_of_table(high, corners) is high
+
+
+def test_predictions_that_match_nothing_give_an_empty_report_and_a_warning(simple_ds, tmp_path):
+    preds = tmp_path / "far.json"
+    preds.write_text(json.dumps([{"image_id": 0, "category_id": 1, "score": 0.9, "bbox": [0, 0, 3, 3],
+                                  "keypoints": [1, 1, 1, 2, 2, 1]}]))
+    said = []
+    r = grasp_eval(preds, simple_ds, grasps_per_object=1, log=said.append)
+    assert r["trials"] == [] and r["ground_truth"]["matched"] == 0
+    assert r["methods"]["predictions"]["overall"]["trials"] == 0
+    assert any("nothing to grasp" in m for m in said)

@@ -161,6 +161,9 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     image_ids = sorted(gt.images)[:scenes] if scenes else sorted(gt.images)
     chosen = set(image_ids)
     tg = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
+    if not tg:
+        log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
+            ">= 0.5): nothing to grasp")
     tables, objects = scene_objects(subset_dir)
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
