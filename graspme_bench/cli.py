@@ -358,22 +358,13 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
     and random ones, the ceiling and the floor), and try each with a parallel gripper: approach,
     close, lift 10 cm, hold 1 s (docs/GRASPING.md)."""
     from graspme_bench.grasp.evaluate import grasp_eval, table, write_report
-    from graspme_bench.progress import Progress
 
     sdir = data / subset if subset else data
     if not Path(preds).is_file():
         raise GraspmeError(f"no predictions file {preds}")
-    bar: list = []
-
-    def progress(done: int, total: int) -> None:
-        if not bar:
-            bar.append(Progress(total, "grasp-eval", unit="images", enabled=not quiet))
-        if done > bar[0].done:
-            bar[0].update(done - bar[0].done)
-
     report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
-                        scenes=scenes, class_agnostic=class_agnostic, workers=workers, progress=progress,
-                        log=lambda m: click.echo(m, err=True))
+                        scenes=scenes, class_agnostic=class_agnostic, workers=workers,
+                        progress=not quiet, log=lambda m: click.echo(m, err=True))
     click.echo(table(report))
     if json_out:
         write_report(report, json_out)

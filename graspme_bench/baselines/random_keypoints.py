@@ -12,6 +12,12 @@ from graspme_bench.errors import GraspmeError
 from graspme_bench.score.groundtruth import load_ground_truth
 
 
+def points_in_box(rng: np.random.Generator, box, k: int) -> np.ndarray:
+    """k points [k, 2] uniform inside box (x, y, w, h): the Random baseline's rule."""
+    x, y, w, h = box
+    return rng.random((k, 2)) * [w, h] + [x, y]
+
+
 class RandomKeypoints:
     name = "random"
     description = "keypoints uniform inside each box (of --boxes, or of the ground truth)"
@@ -37,7 +43,7 @@ class RandomKeypoints:
         for image_id in sorted(by_image):
             rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, image_id])))
             for _, cid, score, (x, y, w, h) in by_image[image_id]:
-                pts = rng.random((k, 2)) * [w, h] + [x, y]
+                pts = points_in_box(rng, (x, y, w, h), k)
                 kps = np.concatenate([pts, np.ones((k, 1))], axis=1).reshape(-1)
                 out.append({"image_id": image_id, "category_id": cid, "score": float(score),
                             "bbox": [float(v) for v in (x, y, w, h)],

@@ -10,7 +10,6 @@ scene's saved state, so the report depends on the seed alone (not on workers or 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import time
@@ -23,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from graspme_bench.baselines.random_keypoints import points_in_box
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.geometry import (
     APPROACHES,
@@ -35,6 +35,7 @@ from graspme_bench.grasp.geometry import (
 )
 from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, scene_objects
+from graspme_bench.progress import Progress
 from graspme_bench.score.groundtruth import load_ground_truth
 from graspme_bench.score.manifold import match
 
@@ -77,8 +78,7 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> dict[in
         a, cat = pair.gt, gt.categories[pair.category_id]
         kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
         k = int((kg[:, 2] > 0).sum())
-        x, y, w, h = a["bbox"]
-        rand = _rng(seed, a["image_id"], a["id"], 2).random((k, 2)) * [w, h] + [x, y]
+        rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)
         pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
                "ground_truth": kg[:k, :2], "random": rand}
         out.setdefault(a["image_id"], []).append(Target(
@@ -143,7 +143,7 @@ def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
 
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
                approach: str = "camera", scenes: int | None = None, class_agnostic: bool = False,
-               workers: int = 1, progress: Callable[[int, int], None] | None = None,
+               workers: int = 1, progress: bool = False,
                log: Callable[[str], None] = print, methods: tuple[str, ...] = METHODS) -> dict:
     """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""
     from graspme_bench.score.api import load_predictions
@@ -164,26 +164,24 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     if not tg:
         log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
             ">= 0.5): nothing to grasp")
-    tables, objects = scene_objects(subset_dir)
+    tables, objects = scene_objects(subset_dir, set(tg))
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
     jobs = [(str(subset_dir), gt.images[i], tables[i], objects.get(i, []), tg[i], grasps_per_object, seed,
              approach, tuple(methods)) for i in image_ids if i in tg]
     trials: list[dict] = []
     t0 = time.perf_counter()
-    if progress:
-        progress(0, len(jobs))
+    bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
-            for done, res in enumerate(ex.map(_image_trials, jobs, chunksize=4), 1):
+            results = ex.map(_image_trials, jobs, chunksize=4)
+            for res in results:
                 trials.extend(res)
-                if progress:
-                    progress(done, len(jobs))
+                bar.update()
     else:
-        for done, job in enumerate(jobs, 1):
+        for job in jobs:
             trials.extend(_image_trials(job))
-            if progress:
-                progress(done, len(jobs))
+            bar.update()
     seconds = time.perf_counter() - t0
     tried = sum(1 for t in trials if not t.get("no_surface"))
     log(f"{len(trials)} grasps ({tried} simulated) on {len(jobs)} images in {seconds:.1f} s: "
@@ -191,8 +189,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)
     return {
         "grasp_eval_version": REPORT_VERSION,
-        "predictions": {"file": Path(preds_path).name,
-                        "sha256": hashlib.sha256(Path(preds_path).read_bytes()).hexdigest()},
+        "predictions": {"file": Path(preds_path).name, "sha256": preds.sha256},
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                          "images": len(image_ids), "objects": n_gt,
                          "matched": sum(len(v) for v in tg.values())},

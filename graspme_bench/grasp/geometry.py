@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from trimesh.transformations import quaternion_from_matrix
 
+from graspme_bench.sim.camera import project
+
 INWARD = 0.01  # m past the visible surface, along the view ray
 TABLE_CLEARANCE = 0.002  # m between the open gripper's lowest corner and the table top
 APPROACHES = ("camera", "top")
@@ -101,9 +103,7 @@ class Camera:
         return (cam - t) @ R  # R^T (X - t)
 
     def project(self, X: np.ndarray) -> np.ndarray:
-        cam = np.atleast_2d(X) @ self.world_to_camera[:3, :3].T + self.world_to_camera[:3, 3]
-        uvw = cam @ self.K.T
-        return uvw[:, :2] / uvw[:, 2:3]
+        return project(X, self.K, self.world_to_camera)[0]
 
 
 def depth_at(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:

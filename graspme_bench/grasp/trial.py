@@ -52,8 +52,10 @@ class Outcome:
         return {"held": self.held, "collided": self.collided, "rise": round(self.rise, 4)}
 
 
-def scene_objects(subset_dir: Path) -> tuple[dict[int, float], dict[int, list[SceneObject]]]:
-    """Per scene index: the table size, and the objects as the index records them."""
+def scene_objects(subset_dir: Path, scenes: set[int] | None = None
+                  ) -> tuple[dict[int, float], dict[int, list[SceneObject]]]:
+    """Per scene index (of `scenes`, default all): the table size, and the objects as the index
+    records them (their meshes built only for those scenes)."""
     subset_dir = Path(subset_dir)
     cat = default_catalog()
     tables = {s["index"]: s["table_size"] for s in
@@ -61,6 +63,8 @@ def scene_objects(subset_dir: Path) -> tuple[dict[int, float], dict[int, list[Sc
     objects: dict[int, list[SceneObject]] = {}
     cols = ["scene_index", "instance_id", "type", "params", "position", "orientation"]
     for o in pq.read_table(subset_dir / "objects.parquet", columns=cols).to_pylist():
+        if scenes is not None and o["scene_index"] not in scenes:
+            continue
         inst = build_instance(cat[o["type"]], json.loads(o["params"]))
         objects.setdefault(o["scene_index"], []).append(
             SceneObject(o["instance_id"], inst, Pose(tuple(o["position"]), tuple(o["orientation"]))))
