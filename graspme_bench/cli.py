@@ -548,17 +548,45 @@ def leaderboard_render(root) -> None:
 
 @leaderboard.command("check")
 @_root_option
+@click.option("--rescore", "rescore_data", type=click.Path(file_okay=False, exists=True, path_type=Path),
+              default=None, help="A folder with official data (<split>/<subset>, as generate writes "
+              "it): make the predictions of every reproducible entry (oracle, random) again and "
+              "re-score them.")
 @_user_errors
-def leaderboard_check(root) -> None:
-    """Re-validate every entry (schema, digests, metric version); exit 1 naming a bad one."""
+def leaderboard_check(root, rescore_data) -> None:
+    """Re-validate every entry (schema, digests, metric version, official ground truth); with
+    --rescore also re-score the reproducible ones. Exit 1 naming a bad one.
+
+    \b
+    Examples:
+      graspme-bench leaderboard check
+      graspme-bench leaderboard check --rescore data
+    """
     from graspme_bench import leaderboard as lb
 
-    problems = lb.check(root)
+    problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True))
     n = len(lb.load_entries(root))
     for p in problems:
         click.echo(f"FAIL {p}")
     click.echo(f"{n} entries, {'all valid' if not problems else f'{len(problems)} problem(s)'}")
     sys.exit(1 if problems else 0)
+
+
+@leaderboard.command("remake-baselines")
+@click.argument("data", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@_root_option
+@_user_errors
+def leaderboard_remake_baselines(data, root) -> None:
+    """(Re)write the oracle and random entries of every official test subset under DATA
+    (<split>/test, seed 0, 512 px), after `record-official` (a new benchmark version).
+
+    \b
+    Example:
+      graspme-bench leaderboard remake-baselines data
+    """
+    from graspme_bench import leaderboard as lb
+
+    lb.remake_baseline_entries(data, root, log=lambda m: click.echo(m, err=True))
 
 
 @leaderboard.command("record-official")

@@ -4,6 +4,11 @@ leaderboard/README.md with a table and a bar chart per split, and re-validated b
 `leaderboard/official.json` holds the SHA-256 of the official subsets' annotations.json (seed
 0, 512 px), so an entry scored on anything else is refused. Each entry carries the digest of
 its own content, so an edited entry is caught.
+
+An entry whose predictions anyone can make again (the oracle and random baselines) records how in
+`reproduce` ({"baseline": NAME, "options": {...}}); `check --rescore DATA` then makes those
+predictions on the official data in DATA, checks they are the ones scored (their SHA-256) and
+scores them again: a number that does not follow from the predictions is caught.
 """
 
 from __future__ import annotations
@@ -36,8 +41,17 @@ def official_digests(root: Path | None = None) -> dict:
     return json.loads(p.read_bytes()) if p.exists() else {}
 
 
+# The built-in entries: (method, baseline, options, config shown on the board)
+BASELINE_ENTRIES = (
+    ("Oracle (ground truth)", "oracle", {}, "graspme-bench baseline run oracle"),
+    ("Random (ground-truth boxes)", "random", {"seed": 0}, "graspme-bench baseline run random --seed 0"),
+)
+
+
 def _digest(entry: dict) -> str:
     body = {k: entry[k] for k in ENTRY_KEYS}
+    if "reproduce" in entry:  # optional; covered by the digest where present
+        body["reproduce"] = entry["reproduce"]
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -46,7 +60,7 @@ def slug(text: str) -> str:
 
 
 def make_entry(report: dict, method: str, url: str = "", config: str = "",
-               date: str | None = None) -> dict:
+               date: str | None = None, reproduce: dict | None = None) -> dict:
     ds = report.get("dataset", {})
     if not method.strip():
         raise GraspmeError("--method must not be empty")
@@ -56,6 +70,8 @@ def make_entry(report: dict, method: str, url: str = "", config: str = "",
              "metric_version": report.get("metric_version"), "dataset_sha256": ds.get("annotations_sha256"),
              "split_spec_sha256": ds.get("split_spec_sha256"),
              "predictions_sha256": report.get("predictions", {}).get("sha256"), "report": report}
+    if reproduce is not None:
+        entry["reproduce"] = reproduce
     entry["entry_sha256"] = _digest(entry)
     return entry
 
@@ -64,7 +80,10 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
     try:
         report = json.loads(Path(report_path).read_bytes())
     except (OSError, ValueError):
-        raise GraspmeError(f"{report_path} is not a score report (graspme-bench score --json)") from None
+        report = None
+    if not isinstance(report, dict) or not isinstance(report.get("dataset"), dict):
+        raise GraspmeError(f"{report_path} is not a score report: add the report that "
+                           f"`graspme-bench score PREDS ... --json REPORT` writes, not a predictions file")
     entry = make_entry(report, method, url, config)
     problems = check_entry(entry, official_digests(root))
     if problems:
@@ -110,12 +129,97 @@ def load_entries(root: Path | None = None) -> list[tuple[Path, dict]]:
     return out
 
 
-def check(root: Path | None = None) -> list[str]:
+def check(root: Path | None = None, rescore_data: Path | None = None,
+          log=lambda m: None) -> list[str]:
+    """Problems of every entry; with `rescore_data` (a folder holding <split>/<subset> official
+    data, or one dataset folder) the reproducible entries are also made and scored again."""
     official = official_digests(root)
     problems = []
     for p, e in load_entries(root):
-        problems += [f"{p.name}: {x}" for x in check_entry(e, official)]
+        found = check_entry(e, official)
+        if not found and rescore_data is not None and "reproduce" in e:
+            sdir = find_subset(Path(rescore_data), e["split"], e["subset"])
+            if sdir is None:
+                log(f"{p.name}: not re-scored (no {e['split']}/{e['subset']} under {rescore_data})")
+            else:
+                found = rescore_entry(e, sdir)
+                log(f"{p.name}: re-scored on {sdir}: {'same numbers' if not found else found[0]}")
+        problems += [f"{p.name}: {x}" for x in found]
     return problems
+
+
+def find_subset(data: Path, split: str, subset: str) -> Path | None:
+    """<data>/<split>/<subset>, or <data>/<subset> when data is a dataset folder of `split`."""
+    for ds in (data / split, data):
+        meta = ds / "dataset.json"
+        if (ds / subset / "annotations.json").exists() and meta.exists():
+            if json.loads(meta.read_bytes()).get("split") == split:
+                return ds / subset
+    return None
+
+
+def baseline_predictions(baseline: str, options: dict, subset_dir: Path) -> bytes:
+    """The predictions file `graspme-bench baseline run` writes, as bytes."""
+    from graspme_bench.baselines import registry
+    from graspme_bench.dataset.writer import dumps
+
+    return dumps(registry.get(baseline).predict(subset_dir, dict(options)))
+
+
+def _score_bytes(data: bytes, subset_dir: Path, class_agnostic: bool) -> dict:
+    import tempfile
+
+    from graspme_bench.score.api import score_file
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p = Path(tmp) / "predictions.json"
+        p.write_bytes(data)
+        return score_file(p, data=subset_dir, class_agnostic=class_agnostic, log=lambda m: None)
+
+
+def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
+    """Make a reproducible entry's predictions on `subset_dir` and score them again."""
+    r = entry["reproduce"]
+    if not isinstance(r, dict) or not isinstance(r.get("baseline"), str) or \
+            not isinstance(r.get("options", {}), dict):
+        return ["reproduce must be {\"baseline\": NAME, \"options\": {...}}"]
+    digest = hashlib.sha256((subset_dir / "annotations.json").read_bytes()).hexdigest()
+    if digest != entry["dataset_sha256"]:
+        return [f"{subset_dir} is not the ground truth the entry was scored on"]
+    data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)
+    if hashlib.sha256(data).hexdigest() != entry["predictions_sha256"]:
+        return [f"baseline {r['baseline']} makes other predictions than the ones scored"]
+    report = _score_bytes(data, subset_dir, bool(entry["report"].get("class_agnostic")))
+    for part in ("metrics", "per_category"):
+        if report[part] != entry["report"].get(part):
+            mine, theirs = report[part], entry["report"].get(part) or {}
+            key = next((k for k in mine if mine[k] != theirs.get(k)), part)
+            return [f"re-scored, {part} differ ({key}: {mine.get(key)} here, {theirs.get(key)} in the entry)"]
+    return []
+
+
+def remake_baseline_entries(data: Path, root: Path | None = None, log=print) -> list[Path]:
+    """(Re)write the oracle and random entries of every official test subset found in `data`."""
+    root = root or board_dir()
+    written = []
+    for split in SPLITS:
+        sdir = find_subset(Path(data), split, "test")
+        if sdir is None:
+            log(f"{split}/test: not under {data}; its entries are left as they are")
+            continue
+        for method, baseline, options, config in BASELINE_ENTRIES:
+            preds = baseline_predictions(baseline, options, sdir)
+            report = _score_bytes(preds, sdir, False)
+            entry = make_entry(report, method, config=config,
+                               reproduce={"baseline": baseline, "options": options})
+            problems = check_entry(entry, official_digests(root))
+            if problems:
+                raise GraspmeError(f"{split}/test {method}: {problems[0]}")
+            path = root / "entries" / f"{split}-test-{slug(method)}.json"
+            write_json_atomic(path, entry, sort_keys=True)
+            written.append(path)
+            log(f"wrote {path}")
+    return written
 
 
 COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),

@@ -1,5 +1,7 @@
 """The lock of the official data: SHA-256 of every file of the first scenes of each official
-subset (seed 0, 512 px, TinyRenderer), committed as splits/<split>.lock.
+subset (seed 0, 512 px, TinyRenderer), and of a few scenes spread over the rest of it (the
+middle and the last: a bug that depends on the index or the subset shows there), committed as
+splits/<split>.lock.
 
 `graspme-bench lock` writes it; `verify` and the test suite compare fresh generation with it,
 so a change of renderer, dependency or code that alters the official bytes cannot go
@@ -60,7 +62,7 @@ def read_lock(split: str) -> dict | None:
 
 def make_lock(split: str, scenes: int = LOCK_SCENES, workers: int = 2,
               log: Callable[[str], None] = print) -> dict:
-    from graspme_bench.generate import Request, generate
+    from graspme_bench.generate import Request, generate, run_shard
 
     spec = get_split(split)
     lock = {"split": split, "benchmark_version": spec.benchmark_version, "seed": OFFICIAL_SEED,
@@ -70,9 +72,15 @@ def make_lock(split: str, scenes: int = LOCK_SCENES, workers: int = 2,
         out = Path(tmp)
         generate(Request(split=split, seed=OFFICIAL_SEED, out=out, scenes=scenes, workers=workers),
                  log=log)
-        for subset, _ in spec.subsets:
+        for subset, size in spec.subsets:
             d = scene_digests(out / subset)
-            lock["subsets"][subset] = [{"index": i, **d[i]} for i in sorted(d)]
+            entries = [{"index": i, **d[i]} for i in sorted(d)]
+            spread = sorted({size // 2, size - 1} - set(d))
+            records, _ = run_shard(split, OFFICIAL_SEED, subset, spread, None, spec.image_size)
+            for r in records:
+                entries.append({"index": r["index"], **{k: r["scene"][f"{k}_sha256"] for k in FILES},
+                                "annotations": annotation_digest(r["image"], r["annotations"])})
+            lock["subsets"][subset] = entries
     return lock
 
 

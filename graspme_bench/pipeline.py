@@ -57,7 +57,7 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
     frame = render(sim, cam, scene.plan.light)
     t2 = time.perf_counter()
 
-    K, T = cam.intrinsics(), cam.world_to_camera()
+    K, T = cam.intrinsics(sim.renderer), cam.world_to_camera()
     inst = instance_map(frame.segmentation, scene.bodies)
     cat_id = {name: i for i, name in enumerate(spec.objects, start=1)}
     defs = {d.name: d for d in objects}

@@ -8,6 +8,7 @@ The formats are described in docs/OBJECTS.md and docs/FORMAT.md.
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass
@@ -127,7 +128,7 @@ class ObjectDef:
     symmetry: str
     density: float
     source: str
-    digest: str  # SHA-256 of the definition file's bytes
+    digest: str  # content_digest of the definition file
 
     @property
     def num_keypoints(self) -> int:
@@ -222,13 +223,22 @@ def _tname(v: Any) -> str:
     )
 
 
-def _read_toml(path: Path) -> tuple[dict, bytes]:
+def content_digest(data: dict) -> str:
+    """SHA-256 of a parsed TOML table as canonical JSON: comments, key order and formatting
+    of the file do not change it (it is recorded in official files), every value does."""
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":"), default=str,
+                                     ensure_ascii=True).encode()).hexdigest()
+
+
+def _read_toml(path: Path) -> tuple[dict, str]:
+    """The parsed file and its content digest."""
     try:
         raw = path.read_bytes()
     except OSError as e:
         raise DefinitionError(str(path), "file", f"cannot read: {e.strerror}") from None
     try:
-        return tomllib.loads(raw.decode("utf-8")), raw
+        data = tomllib.loads(raw.decode("utf-8"))
+        return data, content_digest(data)
     except UnicodeDecodeError:
         raise DefinitionError(str(path), "file", "not UTF-8 text") from None
     except tomllib.TOMLDecodeError as e:
@@ -245,7 +255,7 @@ _OBJECT_FIELDS = {"name", "set", "description", "params", "derived", "main_axis"
 def load_object_def(path: str | Path) -> ObjectDef:
     """Read and validate one object definition file."""
     path = Path(path)
-    data, raw = _read_toml(path)
+    data, digest = _read_toml(path)
     c = _Checker(str(path))
     c.only(data, _OBJECT_FIELDS, "")
 
@@ -379,7 +389,7 @@ def load_object_def(path: str | Path) -> ObjectDef:
         name=name, set=set_, description=description, params=tuple(params),
         derived=tuple(derived), main_axis=main_axis, parts=tuple(parts), mesh=mesh,
         keypoints=tuple(keypoints), manifold=manifold, symmetry=symmetry, density=density,
-        source=str(path), digest=hashlib.sha256(raw).hexdigest(),
+        source=str(path), digest=digest,
     )
 
 
@@ -458,7 +468,7 @@ _SCENE_INTS = ("max_settle_steps", "max_redraws")
 def load_split_spec(path: str | Path) -> SplitSpec:
     """Read and validate one split spec file."""
     path = Path(path)
-    data, raw = _read_toml(path)
+    data, digest = _read_toml(path)
     c = _Checker(str(path))
     c.only(data, {"name", "benchmark_version", "objects", "num_keypoints", "oks_sigma",
                   "image_size", "subsets", "scene"}, "")
@@ -508,5 +518,5 @@ def load_split_spec(path: str | Path) -> SplitSpec:
     return SplitSpec(
         name=name, benchmark_version=version, objects=tuple(objs), num_keypoints=k,
         oks_sigma=sigma, image_size=size, subsets=tuple(subsets), scene=SceneSpec(**kw),
-        source=str(path), digest=hashlib.sha256(raw).hexdigest(),
+        source=str(path), digest=digest,
     )

@@ -110,3 +110,18 @@ def test_split_specs_load_and_malformed_is_refused(tmp_path):
     bad.write_text(src.read_text().replace("num_keypoints = 10", "num_keypoints = 11"))
     with pytest.raises(DefinitionError, match="num_keypoints"):
         load_split_spec(bad)
+
+
+def test_split_digest_ignores_comments_and_layout(tmp_path):
+    """The digest recorded in official files is taken over the parsed spec: a comment or a
+    reformatted line leaves it, a changed value does not."""
+    from graspme_bench.resources import data_dir
+    from graspme_bench.specs import load_split_spec
+
+    src = (data_dir("splits") / "part.toml").read_text()
+    base = load_split_spec(data_dir("splits") / "part.toml").digest
+    p = tmp_path / "part.toml"
+    p.write_text("# a new comment\n" + src.replace("oks_sigma = 0.05", "oks_sigma   =   0.05  # sigma"))
+    assert load_split_spec(p).digest == base
+    p.write_text(src.replace("oks_sigma = 0.05", "oks_sigma = 0.06"))
+    assert load_split_spec(p).digest != base

@@ -76,3 +76,44 @@ def test_the_shipped_leaderboard_is_valid():
     splits = {(e["split"], e["method"]) for _, e in entries}
     for split in ("simple", "complex", "part", "unseen"):
         assert (split, "Oracle (ground truth)") in splits and (split, "Random (ground-truth boxes)") in splits
+
+
+def test_rescore_remakes_and_rescores_reproducible_entries(board, part_root):
+    """remake-baselines writes reproducible oracle/random entries; check --rescore makes their
+    predictions again and re-scores them: a number edited with its digest made to match (which
+    the plain check cannot see) is caught, and so is a baseline that now predicts otherwise."""
+    root, _ = board
+    data = part_root.parent / "rescore-data"
+    if not data.exists():
+        data.mkdir()
+        (data / "part").symlink_to(part_root, target_is_directory=True)
+    runner = CliRunner()
+    r = runner.invoke(cli, ["leaderboard", "remake-baselines", str(data), "--root", str(root)])
+    assert r.exit_code == 0, r.output
+    paths = sorted((root / "entries").glob("part-test-*.json"))
+    assert [p.name for p in paths] == ["part-test-oracle-ground-truth.json",
+                                       "part-test-random-ground-truth-boxes.json"]
+    r = runner.invoke(cli, ["leaderboard", "check", "--root", str(root), "--rescore", str(data)])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("same numbers") == 2 and "2 entries, all valid" in r.output
+
+    entry = json.loads(paths[1].read_text())
+    entry["report"]["metrics"]["mDist"] -= 1.0  # a better number than the predictions give
+    entry["entry_sha256"] = lb._digest(entry)
+    paths[1].write_text(json.dumps(entry))
+    assert lb.check(root) == []  # consistent on its face
+    problems = lb.check(root, data)
+    assert len(problems) == 1 and "mDist" in problems[0] and paths[1].name in problems[0]
+
+    entry["reproduce"]["options"]["seed"] = 1  # other predictions than the ones scored
+    entry["entry_sha256"] = lb._digest(entry)
+    paths[1].write_text(json.dumps(entry))
+    assert "makes other predictions" in lb.check(root, data)[0]
+
+
+def test_add_refuses_a_predictions_file(board, tmp_path):
+    root, _ = board
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps([{"image_id": 0, "category_id": 1, "score": 1.0, "bbox": [0, 0, 1, 1]}]))
+    r = CliRunner().invoke(cli, ["leaderboard", "add", str(p), "--method", "M", "--root", str(root)])
+    assert r.exit_code == 2 and "not a score report" in r.output and "Traceback" not in r.output

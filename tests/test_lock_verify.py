@@ -15,19 +15,24 @@ from graspme_bench.verify import verify
 
 @pytest.mark.parametrize("split", SPLITS)
 def test_fresh_generation_matches_the_lock(split):
-    """CI's guard: a changed renderer, dependency or code that alters the official bytes fails here."""
+    """CI's guard: a changed renderer, dependency or code that alters the official bytes fails
+    here. Every subset, each at one of its first scenes and one far into it (its middle or its
+    last), so that a bug in how a subset or an index draws its seeds shows too."""
     lock = read_lock(split)
     assert lock is not None, f"splits/{split}.lock is missing: run graspme-bench lock"
     assert lock["split_spec_sha256"] == get_split(split).digest, \
         "the spec changed: re-lock and bump the version"
-    subset = sorted(lock["subsets"])[0]
-    entries = lock["subsets"][subset]
-    picks = [entries[0], entries[-1]]
-    records, _ = run_shard(split, 0, subset, [e["index"] for e in picks], None, lock["image_size"])
-    for e, rec in zip(picks, records, strict=True):
-        for k in FILES:
-            assert rec["scene"][f"{k}_sha256"] == e[k], (split, subset, e["index"], k)
-        assert annotation_digest(rec["image"], rec["annotations"]) == e["annotations"]
+    spec = get_split(split)
+    assert sorted(lock["subsets"]) == sorted(name for name, _ in spec.subsets)
+    for n, (subset, size) in enumerate(spec.subsets):
+        entries = {e["index"]: e for e in lock["subsets"][subset]}
+        assert {size // 2, size - 1} <= set(entries), "the lock covers the middle and the end"
+        picks = [entries[(3 * n + 1) % lock["scenes_per_subset"]], entries[size - 1 if n % 2 else size // 2]]
+        records, _ = run_shard(split, 0, subset, [e["index"] for e in picks], None, lock["image_size"])
+        for e, rec in zip(picks, records, strict=True):
+            for k in FILES:
+                assert rec["scene"][f"{k}_sha256"] == e[k], (split, subset, e["index"], k)
+            assert annotation_digest(rec["image"], rec["annotations"]) == e["annotations"]
 
 
 @pytest.fixture()

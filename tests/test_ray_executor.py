@@ -27,5 +27,12 @@ def test_ray_output_is_byte_identical_to_local(tmp_path, part_root, local_ray, r
     assert tree_digest(out) == tree_digest(part_root)
 
 
-def test_a_dead_ray_worker_is_retried(local_ray):
+def test_a_dead_ray_worker_is_retried(tmp_path, part_root, local_ray):
+    """Alone or after the others: arm the crash afresh, so this run has a worker die at scene 4;
+    Ray retries its task and the bytes are still the local pool's."""
+    local_ray.unlink(missing_ok=True)
+    out = tmp_path / "ray"
+    generate(Request(split="part", seed=0, subsets=("test",), scenes=7, workers=2, out=out, image_size=128,
+                     shard_size=3, executor="ray"), progress=False, log=lambda m: None)
     assert local_ray.exists(), "the injected crash did not happen"
+    assert tree_digest(out) == tree_digest(part_root)

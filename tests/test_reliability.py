@@ -40,16 +40,24 @@ KILLS = [(1, -1), (1, 0), (1, 1), (1, 3), (1, 5), (2, -1), (2, 0), (2, 2), (2, 4
 @pytest.mark.parametrize("workers, after", KILLS)
 def test_sigkill_then_rerun_is_byte_identical(tmp_path, reference, workers, after):
     out = tmp_path / "run"
+    # each scene a little slower (same bytes), so that the kill lands while the run is going
+    env = {**os.environ, "GRASPME_SCENE_DELAY": "0.05"}
     proc = subprocess.Popen(_cmd(out, workers), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+                            start_new_session=True, env=env)
     deadline = time.monotonic() + 60
     if after < 0:
         time.sleep(0.4)
     else:
         while time.monotonic() < deadline and _shards(out) <= after and proc.poll() is None:
             time.sleep(0.005)
+    running = proc.poll() is None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    # the kill landed mid-run: the process was alive and the subset is not finished
+    assert running, "the run ended before the kill"
+    assert not (out / "test" / "annotations.json").exists()
+    if after >= 0:
+        assert _shards(out) > after  # at the intended point: this many shards were written
     subprocess.run(_cmd(out, workers), check=True, capture_output=True)
     assert tree_digest(out) == reference  # and no .shards, .lock or temporary file is left
 

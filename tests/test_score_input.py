@@ -124,10 +124,87 @@ def test_rle_checker_accepts_every_pycocotools_mask(h, w, p, seed):
     assert not counts_ok([counts], [h * w + 1]).any()
 
 
-@settings(max_examples=200, deadline=None)
+def _reference_runs(s: bytes) -> list[int] | None:
+    """An independent reading of COCO's compressed counts (pycocotools' rleFrString, written
+    out one character at a time): 5 bits per character, 0x20 = more characters follow, 0x10 in
+    the last one = negative, runs from the fourth on stored as the difference to the run two
+    before. None when the string cannot be read: a character outside the 64 of the alphabet,
+    a run left open at the end, or a run of more than 6 characters (pycocotools shifts a
+    32-bit int by 5 per character: past 6 its behaviour is undefined)."""
+    runs: list[int] = []
+    p = 0
+    while p < len(s):
+        x, k, more = 0, 0, True
+        while more:
+            if p >= len(s):
+                return None
+            c = s[p] - 48
+            if not 0 <= c < 64:
+                return None
+            x |= (c & 0x1F) << (5 * k)
+            more = bool(c & 0x20)
+            p += 1
+            k += 1
+            if not more and c & 0x10:
+                x -= 1 << (5 * k)
+        if k > 6:
+            return None
+        if len(runs) > 2:
+            x += runs[-2]
+        runs.append(x)
+    return runs
+
+
+def _reference_ok(s: bytes, area: int) -> bool:
+    runs = _reference_runs(s)
+    return bool(runs) and min(runs) >= 0 and sum(runs) == area
+
+
+def test_reference_reader_reads_pycocotools_counts():
+    m = (np.random.default_rng(0).random((30, 20)) < 0.4).astype(np.uint8)
+    rle = mask_utils.encode(np.asfortranarray(m))
+    runs = _reference_runs(rle["counts"])
+    flat = m.flatten(order="F")
+    assert sum(runs) == m.size and sum(runs[1::2]) == flat.sum()
+    assert flat[: runs[0]].sum() == 0 and flat[runs[0]: runs[0] + runs[1]].all()
+
+
+def _perturbed(data: bytes, area_delta: int, seed: int) -> tuple[bytes, int]:
+    """A real mask's counts with one character changed or dropped (often still well formed,
+    with runs that no longer add up), against an area off by area_delta."""
+    rng = np.random.default_rng(seed)
+    h, w = int(rng.integers(1, 30)), int(rng.integers(1, 30))
+    m = (rng.random((h, w)) < rng.random()).astype(np.uint8)
+    s = bytearray(mask_utils.encode(np.asfortranarray(m))["counts"])
+    if data and s:
+        i = data[0] % len(s)
+        if len(data) > 1 and data[1] % 3 == 0:
+            del s[i]
+        else:
+            s[i] = 48 + data[-1] % 64
+    return bytes(s), max(h * w + area_delta, 1)
+
+
+@settings(max_examples=300, deadline=None)
 @given(st.binary(min_size=0, max_size=40), st.integers(1, 2000))
-def test_rle_checker_never_accepts_what_does_not_decode_to_the_area(data, area):
+def test_rle_checker_agrees_with_a_reference_reader_on_random_strings(data, area):
     s = bytes(48 + (b % 64) for b in data)
-    if counts_ok([s], [area])[0]:
-        rle = {"size": [1, area], "counts": s}
-        assert mask_utils.decode(rle).size == area and mask_utils.area(rle) <= area
+    assert counts_ok([s], [area])[0] == _reference_ok(s, area), s
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(min_size=0, max_size=3), st.integers(-3, 3), st.integers(0, 2**31))
+def test_rle_checker_agrees_with_a_reference_reader_on_damaged_masks(data, delta, seed):
+    s, area = _perturbed(data, delta, seed)
+    assert counts_ok([s], [area])[0] == _reference_ok(s, area), (s, area)
+
+
+def test_rle_checker_batches_agree_with_the_reference():
+    """Many masks in one call (the vectorised path mixes their characters): each verdict is
+    still its own."""
+    cases = [_perturbed(bytes([i % 251, i % 5, i % 256]) if i % 2 else b"", i % 3 - 1 if i % 2 else 0, i)
+             for i in range(500)]  # every other one intact
+    ok = counts_ok([s for s, _ in cases], [a for _, a in cases])
+    ref = np.array([_reference_ok(s, a) for s, a in cases])
+    assert 50 < ref.sum() < 450  # both verdicts well represented
+    assert (ok == ref).all()

@@ -1,8 +1,9 @@
 """Pinhole camera geometry shared by the renderer and the annotator.
 
 Conventions (docs/FORMAT.md): world frame z up, metres. `world_to_camera` is the OpenCV
-camera frame (x right, y down, z forward), so pixel = K @ X_cam / z with the pixel centre of
-the top-left pixel at (0.5, 0.5) in COCO's continuous coordinates.
+camera frame (x right, y down, z forward), so pixel = K @ X_cam / z in COCO's continuous
+coordinates: pixel (col, row) covers [col, col + 1) x [row, row + 1), its centre at
+(col + 0.5, row + 0.5). K describes the image as each renderer rasterizes it (PIXEL_SHIFT).
 """
 
 from __future__ import annotations
@@ -14,6 +15,14 @@ import numpy as np
 
 # OpenGL camera (x right, y up, looking along -z) to OpenCV camera (x right, y down, z forward).
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+# Where a renderer's pixels sit relative to the ideal pinhole whose principal point is the image
+# centre, in pixels (x, y). TinyRenderer tests each pixel's coverage at its integer corner, not its
+# centre, and flips rows when it reads its buffer out (row r holds screen y = H - 1 - r), so what
+# the ideal pinhole puts at (u, v) appears in the image at (u + 0.5, v - 0.5). OpenGL (EGL) samples
+# pixel centres. Measured, not assumed: tests/test_pixel_alignment.py compares the visible mask's
+# box of isolated objects with their projected mesh.
+PIXEL_SHIFT = {"tiny": (0.5, -0.5), "egl": (0.0, 0.0)}
 
 
 @dataclass(frozen=True)
@@ -52,10 +61,12 @@ class Camera:
         """OpenCV extrinsics [4, 4]: X_cam = T @ X_world."""
         return _GL_TO_CV @ self.view_gl()
 
-    def intrinsics(self) -> np.ndarray:
-        """K [3, 3] in pixels; square pixels, principal point at the image centre."""
+    def intrinsics(self, renderer: str = "tiny") -> np.ndarray:
+        """K [3, 3] in pixels of the image `renderer` makes: square pixels, the principal point
+        at the image centre moved by that renderer's PIXEL_SHIFT."""
         fy = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
-        return np.array([[fy, 0, self.width / 2], [0, fy, self.height / 2], [0, 0, 1.0]])
+        dx, dy = PIXEL_SHIFT[renderer]
+        return np.array([[fy, 0, self.width / 2 + dx], [0, fy, self.height / 2 + dy], [0, 0, 1.0]])
 
     def depth_to_metric(self, buffer: np.ndarray) -> np.ndarray:
         """pybullet's non-linear depth buffer to z along the optical axis (metres)."""

@@ -1,0 +1,296 @@
+"""The scorer on imperfect predictions, each answer derived independently of the scorer's code:
+pycocotools run by the book (per category too), a brute-force best keypoint order, constructed
+matching cases and distances computed by hand. The oracle (every metric 100 or 0) cannot tell a
+mean from a max, or a threshold of 0.5 from 0.1; these can."""
+
+import contextlib
+import copy
+import io
+import json
+import shutil
+
+import numpy as np
+import pytest
+from pycocotools import mask as mask_utils
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from graspme_bench.baselines.oracle import plugin as oracle
+from graspme_bench.score.api import score_file
+from graspme_bench.score.manifold import line_width, manifold_iou
+from tests.test_score import _noisy
+
+
+def _score(tmp_path, preds, ds, **kw):
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps(preds))
+    return score_file(p, data=ds, log=lambda m: None, **kw)
+
+
+def _cocoeval(gt: dict, preds: list[dict], iou_type: str, k: int, cat_ids=None) -> float:
+    """pycocotools' COCOeval by the book, on plain dicts; AP in percent (-100 for no data)."""
+    keep = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
+    dts = [{"image_id": p["image_id"], "category_id": p["category_id"], "score": p["score"],
+            keep: p[keep]} for p in preds]
+    with contextlib.redirect_stdout(io.StringIO()):
+        c = COCO()
+        c.dataset = copy.deepcopy(gt)
+        c.createIndex()
+        E = COCOeval(c, c.loadRes(dts), iou_type)
+        if iou_type == "keypoints":
+            E.params.kpt_oks_sigmas = np.full(k, 0.05)
+        if cat_ids is not None:
+            E.params.catIds = cat_ids
+        E.evaluate()
+        E.accumulate()
+        E.summarize()
+    return E.stats[0] * 100
+
+
+@pytest.mark.parametrize("which, k", [("part_ds", 10), ("simple_ds", 2)])
+def test_per_category_ap_equals_pycocotools_per_category(tmp_path, request, which, k):
+    ds = request.getfixturevalue(which)
+    gt = json.loads((ds / "annotations.json").read_text())
+    preds = _noisy(ds, seed=5)
+    r = _score(tmp_path, preds, ds)
+    checked = 0
+    for cat in gt["categories"]:
+        if not any(a["category_id"] == cat["id"] for a in gt["annotations"]):
+            continue
+        for key, t in (("AP_bb", "bbox"), ("AP_segm", "segm"), ("AP_kp", "keypoints")):
+            ref = _cocoeval(gt, preds, t, k, cat_ids=[cat["id"]])
+            assert r["per_category"][cat["name"]][key] == pytest.approx(ref, abs=1e-3), (cat["name"], key)
+            checked += 0 < ref < 100
+    assert checked >= 3  # imperfect per-category values, not only 0 and 100
+
+
+def _without_symmetry(ds, tmp_path):
+    """A copy of the subset whose categories declare no symmetry."""
+    root = tmp_path / "nosym"
+    (root / ds.name).mkdir(parents=True)
+    shutil.copy(ds.parent / "dataset.json", root / "dataset.json")
+    gt = json.loads((ds / "annotations.json").read_text())
+    for c in gt["categories"]:
+        c["symmetry"] = "none"
+    (root / ds.name / "annotations.json").write_text(json.dumps(gt))
+    return root / ds.name
+
+
+def _oks(pred: np.ndarray, g: dict, sigma=0.05) -> float:
+    """COCO's OKS of keypoints pred [K, 2] with one ground truth, written out afresh."""
+    kg = np.asarray(g["keypoints"], float).reshape(-1, 3)
+    vis = kg[:, 2] > 0
+    d2 = ((pred - kg[:, :2]) ** 2).sum(axis=1)
+    return float(np.exp(-d2 / (2 * sigma) ** 2 / (g["area"] + np.spacing(1)) / 2)[vis].mean())
+
+
+def _orders(symmetry, k, K):
+    ident = list(range(k))
+    if symmetry == "reversible":
+        perms = [ident, ident[::-1]]
+    elif symmetry == "cyclic":
+        perms = [[(i + s) % k for i in range(k)] for s in range(k)]
+        perms += [p[::-1] for p in perms]
+    else:
+        perms = [ident]
+    return [p + list(range(k, K)) for p in perms]
+
+
+@pytest.mark.parametrize("which, k", [("simple_ds", 2), ("part_ds", 10)])
+def test_ap_kp_sym_is_ap_kp_of_the_best_order(tmp_path, request, which, k):
+    """Reverse the keypoints of some predictions of symmetric types. Then
+    (1) with the symmetry removed from the ground truth, AP_kp_sym is pycocotools' AP_kp;
+    (2) AP_kp_sym equals pycocotools' AP_kp of the predictions each put, by brute force, in the
+        allowed order that gives the best OKS with any ground truth of its image and category."""
+    ds = request.getfixturevalue(which)
+    gt = json.loads((ds / "annotations.json").read_text())
+    cats = {c["id"]: c for c in gt["categories"]}
+    rng = np.random.default_rng(11)
+    preds = _noisy(ds, seed=7)
+    for p in preds:
+        c = cats[p["category_id"]]
+        if c["symmetry"] != "none" and rng.random() < 0.5:
+            kp = np.array(p["keypoints"], float).reshape(-1, 3)
+            n = c["num_object_keypoints"]
+            kp[:n] = kp[:n][::-1]
+            p["keypoints"] = kp.reshape(-1).tolist()
+    r = _score(tmp_path, preds, ds)["metrics"]
+    plain = _cocoeval(gt, preds, "keypoints", k)
+    assert r["AP_kp"] == pytest.approx(plain, abs=1e-3)
+
+    nosym = _score(tmp_path, preds, _without_symmetry(ds, tmp_path))["metrics"]
+    assert nosym["AP_kp_sym"] == pytest.approx(plain, abs=1e-3)
+
+    by_image: dict[tuple, list] = {}
+    for a in gt["annotations"]:
+        by_image.setdefault((a["image_id"], a["category_id"]), []).append(a)
+    best = copy.deepcopy(preds)
+    for p in best:
+        c = cats[p["category_id"]]
+        kp = np.array(p["keypoints"], float).reshape(-1, 3)
+        gts = by_image.get((p["image_id"], p["category_id"]), [])
+        orders = _orders(c["symmetry"], c["num_object_keypoints"], k)
+        if gts:
+            o = max(orders, key=lambda o: max(_oks(kp[o, :2], g) for g in gts))
+            p["keypoints"] = kp[o].reshape(-1).tolist()
+    brute = _cocoeval(gt, best, "keypoints", k)
+    if which == "simple_ds":
+        assert brute > plain + 5  # the reversal hurt AP_kp, the best order undoes it
+    assert r["AP_kp_sym"] == pytest.approx(brute, abs=1e-3)
+
+
+def test_iou_clip_and_full_differ_on_the_extra_keypoints(tmp_path, part_ds):
+    """The first k keypoints exact, the K - k extra ones flagged present far from the object:
+    IoU_clip stays 100, IoU_full drops; flagged absent (v = 0) they are not drawn."""
+    gt = json.loads((part_ds / "annotations.json").read_text())
+    cats = {c["id"]: c for c in gt["categories"]}
+    preds = oracle.predict(part_ds, {})
+    assert all(cats[p["category_id"]]["num_object_keypoints"] < 10 for p in preds)
+    for p in preds:
+        kp = np.array(p["keypoints"], float).reshape(-1, 3)
+        n = cats[p["category_id"]]["num_object_keypoints"]
+        x, y, w, h = next(a["bbox"] for a in gt["annotations"]
+                          if a["image_id"] == p["image_id"] and a["category_id"] == p["category_id"]
+                          and a["keypoints"][:3 * n] == p["keypoints"][:3 * n])
+        kp[n:, :2] = [x + 3 * w + 40, y + 3 * h + 40]
+        kp[n:, 2] = 1
+        p["keypoints"] = kp.reshape(-1).tolist()
+    m = _score(tmp_path, preds, part_ds)["metrics"]
+    assert m["IoU_clip"] == pytest.approx(100.0)
+    assert m["IoU_full"] < 60
+    for p in preds:
+        p["keypoints"][2::3] = [v if i < cats[p["category_id"]]["num_object_keypoints"] else 0
+                                for i, v in enumerate(p["keypoints"][2::3])]
+    m = _score(tmp_path, preds, part_ds)["metrics"]
+    assert m["IoU_full"] == pytest.approx(100.0)
+
+
+def test_mdist_is_a_mean_over_keypoints_then_over_pairs(tmp_path, part_ds):
+    """Keypoint i of object j moved by a different distance d_ij: mDist is the mean over pairs
+    of each pair's mean over its k existing keypoints, mDist_std their standard deviation."""
+    gt = json.loads((part_ds / "annotations.json").read_text())
+    cats = {c["id"]: c for c in gt["categories"]}
+    preds = oracle.predict(part_ds, {})
+    per_pair = []
+    for j, p in enumerate(preds):
+        kp = np.array(p["keypoints"], float).reshape(-1, 3)
+        n = cats[p["category_id"]]["num_object_keypoints"]
+        d = (np.arange(len(kp)) % 4 + 1) * (1 + j % 3)  # 1..12 px, uneven within and across pairs
+        kp[:, 1] += d
+        p["keypoints"] = kp.reshape(-1).tolist()
+        per_pair.append(d[:n].mean())
+    m = _score(tmp_path, preds, part_ds)["metrics"]
+    assert np.std(per_pair) > 1 and max(per_pair) > np.mean(per_pair) + 1
+    assert m["mDist"] == pytest.approx(np.mean(per_pair), abs=1e-3)
+    assert m["mDist_std"] == pytest.approx(np.std(per_pair), abs=1e-3)
+    assert m["matched"] == pytest.approx(100.0)
+
+
+# --- constructed cases on a tiny in-memory ground truth -------------------------------------
+
+K = 10
+
+
+def _rect(x0, y0, x1, y1, size=200):
+    m = np.zeros((size, size), np.uint8)
+    m[y0:y1, x0:x1] = 1
+    return m
+
+
+def _rle(m):
+    r = mask_utils.encode(np.asfortranarray(m))
+    return {"size": list(r["size"]), "counts": r["counts"].decode()}
+
+
+def _category(cid, name, k=4, manifold="line", symmetry="none"):
+    return {"id": cid, "name": name, "supercategory": "object",
+            "keypoints": [f"kp{i}" for i in range(1, K + 1)], "skeleton": [[i, i + 1] for i in range(1, k)],
+            "manifold": manifold, "symmetry": symmetry, "num_object_keypoints": k}
+
+
+def _ann(aid, cid, mask, kps):
+    kps = np.asarray(kps, float)
+    k = len(kps)
+    full = np.zeros((K, 3))
+    full[:k, :2], full[:k, 2] = kps, 2
+    full[k:, :2] = kps.mean(axis=0)
+    ys, xs = np.nonzero(mask)
+    return {"id": aid, "image_id": 0, "category_id": cid, "iscrowd": 0, "area": int(mask.sum()),
+            "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)],
+            "segmentation": _rle(mask), "keypoints": full.reshape(-1).tolist(), "num_keypoints": k}
+
+
+def _subset(tmp_path, anns, cats):
+    root = tmp_path / "tiny"
+    (root / "test").mkdir(parents=True, exist_ok=True)
+    (root / "dataset.json").write_text(json.dumps({"num_keypoints": K, "oks_sigma": 0.05}))
+    coco = {"info": {"split": "tiny", "subset": "test"},
+            "images": [{"id": 0, "file_name": "images/000000.png", "width": 200, "height": 200}],
+            "annotations": anns, "categories": cats}
+    (root / "test" / "annotations.json").write_text(json.dumps(coco))
+    return root / "test"
+
+
+def _pred(cid, score, mask, kps):
+    kps = np.asarray(kps, float)
+    full = np.zeros((K, 3))
+    full[: len(kps), :2], full[: len(kps), 2] = kps, 2
+    return {"image_id": 0, "category_id": cid, "score": score, "segmentation": _rle(mask),
+            "keypoints": full.reshape(-1).tolist()}
+
+
+LINE = [(40, 30), (40, 50), (40, 70), (40, 90)]  # inside the rectangle (20..60) x (20..100)
+
+
+def test_match_threshold_is_half_mask_iou(tmp_path):
+    gt_mask = _rect(20, 20, 60, 100)  # 40 wide: IoU with a copy moved by s columns = (40-s)/(40+s)
+    ds = _subset(tmp_path, [_ann(1, 1, gt_mask, LINE)], [_category(1, "a")])
+    for s, matched in ((12, True), (15, False)):  # IoU 0.538 and 0.455
+        moved = _rect(20 + s, 20, 60 + s, 100)
+        m = _score(tmp_path, [_pred(1, 0.9, moved, LINE)], ds)["metrics"]
+        assert (m["matched"] == 100.0) is matched, s
+        assert (m["mDist"] is not None) is matched
+
+
+def test_match_needs_the_category_unless_class_agnostic(tmp_path):
+    gt_mask = _rect(20, 20, 60, 100)
+    ds = _subset(tmp_path, [_ann(1, 1, gt_mask, LINE)], [_category(1, "a"), _category(2, "b")])
+    wrong = [_pred(2, 0.9, gt_mask, LINE)]
+    assert _score(tmp_path, wrong, ds)["metrics"]["matched"] == 0
+    assert _score(tmp_path, wrong, ds, class_agnostic=True)["metrics"]["matched"] == 100.0
+
+
+def test_match_is_one_to_one_greedy_by_score(tmp_path):
+    """Two ground truths A (left) and B (right). Prediction P1 (score 0.9) overlaps B most,
+    P2 (0.8) overlaps B even more and A less; P3 (0.7) is an exact copy of A. By score: P1 takes
+    B, P2 takes A (B is taken, IoU with A >= 0.5), P3 finds nothing left. Each prediction's
+    keypoints are its own distance off, so mDist tells which pairs were made."""
+    a, b = _rect(20, 20, 80, 100), _rect(60, 20, 120, 100)  # A and B overlap in columns 60..80
+    ds = _subset(tmp_path, [_ann(1, 1, a, LINE), _ann(2, 1, b, [(x + 60, y) for x, y in LINE])],
+                 [_category(1, "a")])
+    p1 = _pred(1, 0.9, _rect(50, 20, 120, 100), [(x + 61, y) for x, y in LINE])  # B 0.86, A 0.30
+    p2 = _pred(1, 0.8, _rect(30, 20, 115, 100), [(x + 2, y) for x, y in LINE])  # B 0.61, A 0.53
+    p3 = _pred(1, 0.7, a, [(x + 7, y) for x, y in LINE])  # A 1.0
+    m = _score(tmp_path, [p3, p2, p1], ds)["metrics"]  # file order is not score order
+    assert m["matched"] == 100.0
+    assert m["mDist"] == pytest.approx((1 + 2) / 2)  # P1-B 1 px, P2-A 2 px; P3 unmatched
+    assert m["mDist_std"] == pytest.approx(0.5)
+
+
+def test_worked_example_of_the_metrics_doc(tmp_path):
+    """docs/METRICS.md's bottle: box 40 x 90, w = 6; keypoints moved by (3, 4): mDist 5.0,
+    mDist_sym 5.0, IoU_clip 0.329, IoU_full = IoU_clip with the six extra keypoints absent."""
+    gt_kp = [(100, 100), (100, 130), (100, 160), (102, 185)]
+    gt_mask = _rect(80, 98, 120, 188)
+    assert _ann(1, 1, gt_mask, gt_kp)["bbox"][2:] == [40, 90]
+    assert line_width([80, 98, 40, 90]) == 6
+    ds = _subset(tmp_path, [_ann(1, 1, gt_mask, gt_kp)], [_category(1, "bottle")])
+    pred_mask = _rect(84, 98, 124, 188)  # IoU 36/44 = 0.82
+    pred = _pred(1, 0.9, pred_mask, [(x + 3, y + 4) for x, y in gt_kp])
+    pred["keypoints"][3 * 4 + 2::3] = [0] * 6  # the six extra keypoints flagged absent
+    r = _score(tmp_path, [pred], ds)["metrics"]
+    assert r["mDist"] == pytest.approx(5.0) and r["mDist_sym"] == pytest.approx(5.0)
+    assert r["IoU_clip"] == pytest.approx(32.9, abs=0.05)
+    assert r["IoU_full"] == pytest.approx(r["IoU_clip"])
+    g = np.array(gt_kp, float)
+    assert manifold_iou(g, g + [3, 4], "line", 6, 200) == pytest.approx(0.329, abs=5e-4)
