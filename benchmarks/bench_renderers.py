@@ -39,9 +39,9 @@ def main() -> None:
             render_s[renderer] += t.render
     ious, agree, total, missing = [], 0, 0, 0
     for a, b in zip(recs["tiny"], recs["egl"], strict=True):
-        eb = {x["instance_id"]: x for x in b["annotations"]}
+        eb = {x["segmentation_id"]: x for x in b["annotations"]}
         for x in a["annotations"]:
-            y = eb.get(x["instance_id"])
+            y = eb.get(x["segmentation_id"])
             if y is None:
                 missing += 1
                 ious.append(0.0)

@@ -1,10 +1,12 @@
 """From a rendered scene to COCO labels: visible masks, boxes, keypoints and their visibility.
 
 Visibility (COCO's convention, docs/FORMAT.md): v = 2 when the keypoint projects inside the
-image and the render shows its own object there at the keypoint's depth (within
-`DEPTH_TOLERANCE_M`; a pixel of tolerance at silhouettes, see keypoint_visibility); v = 1 when
-it exists but is hidden (by another object or its own body) or out of frame; v = 0 for padding.
-All of it is decided from the depth and segmentation of one render.
+image and the render shows its own object there, its visible surface in front of the keypoint
+by no more than the keypoint's depth inside its object (0 for a surface keypoint) plus
+`DEPTH_TOLERANCE_M` (a pixel of tolerance at silhouettes, see keypoint_visibility); v = 1 when
+it exists but is hidden (by another object, or by more of its own body than its own part) or
+out of frame; v = 0 for padding. All of it is decided from the depth and segmentation of one
+render.
 """
 
 from __future__ import annotations
@@ -31,29 +33,33 @@ def instance_map(segmentation: np.ndarray, bodies: list[int]) -> np.ndarray:
 
 
 def keypoint_visibility(uv: np.ndarray, z: np.ndarray, instance_id: int, instances: np.ndarray,
-                        depth: np.ndarray) -> np.ndarray:
-    """Flags (1 or 2) for keypoints at pixel coordinates uv [k, 2] and camera depth z [k] (m).
+                        depth: np.ndarray, inside: np.ndarray | None = None) -> np.ndarray:
+    """Flags (1 or 2) for keypoints at pixel coordinates uv [k, 2] and camera depth z [k] (m),
+    `inside` [k] metres within their object (None: all on the surface).
 
-    Visible: its own pixel shows its object within the depth tolerance. A pixel of tolerance at
-    silhouettes: when its own pixel shows something *behind* it (the keypoint sits on the rim
-    of its object's mask), one of the 8 neighbours showing its object at its depth suffices.
-    When its pixel shows anything *in front* of it, it is hidden.
+    Visible: its own pixel shows its object, the surface there at most `inside` + tolerance in
+    front of the keypoint and at most the tolerance behind it. A pixel of tolerance at
+    silhouettes: when its own pixel shows something *behind* that (the keypoint sits on the rim
+    of its object's mask), one of the 8 neighbours showing its object so suffices. When its
+    pixel shows anything further *in front* of it, it is hidden.
     """
     h, w = instances.shape
     flags = np.ones(len(uv), dtype=np.int64)
-    for i, ((u, v), zi) in enumerate(zip(uv, z, strict=True)):
+    inside = np.zeros(len(uv)) if inside is None else np.asarray(inside, dtype=np.float64)
+    for i, ((u, v), zi, di) in enumerate(zip(uv, z, inside, strict=True)):
         if not (zi > 0 and 0 <= u < w and 0 <= v < h):
             continue
         px, py = int(math.floor(u)), int(math.floor(v))
+        lo, hi = zi - di - DEPTH_TOLERANCE_M, zi + DEPTH_TOLERANCE_M  # the surface's allowed depths
         d = depth[py, px]
-        if abs(d - zi) <= DEPTH_TOLERANCE_M:
+        if lo <= d <= hi:
             flags[i] = 2 if instances[py, px] == instance_id else 1
             continue
-        if d < zi:  # something in front of the keypoint
+        if d < lo:  # something in front of the keypoint
             continue
         ys, xs = slice(max(py - 1, 0), py + 2), slice(max(px - 1, 0), px + 2)
         own = instances[ys, xs] == instance_id
-        near = np.abs(depth[ys, xs] - zi) <= DEPTH_TOLERANCE_M
+        near = (depth[ys, xs] >= lo) & (depth[ys, xs] <= hi)
         if (own & near).any():
             flags[i] = 2
     return flags
@@ -86,8 +92,10 @@ def _r(x: float) -> float:
 def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_id: int,
                     image_id: int, vertices: np.ndarray, keypoints: np.ndarray, pose: Pose,
                     K: np.ndarray, world_to_camera: np.ndarray, instances: np.ndarray,
-                    depth: np.ndarray, num_keypoints: int) -> dict | None:
-    """The COCO annotation of one object, or None when no pixel of it is visible."""
+                    depth: np.ndarray, num_keypoints: int,
+                    keypoint_depths: np.ndarray | None = None) -> dict | None:
+    """The COCO annotation of one object, or None when no pixel of it is visible.
+    keypoint_depths [k]: how far inside the object each keypoint lies (m; None: on the surface)."""
     mask = instances == instance_id
     area = int(mask.sum())
     if area == 0:
@@ -97,7 +105,7 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
 
     world_kp = pose.apply(keypoints)
     uv, z = project(world_kp, K, world_to_camera)
-    vis = keypoint_visibility(uv, z, instance_id, instances, depth)
+    vis = keypoint_visibility(uv, z, instance_id, instances, depth, keypoint_depths)
     if defn.set == "simple" and len(vis) >= 2 and vis[0] != 2 and vis[1] == 2:
         # symmetric swap: kp1 is visible whenever any keypoint is (the paper's rule)
         uv, world_kp, vis = uv[[1, 0]], world_kp[[1, 0]], vis[[1, 0]]
@@ -119,7 +127,7 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
         amodal = [_r(x0), _r(y0), _r(x1 - x0), _r(y1 - y0)]
     return {
         "id": ann_id, "image_id": image_id, "category_id": category_id,
-        "instance_id": instance_id, "iscrowd": 0, "area": area, "bbox": bbox,
+        "segmentation_id": instance_id, "iscrowd": 0, "area": area, "bbox": bbox,
         "bbox_amodal": amodal,
         "segmentation": {"size": [int(s) for s in rle["size"]], "counts": rle["counts"].decode("ascii")},
         "keypoints": kps, "num_keypoints": int((vis > 0).sum()),

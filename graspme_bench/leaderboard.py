@@ -225,6 +225,7 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=print) -> 
 COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
            ("AP_kp_sym", "AP<sup>kp</sup><sub>sym</sub>"), ("IoU_clip", "IoU<sub>clip</sub>"),
            ("IoU_full", "IoU<sub>full</sub>"), ("mDist", "mDist (px)"), ("mDist_sym", "mDist<sub>sym</sub>"),
+           ("mDist_paper", "mDist<sub>paper</sub>"),
            ("matched", "matched %")]
 
 

@@ -67,7 +67,7 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
             defn=defs[obj.type], category_id=cat_id[obj.type], instance_id=k + 1,
             ann_id=index * (MAX_OBJECTS + 1) + k + 1, image_id=index, vertices=oi.vertices,
             keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst,
-            depth=frame.depth, num_keypoints=spec.num_keypoints)
+            depth=frame.depth, num_keypoints=spec.num_keypoints, keypoint_depths=oi.keypoint_depths)
         if ann is not None:
             anns.append(ann)
         object_rows.append({

@@ -107,10 +107,13 @@ class MeshGeometry:
 
 @dataclass(frozen=True)
 class Keypoint:
-    """A grasp-manifold keypoint: a point on the object's surface, in the object frame (m)."""
+    """A grasp-manifold keypoint, in the object frame (m): where the fingers' closing centre
+    goes. On the surface (snapped to it), or `inside` the object (e.g. on the axis of a round
+    body: a side line of such a body sits at an angle no image shows)."""
 
     name: str
     at: tuple[Expr, Expr, Expr]
+    inside: bool = False
 
 
 @dataclass(frozen=True)
@@ -377,9 +380,12 @@ def load_object_def(path: str | Path) -> ObjectDef:
         where = f"keypoints[{i}]"
         if not isinstance(kt, dict):
             raise c.fail(where, "expected a table")
-        c.only(kt, {"name", "at"}, f"{where}.")
+        c.only(kt, {"name", "at", "inside"}, f"{where}.")
         kname = c.string(kt.get("name", f"kp{i + 1}"), f"{where}.name")
-        keypoints.append(Keypoint(kname, c.vec(c.need(kt, "at", f"{where}."), f"{where}.at", names)))
+        inside = kt.get("inside", False)
+        if not isinstance(inside, bool):
+            raise c.fail(f"{where}.inside", "expected true or false")
+        keypoints.append(Keypoint(kname, c.vec(c.need(kt, "at", f"{where}."), f"{where}.at", names), inside))
     if len({k.name for k in keypoints}) != len(keypoints):
         raise c.fail("keypoints", "keypoint names must be unique")
     if manifold == "surface" and len(keypoints) < 3:

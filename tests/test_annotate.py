@@ -73,3 +73,24 @@ def test_boxes_from_the_mask():
     _, a = _annotate("cylinder", (True, False))
     assert a["bbox"] == [18.0, 28.0, 29.0, 9.0]  # the band, less nothing: the patch is instance 2
     assert a["area"] == 29 * 9 - 25
+
+
+@pytest.mark.parametrize("surface_depth, owner, flag", [
+    (0.975, 1, 2),   # its own surface 25 mm in front of a keypoint 30 mm inside: visible
+    (1.0, 1, 2),     # at the keypoint's depth
+    (1.005, 1, 2),   # within the tolerance behind it
+    (0.962, 1, 1),   # its own body 38 mm in front: more than its own part (30 + 6 mm)
+    (0.975, 2, 1),   # another object's surface in front of it
+])
+def test_interior_keypoint_visibility(surface_depth, owner, flag):
+    """A keypoint 30 mm inside its object (say on a bottle's axis): visible where the image
+    shows its own object and the surface there is no more than 30 mm (+ tolerance) in front."""
+    inst = np.zeros((SIZE, SIZE), np.uint8)
+    depth = np.full((SIZE, SIZE), 2.0)
+    inst[20:45, 10:55], depth[20:45, 10:55] = 1, 1.0
+    inst[29:36, 19:26], depth[29:36, 19:26] = owner, surface_depth  # around kp1's pixel (22, 32)
+    a = annotate_object(defn=default_catalog()["bottle"], category_id=1, instance_id=1, ann_id=1,
+                        image_id=0, vertices=KP, keypoints=KP, pose=IDENTITY, K=K, world_to_camera=T,
+                        instances=inst, depth=depth, num_keypoints=2,
+                        keypoint_depths=np.array([0.03, 0.03]))
+    assert a["keypoints"][2] == flag and a["keypoints"][5] == 2

@@ -51,7 +51,7 @@ def test_parquet_export_round_trips_every_label(tmp_path, part_root):
         anns = [a for a in coco["annotations"] if a["image_id"] == r["image_id"]]
         assert len(r["objects"]) == len(anns)
         for o, a in zip(r["objects"], anns, strict=True):
-            for k in ("id", "category_id", "instance_id", "bbox", "bbox_amodal", "area", "num_keypoints",
+            for k in ("id", "category_id", "segmentation_id", "bbox", "bbox_amodal", "area", "num_keypoints",
                       "keypoints_3d"):
                 assert o[k] == a[k], k
             assert o["keypoints"] == [float(v) for v in a["keypoints"]]

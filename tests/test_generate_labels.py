@@ -61,13 +61,13 @@ def test_masks_boxes_areas_match_segmentation_png(which, request):
         seg = read_png(ds / im["segmentation_file"])
         assert seg.shape == (im["height"], im["width"])
         anns = [a for a in coco["annotations"] if a["image_id"] == im["id"]]
-        ids = {a["instance_id"] for a in anns}
+        ids = {a["segmentation_id"] for a in anns}
         for o in (o for o in objs if o["scene_index"] == im["id"]):
             assert o["visible_pixels"] == int((seg == o["instance_id"]).sum())
             assert (o["annotation_id"] >= 0) == (o["visible_pixels"] > 0)
         assert ids == set(np.unique(seg)) - {0}  # no visible object lacks an annotation
         for a in anns:
-            m = seg == a["instance_id"]
+            m = seg == a["segmentation_id"]
             assert (mask_utils.decode(a["segmentation"]).astype(bool) == m).all()
             ys, xs = np.nonzero(m)
             assert a["area"] == m.sum()
@@ -78,6 +78,7 @@ def test_masks_boxes_areas_match_segmentation_png(which, request):
 def test_keypoints_project_and_visibility_matches_depth(which, request):
     ds = request.getfixturevalue(which)
     coco, cats, images = _annotated(ds)
+    depth_inside = _depths_inside(ds)
     counts = {1: 0, 2: 0}
     for a in coco["annotations"]:
         im = images[a["image_id"]]
@@ -91,20 +92,32 @@ def test_keypoints_project_and_visibility_matches_depth(which, request):
         assert np.abs(uv - kp[:, :2]).max() < 2e-3  # stored x, y are the projections
         k = cats[a["category_id"]]["num_object_keypoints"]
         assert (kp[k:, 2] == 0).all() and (kp[:k, 2] > 0).all()
-        for (u, v, f), z in zip(kp[:k], cam[:k, 2], strict=True):
+        for (u, v, f), z, di in zip(kp[:k], cam[:k, 2], depth_inside[a["id"]], strict=True):
             inside = 0 <= u < im["width"] and 0 <= v < im["height"] and z > 0
             counts[int(f)] += 1
+            lo, hi = z - di - TOL, z + TOL  # where its visible surface may lie (di: depth in its object)
             if f == 2:
                 assert inside
                 x, y = int(u), int(v)
                 win = (slice(max(y - 1, 0), y + 2), slice(max(x - 1, 0), x + 2))
-                own = (seg[win] == a["instance_id"]) & (np.abs(depth[win] - z) <= TOL + 1e-4)
+                own = (seg[win] == a["segmentation_id"]) & (depth[win] >= lo - 1e-4) & (depth[win] <= hi + 1e-4)
                 assert own.any(), "a visible keypoint must show its own object at its depth"
             elif inside:
                 x, y = int(u), int(v)
-                hidden = seg[y, x] != a["instance_id"] or abs(depth[y, x] - z) > TOL - 1e-4
+                hidden = seg[y, x] != a["segmentation_id"] or not lo + 1e-4 <= depth[y, x] <= hi - 1e-4
                 assert hidden, "a keypoint flagged hidden must be hidden in the depth buffer"
     assert counts[1] > 0 and counts[2] > 0
+
+
+def _depths_inside(ds) -> dict[int, np.ndarray]:
+    """Per annotation id: how far inside its object each keypoint lies (0 on the surface), from
+    the instance rebuilt from the index (tests/test_objects.py checks it against trimesh)."""
+    cat = default_catalog()
+    out = {}
+    for o in pq.read_table(ds / "objects.parquet").to_pylist():
+        if o["annotation_id"] >= 0:
+            out[o["annotation_id"]] = build_instance(cat[o["type"]], json.loads(o["params"])).keypoint_depths
+    return out
 
 
 def test_padding_keypoints_at_the_object_origin(part_ds):
@@ -144,12 +157,15 @@ def _rebuild(sim, ds, scene_index):
     return scene, objs, bodies, insts
 
 
-def _ray_sees(sim, eye, x, body):
-    """Is `x` (a point on `body`'s surface) the first thing a ray from `eye` meets?"""
+def _ray_sees(sim, eye, x, body, forward, inside=0.0):
+    """Is `x` (a point on `body`'s surface, or `inside` m within it) seen: is `body` the first
+    thing a ray from `eye` meets, in front of x (along the optical axis `forward`) by no more
+    than x lies inside it plus the tolerance, and not behind it by more than 1 cm?"""
     d = x - eye
     end = x + 0.02 * d / np.linalg.norm(d)  # a little past the point
     hit = pb.rayTest(eye.tolist(), end.tolist(), physicsClientId=sim.client)[0]
-    return hit[0] == body and np.linalg.norm(np.array(hit[3]) - x) < 0.01
+    ahead = float((x - np.array(hit[3])) @ forward)  # depth of x behind the surface hit
+    return hit[0] == body and -0.01 < ahead <= inside + TOL
 
 
 @pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
@@ -160,6 +176,7 @@ def test_visibility_agrees_with_ray_casts(which, request):
     either way), v = 2 must mean the keypoint is the first thing the ray meets."""
     ds = request.getfixturevalue(which)
     coco, cats, images = _annotated(ds)
+    depth_inside = _depths_inside(ds)
     agree = total = ambiguous = 0
     with Simulator() as sim:
         for im in coco["images"]:
@@ -171,12 +188,12 @@ def test_visibility_agrees_with_ray_casts(which, request):
                 k = cats[a["category_id"]]["num_object_keypoints"]
                 kp = np.array(a["keypoints"]).reshape(-1, 3)[:k]
                 X = np.array(a["keypoints_3d"]).reshape(-1, 3)[:k]
-                body = bodies[a["instance_id"]]
-                for (u, v, flag), x in zip(kp, X, strict=True):
+                body = bodies[a["segmentation_id"]]
+                for (u, v, flag), x, di in zip(kp, X, depth_inside[a["id"]], strict=True):
                     if not (0 <= u < im["width"] and 0 <= v < im["height"]):
                         continue
                     px = (T[:3, :3] @ x + T[:3, 3])[2] / f  # one pixel at the keypoint's depth
-                    answers = {_ray_sees(sim, eye, x + o * px, body)
+                    answers = {_ray_sees(sim, eye, x + o * px, body, T[2, :3], di)
                                for o in (0 * right, right, -right, down, -down)}
                     if len(answers) > 1:
                         ambiguous += 1

@@ -57,9 +57,18 @@ def test_instances_are_sound(catalog, name):
         ext = np.ptp(inst.vertices, axis=0)
         sides.append(ext.max())
         assert 0.03 <= ext.max() <= 0.35, (name, seed, ext)  # table-top scale
-        # keypoints within 1 mm of the surface (trimesh's own closest-point query)
+        # surface keypoints within 1 mm of the surface (trimesh's own closest-point query);
+        # inside ones within a convex piece, their recorded depth at least their distance to
+        # the surface (another part's face inside the object may be nearer: never less)
         _, dist, _ = trimesh.proximity.closest_point(mesh, inst.keypoints)
-        assert dist.max() < 1e-3, (name, seed, dist)
+        inside = np.array([kp.inside for kp in d.keypoints])
+        assert (inst.keypoint_depths[~inside] == 0).all()
+        assert dist[~inside].max(initial=0) < 1e-3, (name, seed, dist)
+        for x, depth in zip(inst.keypoints[inside], inst.keypoint_depths[inside], strict=True):
+            # (signed distance >= 0: inside or on a face, as where two pieces of a lathe meet)
+            assert max(trimesh.proximity.signed_distance(trimesh.convex.convex_hull(p), [x])[0]
+                       for p in inst.pieces) > -1e-9, (name, seed, x)
+            assert depth >= 1e-3 and depth >= trimesh.proximity.closest_point(mesh, [x])[1][0] - 1e-6
         # convex pieces: their hulls together cover the shape without bridging concavities
         # (a mug's hull would fill its inside; the pieces' volumes would then exceed the mug's)
         hull_volume = sum(trimesh.convex.convex_hull(p).volume for p in inst.pieces)
@@ -131,3 +140,44 @@ def test_mesh_file_object_with_vhacd(tmp_path):
         'decompose = "vhacd"\n[[keypoints]]\nat = [-0.05, 0, 0]\n[[keypoints]]\nat = [0.02, 0, 0.015]\n')
     inst = sample_instance(load_object_def(tmp_path / "ell.toml"), np.random.default_rng(0))
     assert len(inst.pieces) >= 2
+
+
+def _rotation(axis: int, deg: float) -> np.ndarray:
+    a = np.radians(deg)
+    j, k = [i for i in range(3) if i != axis]
+    R = np.eye(3)
+    R[j, j], R[j, k], R[k, j], R[k, k] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+    return R
+
+
+def test_keypoints_are_identifiable_under_the_shapes_symmetries(catalog):
+    """Roll every type about each axis of its frame by 37, 90 and 180 degrees. Where the shape
+    does not change (every rotated vertex within 1 mm of the surface: an image cannot tell the
+    two apart), the keypoints must not move either, or move into one of the type's allowed
+    orders: otherwise a label sits at an angle no image shows (a side line of a round body).
+    The projections of unmoved 3D points are unmoved in every view."""
+    from graspme_bench.score.groundtruth import symmetry_permutations
+
+    found = set()
+    for name, d in sorted(catalog.items()):
+        for seed in (0, 1, 2, 3):
+            inst = sample_instance(d, np.random.default_rng(seed))
+            ext = np.sort(np.ptp(inst.vertices, axis=0))
+            if d.main_axis is not None and ext[2] < 1.15 * ext[1]:
+                continue  # the contract's rare cube-like instances: no main axis to see, by design
+            mesh = _mesh(inst)
+            probe = inst.vertices[:: max(1, len(inst.vertices) // 300)]
+            perms = symmetry_permutations(d.symmetry, d.num_keypoints)
+            for axis in range(3):
+                for deg in (37, 90, 180):
+                    R = _rotation(axis, deg)
+                    if trimesh.proximity.closest_point(mesh, probe @ R.T)[1].max() > 1e-3:
+                        continue  # the roll shows: not a symmetry
+                    found.add((name, "xyz"[axis], deg))
+                    moved = inst.keypoints @ R.T
+                    best = min(np.linalg.norm(moved - inst.keypoints[list(p)], axis=1).max() for p in perms)
+                    assert best < 1e-3, (name, seed, "xyz"[axis], deg, best)
+    # the check has teeth: the round bodies are found round
+    for name in ("apple", "bottle", "can", "cylinder", "maglite", "capsule"):
+        assert (name, "z", 37) in found, name
+    assert ("cuboid", "x", 180) in found and ("pliers", "x", 180) in found

@@ -42,9 +42,9 @@ def test_egl_labels_are_close_to_tinyrenderer():
 
     tiny, _ = run_shard("part", 0, "val", [3], None, 256, "tiny")
     egl, _ = run_shard("part", 0, "val", [3], None, 256, "egl")
-    by_id = {a["instance_id"]: a for a in egl[0]["annotations"]}
+    by_id = {a["segmentation_id"]: a for a in egl[0]["annotations"]}
     for a in tiny[0]["annotations"]:
-        b = by_id[a["instance_id"]]
+        b = by_id[a["segmentation_id"]]
         assert mask_utils.iou([a["segmentation"]], [b["segmentation"]], [0])[0, 0] > 0.8
 
 

@@ -294,3 +294,20 @@ def test_worked_example_of_the_metrics_doc(tmp_path):
     assert r["IoU_full"] == pytest.approx(r["IoU_clip"])
     g = np.array(gt_kp, float)
     assert manifold_iou(g, g + [3, 4], "line", 6, 200) == pytest.approx(0.329, abs=5e-4)
+
+
+def test_mdist_paper_takes_the_closest_ground_truth_set(tmp_path):
+    """mDist_paper (the paper's distance): every prediction against the ground-truth keypoint
+    set of its image nearest to it on average, whatever the masks or categories say."""
+    a, b = _rect(20, 20, 80, 100), _rect(60, 20, 120, 100)
+    kb = [(x + 60, y) for x, y in LINE]
+    ds = _subset(tmp_path, [_ann(1, 1, a, LINE), _ann(2, 2, b, kb)], [_category(1, "a"), _category(2, "b")])
+    preds = [
+        _pred(1, 0.9, a, [(x + 3, y + 4) for x, y in LINE]),   # on A: 5 px
+        _pred(1, 0.8, a, [(x - 2, y) for x, y in kb]),          # A's mask and class, B's keypoints: 2 px
+        _pred(2, 0.1, b, [(x + 30, y) for x, y in LINE]),       # between them: 30 px to both
+    ]
+    r = _score(tmp_path, preds, ds)
+    assert r["metrics"]["mDist_paper"] == pytest.approx((5 + 2 + 30) / 3, abs=1e-4)  # reports round to 1e-4
+    assert r["per_category"]["b"]["mDist_paper"] == pytest.approx(2.0)  # by the nearest's category
+    assert r["metrics"]["mDist"] == pytest.approx((5 + 30) / 2)  # matched by mask and class: P1-A, P3-B

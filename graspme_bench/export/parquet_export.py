@@ -4,7 +4,7 @@ Hugging Face `datasets` (the "parquet" builder), pandas and DuckDB.
 OUT/<subset>/shard-NNNNN.parquet, 500 scenes a shard. Columns: image_id, file_name, width,
 height, image (PNG bytes), depth (16-bit PNG bytes), segmentation (PNG bytes), depth_scale,
 K (9), world_to_camera (16), and `objects`: a list of structs (id, category_id, category,
-instance_id, bbox, bbox_amodal, area, segmentation_counts, keypoints, num_keypoints,
+segmentation_id, bbox, bbox_amodal, area, segmentation_counts, keypoints, num_keypoints,
 keypoints_3d).
 """
 
@@ -23,7 +23,7 @@ from graspme_bench.io import write_bytes_atomic
 SHARD = 500
 _LF = pa.list_(pa.float64())
 OBJECT = pa.struct([("id", pa.int64()), ("category_id", pa.int64()), ("category", pa.string()),
-                    ("instance_id", pa.int64()), ("bbox", _LF), ("bbox_amodal", _LF),
+                    ("segmentation_id", pa.int64()), ("bbox", _LF), ("bbox_amodal", _LF),
                     ("area", pa.int64()), ("segmentation_counts", pa.string()), ("keypoints", _LF),
                     ("num_keypoints", pa.int64()), ("keypoints_3d", _LF)])
 SCHEMA = pa.schema([("image_id", pa.int64()), ("file_name", pa.string()), ("width", pa.int64()),
@@ -57,7 +57,7 @@ def export_parquet(data: Path, out: Path) -> list[Path]:
                     "depth_scale": im["depth_scale"], "K": sum(im["K"], []),
                     "world_to_camera": sum(im["world_to_camera"], []),
                     "objects": [{"id": a["id"], "category_id": a["category_id"],
-                                 "category": names[a["category_id"]], "instance_id": a["instance_id"],
+                                 "category": names[a["category_id"]], "segmentation_id": a["segmentation_id"],
                                  "bbox": a["bbox"], "bbox_amodal": a["bbox_amodal"], "area": a["area"],
                                  "segmentation_counts": a["segmentation"]["counts"],
                                  "keypoints": [float(v) for v in a["keypoints"]],

@@ -82,7 +82,7 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> dict[in
         pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
                "ground_truth": kg[:k, :2], "random": rand}
         out.setdefault(a["image_id"], []).append(Target(
-            a["id"], a["instance_id"], a["category_id"], cat.get("manifold", "line"),
+            a["id"], a["segmentation_id"], a["category_id"], cat.get("manifold", "line"),
             {m: np.round(p, 4).tolist() for m, p in pts.items()}))
     return out
 

@@ -23,8 +23,10 @@ MAX_SNAP_M = 0.005
 class ObjectInstance:
     """One sampled object in its own frame (metres).
 
-    `keypoints` [k, 3] lie on the surface; `pieces` are the convex collision pieces;
-    `inertial_origin` is the centre of mass (uniform density over the pieces).
+    `keypoints` [k, 3] lie on the surface or inside; `keypoint_depths` [k] is each one's
+    distance to the surface (0 for a surface keypoint: visibility allows that much of its own
+    object in front of it); `pieces` are the convex collision pieces; `inertial_origin` is the
+    centre of mass (uniform density over the pieces).
     """
 
     type: str
@@ -34,6 +36,7 @@ class ObjectInstance:
     pieces: tuple[np.ndarray, ...]
     part_of_piece: tuple[int, ...]
     keypoints: np.ndarray  # [k, 3]
+    keypoint_depths: np.ndarray  # [k], metres
     volume: float
     mass: float
     inertial_origin: np.ndarray = field(repr=False)
@@ -72,8 +75,9 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
         values[name] = evaluate(e, values)
     if defn.mesh is not None:
         verts, faces, pieces, owner = _mesh_file_geometry(defn, values)
+        solids = [(verts, faces)]
     else:
-        vs, fs, pieces, owner, off = [], [], [], [], 0
+        vs, fs, pieces, owner, off, solids = [], [], [], [], 0, []
         for i, part in enumerate(defn.parts):
             try:
                 m = _build_part(part, values)
@@ -81,6 +85,7 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
                 raise DefinitionError(defn.source, f"parts[{i}]", str(e)) from None
             vs.append(m.vertices)
             fs.append(m.faces + off)
+            solids.append((m.vertices, m.faces))
             off += len(m.vertices)
             pieces.extend(m.pieces)
             owner.extend([i] * len(m.pieces))
@@ -89,13 +94,22 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
         raise DefinitionError(defn.source, "parts", "the mesh has non-finite vertices")
 
     raw = np.array([[evaluate(e, values) for e in kp.at] for kp in defn.keypoints])
+    inside = np.array([kp.inside for kp in defn.keypoints])
     snapped = meshes.closest_points(raw, verts, faces)
     dist = np.linalg.norm(snapped - raw, axis=1)
-    if (dist > MAX_SNAP_M).any():
-        i = int(np.argmax(dist))
+    far = np.flatnonzero(~inside & (dist > MAX_SNAP_M))
+    if len(far):
+        i = int(far[np.argmax(dist[far])])
         raise DefinitionError(defn.source, f"keypoints[{i}].at",
                               f"{dist[i] * 1000:.1f} mm from the surface (at most "
                               f"{MAX_SNAP_M * 1000:.0f} mm), params {params}")
+    keypoints, depths = snapped.copy(), np.zeros(len(raw))
+    if inside.any():
+        keypoints[inside], depths[inside] = raw[inside], _depth_inside(raw[inside], solids)
+        bad = np.flatnonzero(inside)[depths[inside] <= 0]
+        if len(bad):
+            raise DefinitionError(defn.source, f"keypoints[{int(bad[0])}].at",
+                                  f"marked inside but not inside the object, params {params}")
 
     # Mass properties from the closed visual surface (uniform density). Parts that overlap
     # count twice, a small error that only shifts the inertia a little.
@@ -104,9 +118,23 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
         total, com = float(np.prod(np.ptp(verts, axis=0))), verts.mean(axis=0)
     return ObjectInstance(
         type=defn.name, params=dict(params), vertices=verts, faces=faces.astype(np.int64),
-        pieces=tuple(pieces), part_of_piece=tuple(owner), keypoints=snapped, volume=total,
+        pieces=tuple(pieces), part_of_piece=tuple(owner), keypoints=keypoints,
+        keypoint_depths=depths, volume=total,
         mass=max(0.02, defn.density * total), inertial_origin=com,
     )
+
+
+def _depth_inside(points: np.ndarray, solids: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Each point's distance to the surface of the object made of closed `solids` (its parts):
+    the largest distance to the surface of a part that contains it (the surfaces of other parts
+    inside that one are not the object's surface); 0 where no part contains it."""
+    out = np.zeros(len(points))
+    for v, f in solids:
+        within = meshes.winding_numbers(points, v, f) > 0.5
+        if within.any():
+            d = np.linalg.norm(meshes.closest_points(points[within], v, f) - points[within], axis=1)
+            out[within] = np.maximum(out[within], d)
+    return out
 
 
 def sample_instance(defn: ObjectDef, rng: np.random.Generator) -> ObjectInstance:

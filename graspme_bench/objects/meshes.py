@@ -228,6 +228,19 @@ def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) 
     return q[np.arange(len(p)), best]
 
 
+def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Generalised winding number [N] of each point with the closed, outward-facing triangle
+    mesh: 1 inside, 0 outside (the solid angles of its triangles, Van Oosterom and Strackee);
+    a union of overlapping closed parts counts each part that contains the point."""
+    p = np.asarray(points, dtype=np.float64)[:, None, :]
+    a, b, c = (vertices[faces[:, i]][None] - p for i in range(3))  # [N, F, 3]
+    la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
+    dot = lambda x, y: (x * y).sum(-1)  # noqa: E731
+    det = dot(a, np.cross(b, c))
+    div = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
+    return (2 * np.arctan2(det, div)).sum(axis=1) / (4 * np.pi)
+
+
 def _closest_on_triangles(p, a, b, c):
     """Closest points of p [N, 1, 3] on triangles a, b, c [1, F, 3]: [N, F, 3]."""
     dot = lambda x, y: (x * y).sum(-1)  # noqa: E731

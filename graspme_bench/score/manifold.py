@@ -10,6 +10,10 @@ Each matched pair with predicted keypoints gives
   existing ones), "full" all K, except those the prediction itself flags absent (v = 0);
 - mDist: mean distance of predicted keypoint i to ground-truth keypoint i over the k existing
   ones; mDist_sym the smallest over the type's allowed keypoint orders.
+
+Beside them, without the matching, mDist_paper: the paper's "closest ground-truth keypoint set
+per object": every prediction with keypoints is compared with the ground-truth object of its
+image (any category) whose k keypoints are nearest on average, and that mean distance counts.
 """
 
 from __future__ import annotations
@@ -167,3 +171,23 @@ def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
         iou_clip, iou_full = manifold_ious(g, [kp[:k], full], manifold, w, limit)
     return {"iou_clip": iou_clip, "iou_full": iou_full,
             "dist": float(dist), "dist_sym": float(dist_sym)}
+
+
+def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[int, float]]:
+    """mDist_paper's terms: for every prediction with keypoints on an image with ground truth,
+    (the nearest ground truth's category, the mean distance of predicted keypoint i to its
+    keypoint i over its k existing ones), the nearest being the one where that mean is least."""
+    sets: dict[int, list[tuple[int, np.ndarray]]] = {}
+    for a in gt.coco["annotations"]:
+        kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        sets.setdefault(a["image_id"], []).append((a["category_id"], kg[kg[:, 2] > 0, :2]))
+    out = []
+    for r in records:
+        if "keypoints" not in r or r["image_id"] not in sets:
+            continue
+        kp = np.asarray(r["keypoints"], float).reshape(-1, 3)[:, :2]
+        best = min(((np.linalg.norm(kp[: len(g)] - g, axis=1).mean(), c) for c, g in sets[r["image_id"]]
+                    if len(g)), default=None)
+        if best is not None:
+            out.append((best[1], float(best[0])))
+    return out

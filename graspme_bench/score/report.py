@@ -9,9 +9,9 @@ from graspme_bench.score import coco, manifold
 from graspme_bench.score.groundtruth import GroundTruth
 from graspme_bench.score.validate import Predictions
 
-METRIC_VERSION = "1.0"
+METRIC_VERSION = "1.1"  # 1.1: mDist_paper
 METRIC_KEYS = ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_clip_std", "IoU_full",
-               "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "matched")
+               "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "mDist_paper", "matched")
 
 
 def _with_boxes(records: list[dict]) -> list[dict]:
@@ -61,6 +61,8 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
     m.update(_manifold_summary([v for _, v in values]))
     n_gt = len(gt.coco["annotations"])
     m["matched"] = 100.0 * len(pairs) / n_gt if n_gt else None
+    nearest = manifold.closest_set_distances(gt, records)
+    m["mDist_paper"] = float(np.mean([d for _, d in nearest])) if nearest else None
 
     per_category = {}
     for cid, cat in gt.categories.items():
@@ -68,6 +70,8 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
         n_c = sum(1 for a in gt.coco["annotations"] if a["category_id"] == cid)
         entry = {k: per_ap.get(k, {}).get(cid) for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym")}
         entry.update(_manifold_summary(vals))
+        near_c = [d for c, d in nearest if c == cid]
+        entry["mDist_paper"] = float(np.mean(near_c)) if near_c else None
         entry["matched"] = 100.0 * sum(1 for p in pairs if p.category_id == cid) / n_c if n_c else None
         entry["objects"] = n_c
         per_category[cat["name"]] = _round(entry)
@@ -99,11 +103,11 @@ def table(report: dict, per_category: bool = False) -> str:
              f"{report['predictions']['records']} predictions"
              f"{' (class-agnostic)' if report['class_agnostic'] else ''}",
              "  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
-             "         mDist_sym  matched",
+             "         mDist_sym  mDist_paper  matched",
              f"  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  {f(m['AP_kp_sym']):>9}  "
              f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
              f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
-             f"{f(m['mDist_sym']):>9}  {f(m['matched']):>6}"]
+             f"{f(m['mDist_sym']):>9}  {f(m['mDist_paper']):>11}  {f(m['matched']):>6}"]
     if per_category:
         lines.append("  per category:      AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist  matched")
         for name, c in report["per_category"].items():

@@ -1,0 +1,105 @@
+"""Mutation check of the test suite: apply one deliberate bug at a time to a copy of the tree
+and run the tests meant to catch it; each must fail. Not part of the suite (it runs the chosen
+tests once per mutation: a few minutes).
+
+    python tools/mutation_check.py            # every mutation
+    python tools/mutation_check.py 3 7        # mutations 3 and 7 (numbers as listed)
+
+Prints one line per mutation: its number, what it breaks, and the tests that failed (or
+SURVIVED when none did)."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# (what it breaks, file, old text, new text, tests to run)
+MUTATIONS = [
+    ("IoU_full reported as IoU_clip", "graspme_bench/score/report.py",
+     '"IoU_full": 100 * a["iou_full"].mean()', '"IoU_full": 100 * a["iou_clip"].mean()',
+     "tests/test_score_imperfect.py"),
+    ("match threshold 0.5 -> 0.1", "graspme_bench/score/manifold.py",
+     "MATCH_THRESHOLD = 0.5", "MATCH_THRESHOLD = 0.1", "tests/test_score_imperfect.py"),
+    ("matching ignores categories", "graspme_bench/score/manifold.py",
+     "        if not class_agnostic:\n            same =", "        if False:\n            same =",
+     "tests/test_score_imperfect.py"),
+    ("fixed manifold line width", "graspme_bench/score/manifold.py",
+     "return max(3, round(0.1 * math.sqrt(", "return 3 or max(3, round(0.1 * math.sqrt(",
+     "tests/test_score_imperfect.py"),
+    ("mDist as the max over keypoints", "graspme_bench/score/manifold.py",
+     "dist = np.linalg.norm(kp[:k] - g, axis=1).mean()", "dist = np.linalg.norm(kp[:k] - g, axis=1).max()",
+     "tests/test_score_imperfect.py"),
+    ("per-category AP in reversed category order", "graspme_bench/score/coco.py",
+     "for k, cid in enumerate(E.params.catIds):", "for k, cid in enumerate(list(E.params.catIds)[::-1]):",
+     "tests/test_score_imperfect.py"),
+    ("AP_kp_sym with a quarter of sigma", "graspme_bench/score/coco.py",
+     "var = (np.asarray(p.kpt_oks_sigmas) * 2) ** 2", "var = (np.asarray(p.kpt_oks_sigmas) / 2) ** 2",
+     "tests/test_score_imperfect.py"),
+    ("matching not one to one", "graspme_bench/score/manifold.py",
+     "                taken[j] = True\n", "                pass\n", "tests/test_score_imperfect.py"),
+    ("mDist_paper against the first ground truth, not the closest", "graspme_bench/score/manifold.py",
+     "        best = min(((np.linalg", "        best = max(((np.linalg", "tests/test_score_imperfect.py"),
+    ("RLE checker accepts runs that sum to less than h*w", "graspme_bench/score/rle.py",
+     "return ok & (totals == np.asarray(areas, dtype=np.float64))",
+     "return ok & (totals <= np.asarray(areas, dtype=np.float64))", "tests/test_score_input.py"),
+    ("symmetric swap whenever kp2 is visible", "graspme_bench/annotate.py",
+     'vis[0] != 2 and vis[1] == 2', 'vis[1] == 2',
+     "tests/test_annotate.py tests/test_generate_labels.py"),
+    ("interior keypoints judged as surface ones", "graspme_bench/annotate.py",
+     "inside = np.zeros(len(uv)) if inside is None else", "inside = np.zeros(len(uv)) if True else",
+     "tests/test_annotate.py tests/test_generate_labels.py"),
+    ("train draws val's seeds", "graspme_bench/splits.py",
+     "return [_code(split), int(seed), _code(subset), int(index)]",
+     'return [_code(split), int(seed), _code("val" if subset == "train" else subset), int(index)]',
+     "tests/test_lock_verify.py"),
+    ("K half a pixel off (the 1.0 labels)", "graspme_bench/sim/camera.py",
+     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (0.0, 0.0)', "tests/test_pixel_alignment.py"),
+    ("K a whole pixel off", "graspme_bench/sim/camera.py",
+     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (1.5, -0.5)', "tests/test_pixel_alignment.py"),
+    ("bottle keypoint back on a side line", "object_defs/bottle.toml",
+     'at = [0, 0, "z0 + body/2"]\ninside = true', 'at = ["r", 0, "z0 + body/2"]',
+     "tests/test_objects.py -k identifiable"),
+    ("leaderboard check --rescore does not compare the numbers", "graspme_bench/leaderboard.py",
+     '        if report[part] != entry["report"].get(part):', "        if False:",
+     "tests/test_leaderboard.py -k rescore"),
+]
+
+
+def run(number: int, what: str, file: str, old: str, new: str, tests: str) -> str:
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = Path(tmp) / "tree"
+        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(".git", ".venv", ".ci-venv", "data",
+                                                                     "runs", "__pycache__", ".pytest_cache"))
+        path = copy / file
+        text = path.read_text()
+        if text.count(old) != 1:
+            return f"{number:2d} {what}: NOT APPLIED (the text to mutate is not found once in {file})"
+        path.write_text(text.replace(old, new))
+        # the copy first on the path: its package, not the installed one
+        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests.split()]
+        r = subprocess.run(cmd, cwd=copy, capture_output=True, text=True,
+                           env={**__import__("os").environ, "PYTHONPATH": str(copy)})
+        failed = sorted(set(re.findall(r"^FAILED (\S+)", r.stdout, re.M)))
+        if r.returncode == 0:
+            return f"{number:2d} {what}: SURVIVED ({tests})"
+        return f"{number:2d} {what}: caught by {', '.join(f.split(' ')[0] for f in failed) or r.stdout[-200:]}"
+
+
+def main(argv: list[str]) -> int:
+    picks = [int(a) for a in argv] or range(1, len(MUTATIONS) + 1)
+    survived = 0
+    for n in picks:
+        line = run(n, *MUTATIONS[n - 1])
+        survived += "SURVIVED" in line or "NOT APPLIED" in line
+        print(line, flush=True)
+    return 1 if survived else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
