@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from pathlib import Path
 
@@ -59,6 +60,18 @@ def objects() -> None:
     """The object types (object_defs/*.toml) that the splits are made of."""
 
 
+def _writable(path: Path) -> None:
+    """Refuse, before any work, an output file that could not be written at the end."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise GraspmeError(f"{path} is a folder; name a file to write")
+    if not parent.is_dir():
+        raise GraspmeError(f"cannot write {path}: the folder {parent} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise GraspmeError(f"cannot write {path}: the folder {parent} is not writable")
+
+
 def _catalog(defs_dir: Path | None):
     from graspme_bench.objects.catalog import load_catalog
 
@@ -88,6 +101,50 @@ def objects_list(defs_dir: Path | None) -> None:
         click.echo("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip())
         if j == 0:
             click.echo("  ".join("-" * w for w in widths))
+
+
+@objects.command("check-grasps")
+@click.argument("types", nargs=-1)
+@click.option("--instances", default=10, show_default=True, type=click.IntRange(1, 1000),
+              help="Sampled instances of each type.")
+@click.option("--poses", default=3, show_default=True, type=click.IntRange(1, 100),
+              help="Resting poses of each instance (dropped alone in a random orientation).")
+@click.option("--grasps", default=4, show_default=True, type=click.IntRange(1, 100),
+              help="Grasps tried along the true manifold in each pose.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Seed of the draws.")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(1, 256),
+              help="Processes (one type at a time each); the report does not depend on it.")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the report here: {\"types\": {NAME: {\"trials\", \"held\", \"success\", ...}}}.")
+@_defs_option
+@_user_errors
+def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_path, defs_dir) -> None:
+    """Do the true manifolds of object TYPES (default: all) hold when grasped? Each instance
+    is dropped alone on the table; the benchmark's gripper closes at points along its manifold
+    (straight down; from the side up a steep manifold), lifts 10 cm and holds 1 s. Prints the
+    held % per type against its target (simple types 95 %, complex 85 %); exits 1 when a type
+    misses it. Run it on a type you add (docs/OBJECTS.md).
+
+    \b
+    Examples:
+      graspme-bench objects check-grasps
+      graspme-bench objects check-grasps mug pliers --instances 20 --json grasps.json
+    """
+    from graspme_bench.grasp.check import check_grasps
+    from graspme_bench.io import write_json_atomic
+
+    if json_path is not None:
+        _writable(json_path)
+    report = check_grasps(list(types) or None, instances, poses, grasps, seed, workers, defs_dir)
+    for name, r in report["types"].items():
+        lo, hi = r["ci95"]
+        click.echo(f"{name:<12} {100 * r['success']:5.1f} % held ({r['held']}/{r['trials']}, 95 % "
+                   f"{100 * lo:.0f}-{100 * hi:.0f})  target {100 * r['target']:.0f} %  "
+                   f"{'ok' if r['passes'] else 'BELOW'}")
+    if json_path is not None:
+        write_json_atomic(json_path, report)
+        click.echo(f"wrote {json_path}", err=True)
+    sys.exit(0 if all(r["passes"] for r in report["types"].values()) else 1)
 
 
 @objects.command("show")
