@@ -397,7 +397,7 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
 @click.option("--grasps-per-object", default=5, show_default=True, type=click.IntRange(1, 1000),
               help="Grasps sampled along each matched object's manifold, per method.")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the sampling.")
-@click.option("--approach", type=click.Choice(["camera", "top"]), default="camera", show_default=True,
+@click.option("--approach", type=click.Choice(["camera", "top"]), default="top", show_default=True,
               help="camera: along the view ray, from the camera's side; top: straight down.")
 @click.option("--scenes", type=click.IntRange(1), default=None,
               help="Only the first N images of the subset (default: all).")

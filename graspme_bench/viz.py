@@ -112,6 +112,8 @@ def draw_grasps(img: Image.Image, trials: list[dict]) -> Image.Image:
         if "fingers_uv" in t:
             (a, b), (c, e) = t["fingers_uv"]
             d.line([a, b, c, e], fill=colour, width=2)
+        if t.get("uv") is None:  # the manifold was not in the image: nothing to draw
+            continue
         u, v = t["uv"]
         d.ellipse([u - 2, v - 2, u + 2, v + 2], fill=colour)
     return img

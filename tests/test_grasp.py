@@ -193,3 +193,38 @@ def test_predictions_that_match_nothing_give_an_empty_report_and_a_warning(simpl
     assert r["trials"] == [] and r["ground_truth"]["matched"] == 0
     assert r["methods"]["predictions"]["overall"]["trials"] == 0
     assert any("nothing to grasp" in m for m in said)
+
+
+def test_the_closing_point_is_centred_on_the_part_under_it():
+    """A lying cylinder (axis along y, 5 cm across) seen from above and aside: a closing point
+    1.5 cm off its axis, closing across it, moves to the axis (from the depth image alone); one
+    beside it, over bare table, stays where it is."""
+    from graspme_bench.grasp.geometry import centre_on_part
+    from graspme_bench.sim.physics import Simulator
+    from graspme_bench.sim.render import render
+
+    obj = _lying_cylinder(0.2, 0.05)
+    view = hemisphere_camera(20.0, 60.0, 0.6, (0.0, 0.0, 0.0), 42.0, 256, 0.05, 3.0)
+    with Simulator() as sim:
+        sim.add_table(0.8, 0.8, 0.05, (0.5, 0.5, 0.5, 1.0))
+        sim.add_object(obj.instance, obj.pose, (0.8, 0.2, 0.2, 1.0))
+        depth = render(sim, view).depth
+    cam = Camera(view.intrinsics(), view.world_to_camera())
+    across = frame(DOWN, np.array([1.0, 0.0, 0.0]))
+    off = centre_on_part(cam, depth, GraspPose(np.array([0.015, 0.02, 0.04]), across), 0.085)
+    # within 5 mm of the axis (about two pixels at this size), from 15 mm
+    assert abs(off.position[0]) < 0.005 and np.allclose(off.position[1:], [0.02, 0.04])
+    beside = GraspPose(np.array([0.12, 0.0, 0.02]), across)
+    assert np.array_equal(centre_on_part(cam, depth, beside, 0.085).position, beside.position)
+
+
+def test_only_points_in_the_image_are_sampled():
+    from graspme_bench.grasp.geometry import sample_in_image
+
+    rng = np.random.default_rng(0)
+    line = np.array([[-50.0, 10.0], [50.0, 10.0]])  # half of it left of the image
+    uv, d = sample_in_image(line, "line", 200, rng, 64, 64)
+    assert len(uv) == 200 and (uv[:, 0] >= 0).all() and (uv[:, 0] < 64).all()
+    assert np.allclose(d, [1, 0])
+    uv, _ = sample_in_image(line - [200, 0], "line", 5, rng, 64, 64)
+    assert len(uv) == 0  # wholly outside: nothing to try

@@ -31,7 +31,7 @@ from graspme_bench.grasp.geometry import (
     Camera,
     depth_at,
     grasp_pose,
-    sample_manifold,
+    sample_in_image,
 )
 from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, scene_objects
@@ -39,7 +39,7 @@ from graspme_bench.progress import Progress
 from graspme_bench.score.groundtruth import load_ground_truth
 from graspme_bench.score.manifold import match
 
-REPORT_VERSION = "1.0"
+REPORT_VERSION = "1.1"  # 1.1: top-down by default, in-image points, centred closing
 METHODS = ("predictions", "ground_truth", "random")
 
 
@@ -102,18 +102,23 @@ def _image_trials(job: tuple) -> list[dict]:
             for code, method in enumerate(METHODS):
                 if method not in methods:
                     continue
-                uvs, dirs = sample_manifold(np.asarray(t.points[method]), t.manifold, n,
-                                            _rng(seed, image["id"], t.annotation_id, code + 10))
+                uvs, dirs = sample_in_image(np.asarray(t.points[method]), t.manifold, n,
+                                            _rng(seed, image["id"], t.annotation_id, code + 10),
+                                            image["width"], image["height"])
+                base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
+                        "category_id": t.category_id}
+                for _ in range(n - len(uvs)):  # no point of this manifold in the image
+                    trials.append({**base, "uv": None, "held": False, "collided": False, "rise": 0.0,
+                                   "no_surface": True})
                 z = depth_at(depth_m, uvs)
                 for uv, d, zi in zip(uvs, dirs, z, strict=True):
-                    rec = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
-                           "category_id": t.category_id, "uv": [round(float(v), 2) for v in uv]}
-                    inside = 0 <= uv[0] < image["width"] and 0 <= uv[1] < image["height"]
-                    if not inside or zi >= far * 0.999:  # nothing under the pixel to grasp
+                    rec = {**base, "uv": [round(float(v), 2) for v in uv]}
+                    if zi >= far * 0.999:  # nothing under the pixel to grasp
                         trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
                                        "no_surface": True})
                         continue
-                    g = grasp_pose(cam, uv, d, float(zi), approach, corners=corners)
+                    g = grasp_pose(cam, uv, d, float(zi), approach, corners=corners,
+                                   depth_image=depth_m, opening=opening)
                     tips = cam.project(np.stack([g.position - g.closing * opening / 2,
                                                  g.position + g.closing * opening / 2]))
                     rec["fingers_uv"] = np.round(tips, 2).tolist()
@@ -142,7 +147,7 @@ def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
 
 
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
-               approach: str = "camera", scenes: int | None = None, class_agnostic: bool = False,
+               approach: str = "top", scenes: int | None = None, class_agnostic: bool = False,
                workers: int = 1, progress: bool = False,
                log: Callable[[str], None] = print, methods: tuple[str, ...] = METHODS) -> dict:
     """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""

@@ -3,7 +3,9 @@ them with the depth image and camera, and orient the gripper.
 
 Conventions (docs/GRASPING.md): a grasp point is the visible surface point under the pixel,
 moved INWARD (1 cm) further along the view ray, since the closing point lies inside the object,
-then backed off along the approach if the open gripper would reach below the table top.
+then centred on the part under it along the closing line (from the depth image alone, which
+every method sees), then backed off along the approach if the open gripper would reach below
+the table top.
 The fingers close across the manifold: the closing direction is perpendicular to the manifold's
 local image direction, the jaw axis parallel to it. Approach `camera`: along the view ray
 (the gripper comes from the camera's side); `top`: straight down, the closing direction
@@ -75,6 +77,22 @@ def sample_manifold(points: np.ndarray, manifold: str, n: int, rng: np.random.Ge
     if manifold == "surface" and len(points) >= 3:
         return sample_surface(points, n, rng)
     return sample_line(points, n, rng)
+
+
+def sample_in_image(points: np.ndarray, manifold: str, n: int, rng: np.random.Generator,
+                    width: int, height: int, rounds: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Up to n points of the manifold that lie inside the image (the part of it a camera sees;
+    a point off the image has nothing under it to grasp), and their directions: drawn as
+    sample_manifold draws, in rounds of 4n candidates, the first n inside kept. Fewer (or none)
+    when little (or none) of the manifold is in the image."""
+    got_p, got_d = np.zeros((0, 2)), np.zeros((0, 2))
+    for _ in range(rounds):
+        p, d = sample_manifold(points, manifold, 4 * n, rng)
+        keep = (p[:, 0] >= 0) & (p[:, 0] < width) & (p[:, 1] >= 0) & (p[:, 1] < height)
+        got_p, got_d = np.concatenate([got_p, p[keep]]), np.concatenate([got_d, d[keep]])
+        if len(got_p) >= n:
+            break
+    return got_p[:n], got_d[:n]
 
 
 @dataclass(frozen=True)
@@ -159,11 +177,49 @@ def clear_of_table(pose: GraspPose, corners: np.ndarray, clearance: float = TABL
 
 def grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float,
                approach: str = "camera", inward: float = INWARD,
-               corners: np.ndarray | None = None) -> GraspPose:
+               corners: np.ndarray | None = None, depth_image: np.ndarray | None = None,
+               opening: float = 0.085) -> GraspPose:
     """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2]
-    (kept clear of the table when the gripper's `corners` are given)."""
+    (centred on the part under it when the `depth_image` (m) is given; kept clear of the table
+    when the gripper's `corners` are given)."""
     pose = _grasp_pose(cam, uv, direction, depth_m, approach, inward)
+    if depth_image is not None:
+        pose = centre_on_part(cam, depth_image, pose, opening)
     return pose if corners is None else clear_of_table(pose, corners)
+
+
+CENTRE_STEP = 0.002  # m between the points probed along the closing line
+MIN_HEIGHT = 0.004  # m above the table top: what is lower is table
+MAX_JUMP = 0.02  # m of height between neighbouring probes: more is the edge of the part
+
+
+def centre_on_part(cam: Camera, depth_image: np.ndarray, pose: GraspPose, opening: float) -> GraspPose:
+    """Move the closing point along the closing line to the middle of the part under it, as a
+    robot centres its fingers on what it sees: probe the line every 2 mm over the opening, take
+    the visible surface point behind each probe from the depth image, and keep the run of probes
+    around the closing point whose surface stands above the table without a jump (the part);
+    the middle of those surface points' extent along the closing line becomes the closing
+    point. Uses nothing but the depth image and the camera: the same for every method.
+    Unchanged when the point itself has no part behind it."""
+    h, w = depth_image.shape
+    s = np.arange(-opening / 2, opening / 2 + 1e-9, CENTRE_STEP)
+    probes = pose.position + s[:, None] * pose.closing
+    uv = cam.project(probes)
+    seen = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    z = depth_at(depth_image, np.where(seen[:, None], uv, 0.0))
+    surface = cam.lift(uv, z)
+    height = surface[:, 2]
+    part = seen & (height > MIN_HEIGHT)
+    i0 = int(np.argmin(np.abs(s)))
+    if not part[i0]:
+        return pose
+    lo = hi = i0
+    while lo > 0 and part[lo - 1] and abs(height[lo - 1] - height[lo]) < MAX_JUMP:
+        lo -= 1
+    while hi < len(s) - 1 and part[hi + 1] and abs(height[hi + 1] - height[hi]) < MAX_JUMP:
+        hi += 1
+    along = (surface[lo:hi + 1] - pose.position) @ pose.closing  # the part's extent on the line
+    return GraspPose(pose.position + 0.5 * (along.min() + along.max()) * pose.closing, pose.rotation)
 
 
 def _grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float, approach: str,
