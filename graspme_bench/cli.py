@@ -498,15 +498,53 @@ def export() -> None:
     """Export a generated dataset for other training tools."""
 
 
+def _output_folder(out: Path) -> None:
+    """Refuse, before any work, an output folder that cannot be made or written."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise GraspmeError(f"{out} is a file; name a folder to write the export into")
+    parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise GraspmeError(f"cannot write into {out}: {parent} is not a writable folder")
+
+
 @export.command("yolo-pose")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
 @_user_errors
 def export_yolo(data, out) -> None:
-    """An Ultralytics pose dataset (images, labels, data.yaml) from dataset folder DATA."""
+    """An Ultralytics pose dataset (images, labels, data.yaml with kpt_oks_sigmas and kpt_names)
+    from dataset folder DATA. Keypoints outside the image and padding are written 0 0 0, as
+    Ultralytics expects (docs/FORMAT.md, "Exports").
+
+    \b
+    Example:
+      graspme-bench export yolo-pose data/part data/part-yolo
+      yolo pose train data=data/part-yolo/data.yaml model=yolov8n-pose.yaml pretrained=False
+    """
     from graspme_bench.export.yolo import export_yolo_pose
 
+    _output_folder(out)
     click.echo(f"wrote {export_yolo_pose(data, out)}; train with: yolo pose train data={out}/data.yaml")
+
+
+@export.command("yolo-seg")
+@click.argument("data", type=click.Path(file_okay=False, path_type=Path))
+@click.argument("out", type=click.Path(file_okay=False, path_type=Path))
+@_user_errors
+def export_yolo_seg_cmd(data, out) -> None:
+    """An Ultralytics segmentation dataset (images, polygon labels, data.yaml) from dataset
+    folder DATA: each visible mask's outline; a mask in pieces joined into one polygon.
+
+    \b
+    Example:
+      graspme-bench export yolo-seg data/part data/part-yolo-seg
+      yolo segment train data=data/part-yolo-seg/data.yaml model=yolov8n-seg.yaml pretrained=False
+    """
+    from graspme_bench.export.yolo import export_yolo_seg
+
+    _output_folder(out)
+    click.echo(f"wrote {export_yolo_seg(data, out)}; train with: yolo segment train data={out}/data.yaml")
 
 
 @export.command("parquet")

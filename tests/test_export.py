@@ -15,28 +15,111 @@ from graspme_bench.cli import cli
 from graspme_bench.export.detectron2 import register_graspme
 
 
-def test_yolo_pose_labels_decode_to_the_coco_keypoints(tmp_path, part_root):
+def ultralytics_checks(lines: list[str], nc: int, k: int | None) -> None:
+    """The rules Ultralytics' label checker (ultralytics/data/utils.py verify_image_label,
+    8.4) applies to one label file; any broken one drops the whole image."""
+    rows = [np.array(line.split(), dtype=np.float32) for line in lines if line]
+    for r in rows:
+        if k is not None:  # pose: 5 + 3K columns, keypoint coordinates normalised
+            assert len(r) == 5 + 3 * k, len(r)
+            assert r[5:].reshape(-1, 3)[:, :2].max() <= 1
+        else:  # segments: a class and at least 3 points, every coordinate normalised
+            assert len(r) >= 7 and len(r) % 2 == 1
+            assert r[1:].max() <= 1
+        assert r.min() >= 0, "negative label values"
+        assert r[0] < nc and r[0] == int(r[0])
+    assert len({tuple(r) for r in rows}) == len(rows), "duplicate rows are dropped"
+
+
+def test_yolo_pose_follows_ultralytics_rules_and_decodes(tmp_path, part_root):
     out = tmp_path / "yolo"
     r = CliRunner().invoke(cli, ["export", "yolo-pose", str(part_root), str(out)])
     assert r.exit_code == 0, r.output
     yaml = (out / "data.yaml").read_text()
     assert "kpt_shape: [10, 3]" in yaml and "test: images/test" in yaml and "0: banana" in yaml
+    assert "train:" not in yaml and "val:" not in yaml  # only the subsets that exist
+    assert f"kpt_oks_sigmas: [{', '.join(['0.05'] * 10)}]" in yaml
+    assert "kpt_names:\n  0:\n    - kp1\n" in yaml
     coco = json.loads((part_root / "test" / "annotations.json").read_text())
     for im in coco["images"]:
+        w, h = im["width"], im["height"]
         assert (out / "images" / "test" / f"{im['id']:06d}.png").exists()
         lines = (out / "labels" / "test" / f"{im['id']:06d}.txt").read_text().split("\n")
+        ultralytics_checks(lines, len(coco["categories"]), 10)
         anns = [a for a in coco["annotations"] if a["image_id"] == im["id"]]
         rows = [np.array(line.split(), float) for line in lines if line]
         assert len(rows) == len(anns)
         for row, a in zip(rows, anns, strict=True):
             assert int(row[0]) == a["category_id"] - 1
-            cx, cy, w, h = row[1:5] * np.array([im["width"], im["height"]] * 2)
-            assert np.allclose([cx - w / 2, cy - h / 2, w, h], a["bbox"], atol=1e-4)
+            cx, cy, bw, bh = row[1:5] * np.array([w, h] * 2)
+            assert np.allclose([cx - bw / 2, cy - bh / 2, bw, bh], a["bbox"], atol=1e-4)
             kp = row[5:].reshape(-1, 3)
             ref = np.array(a["keypoints"]).reshape(-1, 3)
-            assert np.abs(kp[:, 0] * im["width"] - ref[:, 0]).max() < 1e-4
-            assert np.abs(kp[:, 1] * im["height"] - ref[:, 1]).max() < 1e-4
-            assert (kp[:, 2] == ref[:, 2]).all()
+            framed = (ref[:, 2] > 0) & (ref[:, 0] >= 0) & (ref[:, 0] < w) & (ref[:, 1] >= 0) & (ref[:, 1] < h)
+            assert np.abs(kp[framed, 0] * w - ref[framed, 0]).max(initial=0) < 1e-4
+            assert np.abs(kp[framed, 1] * h - ref[framed, 1]).max(initial=0) < 1e-4
+            assert (kp[framed, 2] == ref[framed, 2]).all()
+            assert (kp[~framed] == 0).all()  # padding and keypoints off the image: not labelled
+
+
+def test_yolo_pose_keypoints_off_the_image_are_unlabelled():
+    from graspme_bench.export.yolo import pose_line
+
+    a = {"category_id": 2, "bbox": [10, 10, 20, 20],
+         "keypoints": [-3.0, 20.0, 1, 15.0, 25.0, 2, 64.0, 5.0, 1, 30.0, 30.0, 0]}
+    row = np.array(pose_line(a, 64, 64).split(), float)
+    assert row[0] == 1 and (row >= 0).all()
+    assert row[5:].reshape(-1, 3).tolist() == [[0, 0, 0], [15 / 64, 25 / 64, 2], [0, 0, 0], [0, 0, 0]]
+
+
+def test_yolo_seg_follows_ultralytics_rules_and_redraws_the_masks(tmp_path, part_root):
+    """Each polygon, filled as Ultralytics fills it (boundary pixels included; PIL here, cv2
+    there), gives back the object's visible mask."""
+    from PIL import ImageDraw
+    from pycocotools import mask as mask_utils
+
+    out = tmp_path / "seg"
+    r = CliRunner().invoke(cli, ["export", "yolo-seg", str(part_root), str(out)])
+    assert r.exit_code == 0, r.output
+    yaml = (out / "data.yaml").read_text()
+    assert "kpt_shape" not in yaml and "0: banana" in yaml
+    coco = json.loads((part_root / "test" / "annotations.json").read_text())
+    ious = []
+    for im in coco["images"]:
+        w, h = im["width"], im["height"]
+        lines = (out / "labels" / "test" / f"{im['id']:06d}.txt").read_text().split("\n")
+        ultralytics_checks(lines, len(coco["categories"]), None)
+        anns = [a for a in coco["annotations"] if a["image_id"] == im["id"]]
+        rows = [np.array(line.split(), float) for line in lines if line]
+        assert len(rows) == len(anns)
+        for row, a in zip(rows, anns, strict=True):
+            assert int(row[0]) == a["category_id"] - 1
+            pts = row[1:].reshape(-1, 2) * [w, h]
+            img = Image.new("1", (w, h), 0)
+            ImageDraw.Draw(img).polygon([tuple(p) for p in pts], fill=1)
+            mine, ref = np.asarray(img), mask_utils.decode(a["segmentation"]).astype(bool)
+            ious.append((mine & ref).sum() / (mine | ref).sum())
+    assert min(ious) > 0.6 and np.mean(ious) > 0.9, (min(ious), np.mean(ious))
+
+
+def test_mask_polygon_pieces_and_holes():
+    from PIL import ImageDraw
+
+    from graspme_bench.export.yolo import mask_polygon
+
+    m = np.zeros((40, 40), bool)
+    m[5:20, 5:20] = True
+    m[9:13, 9:13] = False  # a hole
+    m[25:35, 22:38] = True  # a second piece
+    poly = mask_polygon(m)
+    img = Image.new("1", (40, 40), 0)
+    ImageDraw.Draw(img).polygon([tuple(p) for p in poly], fill=1)
+    got = np.asarray(img)
+    assert (got & m).sum() == m.sum()  # every pixel of the mask is inside the polygon
+    assert (got & ~m).sum() <= 0.1 * m.sum()  # a few along the zero-width bridges
+    one = np.zeros((8, 8), bool)
+    one[2:5, 3:6] = True
+    assert sorted(map(tuple, mask_polygon(one).tolist())) == [(3, 2), (3, 4), (5, 2), (5, 4)]
 
 
 def test_parquet_export_round_trips_every_label(tmp_path, part_root):
@@ -80,3 +163,18 @@ def test_detectron2_missing_says_how(part_root, monkeypatch):
     monkeypatch.setitem(sys.modules, "detectron2", None)
     with pytest.raises(GraspmeError, match="detectron2 is not installed"):
         register_graspme("x", part_root, "test")
+
+
+# FiftyOne 1.22.1's COCO importer copies every annotation field it does not map itself onto a
+# Detection (extra_attrs=True, its default) and refuses a name the Detection class holds: its
+# fields and its properties (fiftyone.core.labels.Detection). Read from that version.
+FIFTYONE_COCO_MAPPED = {"id", "image_id", "category_id", "bbox", "segmentation", "keypoints", "area",
+                        "iscrowd", "score"}
+FIFTYONE_DETECTION_RESERVED = {"_cls", "attributes", "bounding_box", "confidence", "id", "index", "label",
+                               "mask", "mask_path", "tags", "_id", "field_names", "has_mask", "instance_id"}
+
+
+def test_annotation_fields_are_ones_fiftyone_takes(part_ds):
+    coco = json.loads((part_ds / "annotations.json").read_text())
+    extra = {k for a in coco["annotations"] for k in a} - FIFTYONE_COCO_MAPPED
+    assert extra and not extra & FIFTYONE_DETECTION_RESERVED, extra & FIFTYONE_DETECTION_RESERVED

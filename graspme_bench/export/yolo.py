@@ -1,10 +1,24 @@
-"""An Ultralytics pose dataset from a generated dataset folder.
+"""Ultralytics datasets from a generated dataset folder: pose (`yolo-pose`) and segmentation
+(`yolo-seg`).
 
-OUT/images/<subset>/NNNNNN.png (hard links where possible), OUT/labels/<subset>/NNNNNN.txt with
-one line per object: `class cx cy w h x1 y1 v1 ... xK yK vK`, coordinates normalised by the
-image size (9 decimals: exact to 1e-6 px at 512 px), and OUT/data.yaml with `kpt_shape: [K, 3]`,
-`flip_idx` (the identity: grasp keypoints have no left/right to swap when an image is flipped)
-and the class names.
+OUT/images/<subset>/NNNNNN.png (hard links where possible), OUT/labels/<subset>/NNNNNN.txt and
+OUT/data.yaml. What Ultralytics' label checker (`verify_image_label`) requires, and so what the
+export does (docs/FORMAT.md, "Exports"):
+
+- one line per object; coordinates normalised by the image size (9 decimals: 1e-6 px at 512 px);
+  every value >= 0 and every coordinate <= 1, or the whole image is dropped ("ignoring corrupt
+  image/label"); classes 0..nc-1 (our category_id - 1);
+- pose: `class cx cy w h x1 y1 v1 ... xK yK vK` (5 + 3K columns; the box is the visible mask's).
+  Ultralytics has no "exists but outside the image": such a keypoint, and padding (v = 0), is
+  written `0 0 0` (not labelled), as its own COCO converter writes keypoints it has no position
+  for. Keypoints in the image keep their flag (1 hidden, 2 visible);
+- seg: `class x1 y1 x2 y2 ...`, the outline of the visible mask. A mask in several pieces (an
+  object seen around another one) is joined into one polygon by zero-width bridges between
+  the pieces, as Ultralytics' own `merge_multi_segment` joins COCO's multi-part polygons.
+- data.yaml: path, the subsets that exist, names; pose adds `kpt_shape`, `flip_idx` (the
+  identity: grasp keypoints have no left and right to swap in a flipped image), `kpt_names`
+  (per class) and `kpt_oks_sigmas` (the split's sigma for each keypoint; without it Ultralytics
+  scores OKS with 1/K).
 """
 
 from __future__ import annotations
@@ -13,6 +27,9 @@ import json
 import os
 import shutil
 from pathlib import Path
+
+import numpy as np
+from pycocotools import mask as mask_utils
 
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic
@@ -28,43 +45,136 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         shutil.copyfile(src, dst)
 
 
-def label_lines(coco: dict, image: dict) -> list[str]:
-    w, h = image["width"], image["height"]
-    lines = []
-    for a in (a for a in coco["annotations"] if a["image_id"] == image["id"]):
-        x, y, bw, bh = a["bbox"]
-        vals = [(x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h]
-        kp = a["keypoints"]
-        parts = [str(a["category_id"] - 1)] + [f"{v:.9f}" for v in vals]
-        for i in range(0, len(kp), 3):
-            parts += [f"{kp[i] / w:.9f}", f"{kp[i + 1] / h:.9f}", str(int(kp[i + 2]))]
-        lines.append(" ".join(parts))
-    return lines
+def _n(v: float) -> str:
+    return f"{min(max(v, 0.0), 1.0):.9f}"
 
 
-def export_yolo_pose(data: Path, out: Path) -> Path:
+def pose_line(a: dict, w: int, h: int) -> str:
+    """One object's Ultralytics pose label line."""
+    x, y, bw, bh = a["bbox"]
+    parts = [str(a["category_id"] - 1)] + [_n(v) for v in ((x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h)]
+    kp = a["keypoints"]
+    for i in range(0, len(kp), 3):
+        u, v, f = kp[i], kp[i + 1], int(kp[i + 2])
+        if f > 0 and 0 <= u < w and 0 <= v < h:
+            parts += [_n(u / w), _n(v / h), str(f)]
+        else:  # padding, or a keypoint outside the image: not labelled, for Ultralytics
+            parts += ["0", "0", "0"]
+    return " ".join(parts)
+
+
+def mask_polygon(mask: np.ndarray) -> np.ndarray:
+    """The outline [n, 2] of a binary mask as one polygon through the centres of its boundary
+    pixels, in pixel indices, as Ultralytics' own COCO converter makes one from an RLE
+    (cv2.findContours) and as its training rasterizer (cv2.fillPoly, boundary included) turns it
+    back into the same pixels. Each piece (and hole) of the mask is traced along its edges; the
+    pieces are joined by zero-width bridges between their nearest points, in order."""
+    pieces = [_inset(p) for p in _outlines(mask)]
+    if not pieces:
+        return np.zeros((0, 2))
+    out = pieces[0]
+    for p in pieces[1:]:
+        d = ((out[:, None, :] - p[None, :, :]) ** 2).sum(-1)
+        i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+        rolled = np.roll(p, -j, axis=0)
+        out = np.concatenate([out[: i + 1], rolled, rolled[:1], out[i:]])
+    return out
+
+
+def _inset(loop: np.ndarray) -> np.ndarray:
+    """A rectilinear loop of pixel corners (the mask on its left) moved half a pixel inwards,
+    onto the boundary pixels' centres, and expressed in pixel indices (centre of pixel i = i)."""
+    prev, nxt = np.roll(loop, 1, axis=0), np.roll(loop, -1, axis=0)
+    d_in, d_out = np.sign(loop - prev), np.sign(nxt - loop)
+    left = lambda d: np.stack([d[:, 1], -d[:, 0]], axis=1)  # noqa: E731  (y down)
+    return loop + 0.5 * (left(d_in) + left(d_out)) - 0.5
+
+
+def _outlines(mask: np.ndarray) -> list[np.ndarray]:
+    """Every closed boundary of the mask (outer ones and holes) as a loop of pixel corners,
+    following the edges between mask and non-mask pixels; collinear corners dropped."""
+    m = np.pad(mask.astype(bool), 1)
+    inner = m[1:-1, 1:-1]
+    edges: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    # directed edges with the mask on their left (x right, y down), found with numpy; only the
+    # boundary (a few hundred edges an object) is walked in Python
+    for free, start, end in (
+            (~m[:-2, 1:-1], (1, 0), (0, 0)),  # top edge, right to left
+            (~m[2:, 1:-1], (0, 1), (1, 1)),   # bottom edge, left to right
+            (~m[1:-1, :-2], (0, 0), (0, 1)),  # left edge, downwards
+            (~m[1:-1, 2:], (1, 1), (1, 0))):  # right edge, upwards
+        ys, xs = np.nonzero(inner & free)
+        for y, x in zip(ys.tolist(), xs.tolist(), strict=True):
+            edges.setdefault((x + start[0], y + start[1]), []).append((x + end[0], y + end[1]))
+    loops = []
+    while edges:
+        start = next(iter(edges))
+        loop, cur = [start], start
+        while True:
+            nxt = edges[cur].pop()
+            if not edges[cur]:
+                del edges[cur]
+            if nxt == start:
+                break
+            loop.append(nxt)
+            cur = nxt
+            if cur not in edges:
+                break
+        pts = np.array(loop, dtype=np.float64)
+        prev, nxt = np.roll(pts, 1, axis=0), np.roll(pts, -1, axis=0)
+        turn = (pts - prev)[:, 0] * (nxt - pts)[:, 1] - (pts - prev)[:, 1] * (nxt - pts)[:, 0]
+        loops.append(pts[turn != 0])
+    loops.sort(key=lambda p: -len(p))
+    return loops
+
+
+def seg_line(a: dict, w: int, h: int) -> str:
+    """One object's Ultralytics segmentation label line."""
+    poly = mask_polygon(mask_utils.decode(a["segmentation"]))
+    return " ".join([str(a["category_id"] - 1)] +
+                    [f"{_n(x / w)} {_n(y / h)}" for x, y in poly])
+
+
+def _export(data: Path, out: Path, line, task: str) -> Path:
     data, out = Path(data), Path(out)
     try:
         meta = json.loads((data / "dataset.json").read_bytes())
     except OSError:
         raise GraspmeError(f"{data} is not a dataset folder (no dataset.json)") from None
-    names, k = None, None
+    cats = None
     for subset in meta["subsets"]:
         coco = json.loads((data / subset / "annotations.json").read_bytes())
-        names = [c["name"] for c in coco["categories"]]
-        k = len(coco["categories"][0]["keypoints"])
+        cats = coco["categories"]
+        by_image: dict[int, list[dict]] = {}
+        for a in coco["annotations"]:  # once: the export is linear in the number of scenes
+            by_image.setdefault(a["image_id"], []).append(a)
         for im in coco["images"]:
             stem = Path(im["file_name"]).stem
             _link_or_copy(data / subset / im["file_name"], out / "images" / subset / f"{stem}.png")
+            lines = [line(a, im["width"], im["height"]) for a in by_image.get(im["id"], [])]
             write_bytes_atomic(out / "labels" / subset / f"{stem}.txt",
-                               ("\n".join(label_lines(coco, im)) + "\n").encode(), durable=False)
-    yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}), exported for Ultralytics pose",
-            f"path: {out.resolve()}"]
+                               "".join(f"{x}\n" for x in lines).encode(), durable=False)
+    yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}, benchmark "
+            f"{meta.get('benchmark_version')}), exported for Ultralytics {task}", f"path: {out.resolve()}"]
     for subset in ("train", "val", "test"):
         if subset in meta["subsets"]:
             yaml.append(f"{subset}: images/{subset}")
-    yaml += [f"kpt_shape: [{k}, 3]", f"flip_idx: [{', '.join(str(i) for i in range(k))}]", "names:"]
-    yaml += [f"  {i}: {n}" for i, n in enumerate(names)]
+    yaml += ["names:"] + [f"  {i}: {c['name']}" for i, c in enumerate(cats)]
+    if task == "pose":
+        k = len(cats[0]["keypoints"])
+        sigma = float(meta.get("oks_sigma", 0.05))
+        yaml += [f"kpt_shape: [{k}, 3]", f"flip_idx: [{', '.join(str(i) for i in range(k))}]",
+                 f"kpt_oks_sigmas: [{', '.join(f'{sigma:g}' for _ in range(k))}]", "kpt_names:"]
+        for i, c in enumerate(cats):
+            yaml += [f"  {i}:"] + [f"    - {n}" for n in c["keypoints"]]
     path = out / "data.yaml"
     write_bytes_atomic(path, ("\n".join(yaml) + "\n").encode())
     return path
+
+
+def export_yolo_pose(data: Path, out: Path) -> Path:
+    return _export(data, out, pose_line, "pose")
+
+
+def export_yolo_seg(data: Path, out: Path) -> Path:
+    return _export(data, out, seg_line, "segment")
