@@ -125,20 +125,61 @@ def test_mask_polygon_pieces_and_holes():
 def test_parquet_export_round_trips_every_label(tmp_path, part_root):
     out = tmp_path / "pq"
     assert CliRunner().invoke(cli, ["export", "parquet", str(part_root), str(out)]).exit_code == 0
-    rows = pq.read_table(out / "test" / "shard-00000.parquet").to_pylist()
+    # the Hub's file and split names
+    assert [p.name for p in (out / "data").iterdir()] == ["test-00000-of-00001.parquet"]
+    rows = pq.read_table(out / "data" / "test-00000-of-00001.parquet").to_pylist()
     coco = json.loads((part_root / "test" / "annotations.json").read_text())
     assert [r["image_id"] for r in rows] == [im["id"] for im in coco["images"]]
     for r in rows:
-        assert r["image"] == (part_root / "test" / r["file_name"]).read_bytes()
-        assert np.asarray(Image.open(io.BytesIO(r["depth"]))).dtype == np.uint16
+        assert r["image"]["bytes"] == (part_root / "test" / r["file_name"]).read_bytes()
+        assert np.asarray(Image.open(io.BytesIO(r["depth"]["bytes"]))).dtype == np.uint16
         anns = [a for a in coco["annotations"] if a["image_id"] == r["image_id"]]
         assert len(r["objects"]) == len(anns)
         for o, a in zip(r["objects"], anns, strict=True):
             for k in ("id", "category_id", "segmentation_id", "bbox", "bbox_amodal", "area", "num_keypoints",
                       "keypoints_3d"):
                 assert o[k] == a[k], k
+            assert o["category"] == a["category_id"] - 1
             assert o["keypoints"] == [float(v) for v in a["keypoints"]]
             assert o["segmentation_counts"] == a["segmentation"]["counts"]
+
+
+def test_parquet_export_declares_hugging_face_features_and_a_card(tmp_path, part_root):
+    """What `datasets` reads without a cast: the schema's `huggingface` features (Image columns,
+    the ClassLabel's names), and the card's YAML header (configs per split, features, license)."""
+    import yaml
+
+    out = tmp_path / "pq"
+    assert CliRunner().invoke(cli, ["export", "parquet", str(part_root), str(out)]).exit_code == 0
+    meta = pq.read_schema(out / "data" / "test-00000-of-00001.parquet").metadata
+    feats = json.loads(meta[b"huggingface"])["info"]["features"]
+    assert feats["image"] == feats["depth"] == feats["segmentation"] == {"_type": "Image"}
+    coco = json.loads((part_root / "test" / "annotations.json").read_text())
+    names = [c["name"] for c in coco["categories"]]
+    assert feats["objects"]["feature"]["category"] == {"names": names, "_type": "ClassLabel"}
+    text = (out / "README.md").read_text()
+    header = yaml.safe_load(text.split("---\n")[1])
+    assert header["license"] == "mit"
+    assert header["configs"] == [{"config_name": "default",
+                                  "data_files": [{"split": "test", "path": "data/test-*.parquet"}]}]
+    assert [f["name"] for f in header["dataset_info"]["features"]] == list(feats)
+    g = header["graspme_bench"]
+    assert g["split"] == "part" and g["seed"] == 0 and g["num_keypoints"] == 10 and g["oks_sigma"] == 0.05
+    assert g["benchmark_version"] == "1.1" and g["keypoints"]["banana"] == coco["categories"][0]["keypoints"]
+    assert "hager2021graspme" in text
+
+
+def test_hugging_face_datasets_loads_the_export(tmp_path, part_root):
+    datasets = pytest.importorskip("datasets", reason="Hugging Face datasets is not installed")
+    out = tmp_path / "pq"
+    assert CliRunner().invoke(cli, ["export", "parquet", str(part_root), str(out)]).exit_code == 0
+    ds = datasets.load_dataset(str(out))["test"]
+    coco = json.loads((part_root / "test" / "annotations.json").read_text())
+    assert len(ds) == len(coco["images"])
+    assert sum(len(o) for o in ds["objects"]) == len(coco["annotations"])
+    row = ds[0]
+    assert row["image"].mode == "RGB" and row["depth"].mode.startswith("I") and row["segmentation"].mode == "L"
+    assert ds.features["objects"].feature["category"].names == [c["name"] for c in coco["categories"]]
 
 
 def test_detectron2_registration(tmp_path, part_root, monkeypatch):
@@ -146,15 +187,31 @@ def test_detectron2_registration(tmp_path, part_root, monkeypatch):
     meta = types.SimpleNamespace(set=lambda **kw: calls.setdefault("meta", kw))
     data = types.ModuleType("detectron2.data")
     data.MetadataCatalog = types.SimpleNamespace(get=lambda name: meta)
-    datasets = types.ModuleType("detectron2.data.datasets")
-    datasets.register_coco_instances = lambda name, md, ann, root: calls.setdefault("reg", (name, ann, root))
-    for name, mod in (("detectron2", types.ModuleType("detectron2")), ("detectron2.data", data),
-                      ("detectron2.data.datasets", datasets)):
+    data.DatasetCatalog = types.SimpleNamespace(register=lambda name, fn: calls.setdefault("reg", (name, fn)))
+    for name, mod in (("detectron2", types.ModuleType("detectron2")), ("detectron2.data", data)):
         monkeypatch.setitem(sys.modules, name, mod)
     register_graspme("gm_part_test", part_root, "test")
-    assert calls["reg"][0] == "gm_part_test" and calls["reg"][1].endswith("annotations.json")
-    assert len(calls["meta"]["keypoint_names"]) == 10 and calls["meta"]["keypoint_flip_map"] == []
-    assert calls["meta"]["keypoint_connection_rules"]
+    assert calls["reg"][0] == "gm_part_test"
+    m = calls["meta"]
+    assert m["keypoint_names"] == [f"kp{i}" for i in range(1, 11)] and m["keypoint_flip_map"] == []
+    assert m["keypoint_connection_rules"] and m["thing_classes"][0] == "banana"
+    dicts = calls["reg"][1]()  # what detectron2 trains on: our coordinates, exactly
+    coco = json.loads((part_root / "test" / "annotations.json").read_text())
+    by_id = {a["id"]: a for a in coco["annotations"]}
+    got = [a for d in dicts for a in d["annotations"]]
+    assert len(got) == len(by_id) and len(dicts) == len(coco["images"])
+    ours = [by_id[a["id"]] for a in sorted(coco["annotations"], key=lambda a: (a["image_id"], a["id"]))]
+    for g, a in zip(got, ours, strict=True):
+        assert g["keypoints"] == [float(v) for v in a["keypoints"]]  # no half-pixel shift
+        assert g["bbox"] == a["bbox"] and g["bbox_mode"] == 1 and g["segmentation"] == a["segmentation"]
+        assert g["category_id"] == a["category_id"] - 1
+
+
+def test_detectron2_keypoint_names_of_a_split_that_shares_them(simple_ds):
+    from graspme_bench.export.detectron2 import keypoint_metadata
+
+    coco = json.loads((simple_ds / "annotations.json").read_text())
+    assert keypoint_metadata(coco)["keypoint_names"] == ["end_a", "end_b"]
 
 
 def test_detectron2_missing_says_how(part_root, monkeypatch):

@@ -10,6 +10,7 @@ SURVIVED when none did)."""
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -47,7 +48,7 @@ MUTATIONS = [
      "        best = min(((np.linalg", "        best = max(((np.linalg", "tests/test_score_imperfect.py"),
     ("RLE checker accepts runs that sum to less than h*w", "graspme_bench/score/rle.py",
      "return ok & (totals == np.asarray(areas, dtype=np.float64))",
-     "return ok & (totals <= np.asarray(areas, dtype=np.float64))", "tests/test_score_input.py"),
+     "return ok & (totals <= np.asarray(areas, dtype=np.float64))", "tests/test_score_input.py -k reference"),
     ("symmetric swap whenever kp2 is visible", "graspme_bench/annotate.py",
      'vis[0] != 2 and vis[1] == 2', 'vis[1] == 2',
      "tests/test_annotate.py tests/test_generate_labels.py"),
@@ -83,8 +84,11 @@ def run(number: int, what: str, file: str, old: str, new: str, tests: str) -> st
         path.write_text(text.replace(old, new))
         # the copy first on the path: its package, not the installed one
         cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests.split()]
-        r = subprocess.run(cmd, cwd=copy, capture_output=True, text=True,
-                           env={**__import__("os").environ, "PYTHONPATH": str(copy)})
+        try:
+            r = subprocess.run(cmd, cwd=copy, capture_output=True, text=True, timeout=600,
+                               env={**os.environ, "PYTHONPATH": str(copy)})
+        except subprocess.TimeoutExpired:
+            return f"{number:2d} {what}: NOT DECIDED (the tests ran past 600 s)"
         failed = sorted(set(re.findall(r"^FAILED (\S+)", r.stdout, re.M)))
         if r.returncode == 0:
             return f"{number:2d} {what}: SURVIVED ({tests})"
@@ -96,7 +100,7 @@ def main(argv: list[str]) -> int:
     survived = 0
     for n in picks:
         line = run(n, *MUTATIONS[n - 1])
-        survived += "SURVIVED" in line or "NOT APPLIED" in line
+        survived += not line.split(": ", 1)[1].startswith("caught")
         print(line, flush=True)
     return 1 if survived else 0
 
