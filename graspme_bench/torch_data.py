@@ -11,6 +11,16 @@ Each item is `(image, target)`: image FloatTensor[3, H, W] in [0, 1]; target wit
 when class-agnostic), `masks` UInt8Tensor[N, H, W], `keypoints` FloatTensor[N, K, 3]
 (x, y, visibility; torchvision's keypoint loss uses only v > 0, so padding is ignored),
 `image_id` and `area`. Needs torch (the `[baseline]` extra); importing it without torch says so.
+
+`transforms`: a `torchvision.transforms.v2` callable, e.g. `v2.Compose([v2.RandomHorizontalFlip(),
+v2.RandomResizedCrop(384)])`. It is given `(image, target)` as tv_tensors (Image, BoundingBoxes
+XYXY, Mask, and the keypoints: see apply_transforms) and moves them together; the keypoints' visibility is kept
+beside their coordinates and joined again after it: a keypoint the transform moved off the
+image is no longer v = 2 (it becomes 1, as one outside the frame is in the labels). Boxes a crop
+makes empty are left for the user to drop (after the dataset: `v2.SanitizeBoundingBoxes` would
+drop boxes without their keypoints, and is refused). Note that
+torchvision resizes masks by nearest-neighbour sampling: by a factor that is not a whole number,
+the masks then sit up to half a source pixel off the keypoints, which it scales exactly.
 """
 
 from __future__ import annotations
@@ -32,8 +42,9 @@ except ImportError as e:  # pragma: no cover - exercised where torch is absent
 
 
 class GraspmeDataset(torch.utils.data.Dataset):
-    def __init__(self, subset_dir: str | Path, class_agnostic: bool = False):
+    def __init__(self, subset_dir: str | Path, class_agnostic: bool = False, transforms=None):
         self.dir = Path(subset_dir)
+        self.transforms = transforms
         try:
             coco = json.loads((self.dir / "annotations.json").read_bytes())
         except OSError:
@@ -74,7 +85,45 @@ class GraspmeDataset(torch.utils.data.Dataset):
             "image_id": im["id"],
             "area": torch.tensor([a["area"] for a in anns], dtype=torch.float32),
         }
+        if self.transforms is not None:
+            image, target = apply_transforms(self.transforms, image, target)
         return image, target
+
+
+def apply_transforms(transforms, image, target: dict):
+    """Run a torchvision.transforms.v2 callable on an (image, target) pair of this module's
+    form: boxes, masks and keypoint coordinates move with the image as tv_tensors; visibility
+    rides beside them, and a keypoint that ends outside the image loses v = 2.
+
+    The keypoints travel as zero-size BoundingBoxes (never clamped), not as tv_tensors.KeyPoints:
+    torchvision 0.29 flips KeyPoints as pixel indices (x -> W - 1 - x) but resizes them as
+    continuous coordinates (x -> s x); ours are continuous (docs/FORMAT.md), and boxes are moved
+    in continuous coordinates by every transform (flip x -> W - x)."""
+    from torchvision import tv_tensors
+
+    h, w = image.shape[-2:]
+    kp = target["keypoints"]
+    n, k = kp.shape[:2]
+    xy = kp[..., :2].reshape(-1, 2)
+    wrapped = {**target,
+               "boxes": tv_tensors.BoundingBoxes(target["boxes"], format="XYXY", canvas_size=(h, w)),
+               "masks": tv_tensors.Mask(target["masks"]),
+               "keypoints": tv_tensors.BoundingBoxes(torch.cat([xy, xy], dim=1), format="XYXY",
+                                                     canvas_size=(h, w), clamping_mode=None),
+               "visibility": kp[..., 2].clone()}
+    image, out = transforms(tv_tensors.Image(image), wrapped)
+    if len(out["boxes"]) != n:
+        raise GraspmeError("the transforms dropped objects (SanitizeBoundingBoxes?); keypoints are "
+                           "kept per object: drop empty boxes after GraspmeDataset instead")
+    h, w = image.shape[-2:]
+    xy = out["keypoints"].as_subclass(torch.Tensor)[:, :2].reshape(n, k, 2)
+    v = out.pop("visibility")
+    outside = (xy[..., 0] < 0) | (xy[..., 0] >= w) | (xy[..., 1] < 0) | (xy[..., 1] >= h)
+    v = torch.where((v == 2) & outside, torch.ones_like(v), v)
+    out["keypoints"] = torch.cat([xy, v[..., None]], dim=-1)
+    out["boxes"] = out["boxes"].as_subclass(torch.Tensor)
+    out["masks"] = out["masks"].as_subclass(torch.Tensor)
+    return image.as_subclass(torch.Tensor), out
 
 
 def collate(batch):

@@ -51,3 +51,43 @@ def test_the_dataset_trains_torchvision_keypoint_rcnn_one_step(part_ds):
     targets = [{k: v for k, v in t.items() if k in ("boxes", "labels", "keypoints")} for t in targets]
     losses = model(images, targets)
     assert all(torch.isfinite(v) for v in losses.values()) and "loss_keypoint" in losses
+
+
+def test_transforms_move_keypoints_with_masks(part_ds):
+    """After flip + crop + resize (torchvision.transforms.v2), every keypoint still flagged
+    visible lies on (or within 1 px of) its own transformed mask, and none lies off the image."""
+    pytest.importorskip("torchvision")
+    from torchvision.transforms import v2
+
+    from graspme_bench.torch_data import GraspmeDataset
+
+    torch.manual_seed(0)
+    # x2: torchvision resizes masks with nearest-neighbour sampling, which for a factor that is
+    # not a whole number sits up to half a source pixel off the keypoints it scales exactly
+    tf = v2.Compose([v2.RandomHorizontalFlip(p=1.0), v2.RandomCrop(96), v2.Resize(192)])
+    from graspme_bench.torch_data import apply_transforms
+
+    # a flip is exact in our continuous coordinates: x -> W - x (torchvision's KeyPoints use W - 1 - x)
+    t0 = {"boxes": torch.tensor([[10.0, 20.0, 11.0, 21.0]]), "masks": torch.zeros(1, 64, 64, dtype=torch.uint8),
+          "keypoints": torch.tensor([[[10.5, 20.5, 2.0]]]), "labels": torch.tensor([1])}
+    _, t1 = apply_transforms(v2.RandomHorizontalFlip(p=1.0), torch.rand(3, 64, 64), t0)
+    assert t1["keypoints"].tolist() == [[[53.5, 20.5, 2.0]]] and t1["boxes"].tolist() == [[53.0, 20.0, 54.0, 21.0]]
+    plain, moved = GraspmeDataset(part_ds), GraspmeDataset(part_ds, transforms=tf)
+    checked = demoted = 0
+    for i in range(len(plain)):
+        img, t = moved[i]
+        h, w = img.shape[-2:]
+        assert (h, w) == (192, 192) and t["masks"].shape[-2:] == (192, 192)
+        before = plain[i][1]["keypoints"][..., 2]
+        for j in range(len(t["keypoints"])):
+            m = t["masks"][j].bool()
+            for x, y, v in t["keypoints"][j].tolist():
+                if v != 2:
+                    continue
+                assert 0 <= x < w and 0 <= y < h
+                c, r = int(x), int(y)
+                near = m[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2]
+                assert near.any(), (i, j, x, y)
+                checked += 1
+        demoted += int(((before == 2) & (t["keypoints"][..., 2] == 1)).sum())
+    assert checked > 20 and demoted > 0  # the crop pushed some visible keypoints off the image

@@ -29,32 +29,35 @@ def _rng(seed: int, it: int) -> np.random.Generator:
 
 
 def augment(images, targets, names, rng):
-    """Apply each named augmentation to every image of the batch (its own strength per image).
-    A horizontal flip mirrors boxes, masks and keypoint x (grasp keypoints have no left/right)."""
+    """Apply each named augmentation to every image of the batch (its own strength per image),
+    with torchvision.transforms.v2, so that a flip moves boxes, masks and keypoints with the
+    image (grasp keypoints have no left and right to swap). The strengths come from `rng` (the
+    iteration's generator): the batch is the same on every run."""
+    from torchvision import tv_tensors
+    from torchvision.transforms import v2
+
+    from graspme_bench.torch_data import apply_transforms
+
+    def on_image(fn):  # a step that changes the image only (boxes, masks, keypoints pass through)
+        return v2.Lambda(lambda x: tv_tensors.wrap(fn(x).clamp(0, 1), like=x), tv_tensors.Image)
+
     out_i, out_t = [], []
     for img, t in zip(images, targets, strict=True):
-        t = dict(t)
-        w = img.shape[-1]
+        steps = []
         for name in names:
             f = float(rng.uniform(0.6, 1.4))
             if name == "flip":
-                img = img.flip(-1)
-                b = t["boxes"].clone()
-                b[:, 0], b[:, 2] = w - t["boxes"][:, 2], w - t["boxes"][:, 0]
-                t["boxes"], t["masks"] = b, t["masks"].flip(-1)
-                k = t["keypoints"].clone()
-                k[..., 0] = w - k[..., 0]
-                t["keypoints"] = k
+                steps.append(v2.RandomHorizontalFlip(p=1.0))
             elif name == "brightness":
-                img = img * f
+                steps.append(on_image(lambda x, f=f: v2.functional.adjust_brightness(x, f)))
             elif name == "contrast":
-                img = (img - img.mean()) * f + img.mean()
+                steps.append(on_image(lambda x, f=f: v2.functional.adjust_contrast(x, f)))
             elif name == "saturation":
-                grey = img.mean(dim=0, keepdim=True)
-                img = (img - grey) * f + grey
-            elif name == "lighting":  # a random colour cast
-                img = img * torch.tensor(rng.uniform(0.85, 1.15, 3), dtype=img.dtype)[:, None, None]
-            img = img.clamp(0, 1)
+                steps.append(on_image(lambda x, f=f: v2.functional.adjust_saturation(x, f)))
+            elif name == "lighting":  # a random colour cast: a gain per channel
+                gain = torch.tensor(rng.uniform(0.85, 1.15, 3), dtype=img.dtype)[:, None, None]
+                steps.append(on_image(lambda x, g=gain: x.as_subclass(torch.Tensor) * g))
+        img, t = apply_transforms(v2.Compose(steps), img, dict(t)) if steps else (img, dict(t))
         out_i.append(img)
         out_t.append(t)
     return out_i, out_t
