@@ -33,7 +33,8 @@ def main() -> None:
     n = meta["subsets"][args.subset]
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        generate(Request(split=meta["split"], seed=meta["seed"], subsets=(args.subset,), scenes=args.gen_scenes,
+        generate(Request(split=meta["split"], seed=meta["seed"], subsets=(args.subset,),
+                         scenes=args.gen_scenes,
                          workers=1, out=Path(tmp) / "gen"), progress=False, log=lambda m: None)
         gen_per_1000 = (time.perf_counter() - t) / args.gen_scenes * 1000
         # only the timed subset: a dataset folder holding just it

@@ -14,8 +14,8 @@ when class-agnostic), `masks` UInt8Tensor[N, H, W], `keypoints` FloatTensor[N, K
 
 `transforms`: a `torchvision.transforms.v2` callable, e.g. `v2.Compose([v2.RandomHorizontalFlip(),
 v2.RandomResizedCrop(384)])`. It is given `(image, target)` as tv_tensors (Image, BoundingBoxes
-XYXY, Mask, and the keypoints: see apply_transforms) and moves them together; the keypoints' visibility is kept
-beside their coordinates and joined again after it: a keypoint the transform moved off the
+XYXY, Mask, and the keypoints: see apply_transforms) and moves them together; the keypoints'
+visibility is kept beside their coordinates and joined again after it: a keypoint the transform moved off the
 image is no longer v = 2 (it becomes 1, as one outside the frame is in the labels). Boxes a crop
 makes empty are left for the user to drop (after the dataset: `v2.SanitizeBoundingBoxes` would
 drop boxes without their keypoints, and is refused). Note that

@@ -178,7 +178,8 @@ def test_hugging_face_datasets_loads_the_export(tmp_path, part_root):
     assert len(ds) == len(coco["images"])
     assert sum(len(o) for o in ds["objects"]) == len(coco["annotations"])
     row = ds[0]
-    assert row["image"].mode == "RGB" and row["depth"].mode.startswith("I") and row["segmentation"].mode == "L"
+    assert row["image"].mode == "RGB" and row["depth"].mode.startswith("I")
+    assert row["segmentation"].mode == "L"
     assert ds.features["objects"].feature["category"].names == [c["name"] for c in coco["categories"]]
 
 

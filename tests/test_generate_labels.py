@@ -100,7 +100,8 @@ def test_keypoints_project_and_visibility_matches_depth(which, request):
                 assert inside
                 x, y = int(u), int(v)
                 win = (slice(max(y - 1, 0), y + 2), slice(max(x - 1, 0), x + 2))
-                own = (seg[win] == a["segmentation_id"]) & (depth[win] >= lo - 1e-4) & (depth[win] <= hi + 1e-4)
+                own = ((seg[win] == a["segmentation_id"]) & (depth[win] >= lo - 1e-4)
+                       & (depth[win] <= hi + 1e-4))
                 assert own.any(), "a visible keypoint must show its own object at its depth"
             elif inside:
                 x, y = int(u), int(v)

@@ -216,7 +216,8 @@ def _ann(aid, cid, mask, kps):
     full[k:, :2] = kps.mean(axis=0)
     ys, xs = np.nonzero(mask)
     return {"id": aid, "image_id": 0, "category_id": cid, "iscrowd": 0, "area": int(mask.sum()),
-            "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)],
+            "bbox": [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1),
+                     int(ys.max() - ys.min() + 1)],
             "segmentation": _rle(mask), "keypoints": full.reshape(-1).tolist(), "num_keypoints": k}
 
 

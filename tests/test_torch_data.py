@@ -68,10 +68,12 @@ def test_transforms_move_keypoints_with_masks(part_ds):
     from graspme_bench.torch_data import apply_transforms
 
     # a flip is exact in our continuous coordinates: x -> W - x (torchvision's KeyPoints use W - 1 - x)
-    t0 = {"boxes": torch.tensor([[10.0, 20.0, 11.0, 21.0]]), "masks": torch.zeros(1, 64, 64, dtype=torch.uint8),
+    t0 = {"boxes": torch.tensor([[10.0, 20.0, 11.0, 21.0]]),
+          "masks": torch.zeros(1, 64, 64, dtype=torch.uint8),
           "keypoints": torch.tensor([[[10.5, 20.5, 2.0]]]), "labels": torch.tensor([1])}
     _, t1 = apply_transforms(v2.RandomHorizontalFlip(p=1.0), torch.rand(3, 64, 64), t0)
-    assert t1["keypoints"].tolist() == [[[53.5, 20.5, 2.0]]] and t1["boxes"].tolist() == [[53.0, 20.0, 54.0, 21.0]]
+    assert t1["keypoints"].tolist() == [[[53.5, 20.5, 2.0]]]
+    assert t1["boxes"].tolist() == [[53.0, 20.0, 54.0, 21.0]]
     plain, moved = GraspmeDataset(part_ds), GraspmeDataset(part_ds, transforms=tf)
     checked = demoted = 0
     for i in range(len(plain)):

@@ -60,9 +60,11 @@ MUTATIONS = [
      'return [_code(split), int(seed), _code("val" if subset == "train" else subset), int(index)]',
      "tests/test_lock_verify.py"),
     ("K half a pixel off (the 1.0 labels)", "graspme_bench/sim/camera.py",
-     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (0.0, 0.0)', "tests/test_pixel_alignment.py"),
+     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (0.0, 0.0)',
+     "tests/test_pixel_alignment.py"),
     ("K a whole pixel off", "graspme_bench/sim/camera.py",
-     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (1.5, -0.5)', "tests/test_pixel_alignment.py"),
+     'PIXEL_SHIFT = {"tiny": (0.5, -0.5)', 'PIXEL_SHIFT = {"tiny": (1.5, -0.5)',
+     "tests/test_pixel_alignment.py"),
     ("bottle keypoint back on a side line", "object_defs/bottle.toml",
      'at = [0, 0, "z0 + body/2"]\ninside = true', 'at = ["r", 0, "z0 + body/2"]',
      "tests/test_objects.py -k identifiable"),
@@ -92,7 +94,8 @@ def run(number: int, what: str, file: str, old: str, new: str, tests: str) -> st
         failed = sorted(set(re.findall(r"^FAILED (\S+)", r.stdout, re.M)))
         if r.returncode == 0:
             return f"{number:2d} {what}: SURVIVED ({tests})"
-        return f"{number:2d} {what}: caught by {', '.join(f.split(' ')[0] for f in failed) or r.stdout[-200:]}"
+        names = ", ".join(f.split(" ")[0] for f in failed) or r.stdout[-200:]
+        return f"{number:2d} {what}: caught by {names}"
 
 
 def main(argv: list[str]) -> int:

@@ -48,7 +48,8 @@ def schema(class_names: list[str]) -> pa.Schema:
                         ("height", pa.int64()), ("image", _IMAGE), ("depth", _IMAGE),
                         ("segmentation", _IMAGE), ("depth_scale", pa.float64()), ("K", _LF),
                         ("world_to_camera", _LF), ("objects", pa.list_(obj))])
-    return fields.with_metadata({b"huggingface": json.dumps({"info": {"features": features(class_names)}}).encode()})
+    hf = {"info": {"features": features(class_names)}}
+    return fields.with_metadata({b"huggingface": json.dumps(hf).encode()})
 
 
 def features(class_names: list[str]) -> dict:
@@ -126,14 +127,17 @@ def card(meta: dict, categories: list[dict], counts: dict[str, int]) -> str:
         y += [f"  - split: {HUB_SPLIT[s]}", f"    path: data/{HUB_SPLIT[s]}-*.parquet"]
     y += ["dataset_info:", "  features:"]
     y += _yaml_features(features(names), 2)
-    y += ["  splits:"] + sum(([f"  - name: {HUB_SPLIT[s]}", f"    num_examples: {counts[s]}"] for s in splits), [])
+    y.append("  splits:")
+    for s in splits:
+        y += [f"  - name: {HUB_SPLIT[s]}", f"    num_examples: {counts[s]}"]
     y += ["graspme_bench:"]
     for key in ("benchmark_version", "split", "seed", "image_size", "renderer", "num_keypoints", "oks_sigma",
                 "split_spec_sha256", "package_version", "pybullet_version"):
         y.append(f"  {key}: {json.dumps(meta.get(key))}")
     y += ["  keypoints:"] + [f"    {c['name']}: {json.dumps(c['keypoints'])}" for c in categories]
     y += ["---", ""]
-    body = f"""# graspme-bench: {meta.get('split')} split (seed {meta.get('seed')}, benchmark {meta.get('benchmark_version')})
+    title = f"{meta.get('split')} split (seed {meta.get('seed')}, benchmark {meta.get('benchmark_version')})"
+    body = f"""# graspme-bench: {title}
 
 Synthetic table-top scenes for grasp manifold estimation, made by `graspme-bench generate
 --split {meta.get('split')} --seed {meta.get('seed')}`: RGB images with depth, instance

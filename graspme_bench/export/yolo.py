@@ -52,7 +52,8 @@ def _n(v: float) -> str:
 def pose_line(a: dict, w: int, h: int) -> str:
     """One object's Ultralytics pose label line."""
     x, y, bw, bh = a["bbox"]
-    parts = [str(a["category_id"] - 1)] + [_n(v) for v in ((x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h)]
+    box = ((x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h)
+    parts = [str(a["category_id"] - 1)] + [_n(v) for v in box]
     kp = a["keypoints"]
     for i in range(0, len(kp), 3):
         u, v, f = kp[i], kp[i + 1], int(kp[i + 2])
