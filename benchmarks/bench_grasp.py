@@ -1,7 +1,7 @@
 """grasp-eval figures (not a test): time per grasp trial and the success of ground-truth
 manifolds (the ceiling) against random points in the box (the floor), per split.
 
-    python benchmarks/bench_grasp.py --root DIR [--scenes 100] [--grasps 3] [--approach camera]
+    python benchmarks/bench_grasp.py --root DIR [--scenes 100] [--grasps 3] [--approach top]
 
 DIR holds `<split>/test` subsets made by `graspme-bench generate --split S --subset test`
 (the first --scenes scenes are used). The ground truth is used as the predictions, so only the
@@ -27,7 +27,7 @@ def main() -> None:
     ap.add_argument("--splits", nargs="+", default=["simple", "complex", "part", "unseen"])
     ap.add_argument("--scenes", type=int, default=100)
     ap.add_argument("--grasps", type=int, default=3)
-    ap.add_argument("--approach", default="camera", choices=["camera", "top"])
+    ap.add_argument("--approach", default="top", choices=["camera", "top"])
     args = ap.parse_args()
     for split in args.splits:
         sdir = args.root / split / "test"
