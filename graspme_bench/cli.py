@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -40,13 +41,35 @@ def cli() -> None:
     """
 
 
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP (a scheduler, `timeout`, a container stop, a closed terminal), raised
+    where the program is, as Ctrl-C raises KeyboardInterrupt: the same clean-up runs (workers
+    stopped, the dataset lock released, nothing half-written under a final name)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _terminated(signum, frame):
+    raise Terminated(signum)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Entry point: click's usage errors become one line and exit status 2."""
+    """Entry point: click's usage errors become one line and exit status 2; Ctrl-C, SIGTERM
+    and SIGHUP stop cleanly with one line and exit status 128 + the signal."""
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _terminated)
     try:
         cli.main(args=argv, prog_name="graspme-bench", standalone_mode=False)
     except (click.exceptions.Abort, KeyboardInterrupt):
         click.echo("interrupted; run the same command again to resume", err=True)
         sys.exit(130)
+    except Terminated as e:
+        name = signal.Signals(e.signum).name
+        click.echo(f"stopped by {name}; nothing half-written is left: run the same command again "
+                   f"to resume", err=True)
+        sys.exit(128 + e.signum)
     except click.ClickException as e:
         click.echo(f"error: {e.format_message()}", err=True)
         sys.exit(e.exit_code)

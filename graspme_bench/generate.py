@@ -15,6 +15,7 @@ import fcntl
 import json
 import os
 import shutil
+import threading
 import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -342,6 +343,24 @@ def generate(req: Request, progress: bool = True, log: Callable[[str], None] = p
         return meta
 
 
+def _start_helpers_deaf_to_sighup() -> None:
+    """Start multiprocessing's resource tracker and forkserver with SIGHUP ignored (inherited
+    across exec, and by the workers the forkserver forks): a SIGHUP to the whole process group
+    (a closed terminal) then reaches the main process alone, which stops the workers itself.
+    The tracker already ignores SIGINT and SIGTERM."""
+    import signal
+    from multiprocessing import forkserver, resource_tracker
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+        forkserver.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
 def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, image_size: int,
          finish: Callable, log: Callable[[str], None] = print) -> None:
     """Run the shards on pools of worker processes (one pybullet client each). A pool makes at
@@ -353,6 +372,7 @@ def _run(req: Request, subset: str, shards: list[list[int]], subset_dir: str, im
         return _run_ray(req, subset, shards, subset_dir, image_size, finish)
     ctx = get_context("forkserver")
     ctx.set_forkserver_preload(["graspme_bench.generate", "graspme_bench.pipeline"])
+    _start_helpers_deaf_to_sighup()
     workers = max(1, min(req.workers, len(shards)))
     batch = workers * SHARDS_PER_WORKER
     for start in range(0, len(shards), batch):
@@ -430,7 +450,11 @@ def _run_pool(ctx, workers, req, subset, shards, subset_dir, image_size, finish)
         except BrokenProcessPool:
             pass
         except BaseException:
-            for f in futures:
-                f.cancel()
+            # Interrupted (Ctrl-C, SIGTERM): stop the workers now rather than wait for their
+            # shards (what they leave is temporary files, never a partial file under a final
+            # name); the pool then fails its futures itself (cancelling them first trips
+            # CPython 3.11's executor thread)
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
             raise
     return [s for n, s in enumerate(shards) if n not in done]

@@ -83,6 +83,47 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path, reference):
     assert tree_digest(out) == reference
 
 
+def _session_processes(sid: int) -> list[str]:
+    """The processes still alive in session `sid` (the command's, started with a new session)."""
+    r = subprocess.run(["ps", "-e", "-o", "sid=,pid=,args="], capture_output=True, text=True)
+    return [line for line in r.stdout.splitlines() if line.split() and line.split()[0] == str(sid)]
+
+
+@pytest.mark.parametrize("sig, whole_group, workers", [
+    (signal.SIGTERM, False, 1), (signal.SIGTERM, False, 2), (signal.SIGTERM, True, 2),
+    (signal.SIGHUP, False, 2), (signal.SIGHUP, True, 1)])
+def test_sigterm_and_sighup_stop_cleanly_and_resume(tmp_path, reference, sig, whole_group, workers):
+    """What a scheduler, `timeout` or a container stop sends (to the main process alone, or to
+    its whole process group): one line, exit 128 + signal, no worker, forkserver or resource
+    tracker left running, the lock released; the same command then ends byte-identical."""
+    out = tmp_path / "run"
+    env = {**os.environ, "GRASPME_SCENE_DELAY": "0.25"}
+    proc = subprocess.Popen(_cmd(out, workers), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env=env)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _shards(out) < 1 and proc.poll() is None:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before the signal"
+    if whole_group:
+        os.killpg(proc.pid, sig)
+    else:
+        proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err
+    assert f"stopped by {signal.Signals(sig).name}" in err and "Traceback" not in err, err
+    assert err.strip().count("\n") == 0, err
+    left = _session_processes(proc.pid)
+    for _ in range(50):  # helpers notice their parent is gone within moments
+        if not left:
+            break
+        time.sleep(0.1)
+        left = _session_processes(proc.pid)
+    assert not left, left
+    assert not (out / ".lock").exists()
+    subprocess.run(_cmd(out, workers), check=True, capture_output=True)
+    assert tree_digest(out) == reference
+
+
 def test_a_crashed_worker_is_reported_and_its_shard_made_again(tmp_path, reference):
     out = tmp_path / "run"
     env = {**os.environ, "GRASPME_CRASH_ONCE": f"5:{tmp_path / 'crashed'}"}
