@@ -89,10 +89,15 @@ def _writable(path: Path) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise GraspmeError(f"{path} is a folder; name a file to write")
+    if parent.exists() and not parent.is_dir():
+        raise GraspmeError(f"cannot write {path}: {parent} is a file, not a folder")
     if not parent.is_dir():
         raise GraspmeError(f"cannot write {path}: the folder {parent} does not exist")
     if not os.access(parent, os.W_OK):
         raise GraspmeError(f"cannot write {path}: the folder {parent} is not writable")
+
+
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
 
 
 def _catalog(defs_dir: Path | None):
@@ -288,6 +293,8 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
     from graspme_bench.score.api import score_file
     from graspme_bench.score.report import table
 
+    if json_out:
+        _writable(json_out)
     report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
                         class_agnostic=class_agnostic, max_mb=max_size_mb,
                         log=lambda m: click.echo(m, err=True))
@@ -341,12 +348,12 @@ def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, ba
                  score_min, proposals) -> None:
     """Run baseline NAME on a generated subset and write its predictions."""
     from graspme_bench.baselines import registry
+    from graspme_bench.dataset.layout import open_subset
     from graspme_bench.dataset.writer import dumps
     from graspme_bench.io import write_bytes_atomic
 
-    sdir = data if (data / "annotations.json").exists() else data / (subset or "")
-    if not (sdir / "annotations.json").exists():
-        raise GraspmeError(f"no subset at {sdir}; give --data DIR --subset S")
+    sdir = open_subset(data, subset)
+    _writable(output)
     plugin = registry.get(name)
     preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed, "checkpoint": checkpoint,
                                   "device": device, "batch_size": batch_size,
@@ -437,11 +444,14 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
     grasps along the manifold of every object a prediction matches (and along the ground truth's
     and random ones, the ceiling and the floor), and try each with a parallel gripper: approach,
     close, lift 10 cm, hold 1 s (docs/GRASPING.md)."""
+    from graspme_bench.dataset.layout import open_subset
     from graspme_bench.grasp.evaluate import grasp_eval, table, write_report
 
-    sdir = data / subset if subset else data
+    sdir = open_subset(data, subset)
     if not Path(preds).is_file():
         raise GraspmeError(f"no predictions file {preds}")
+    if json_out:
+        _writable(json_out)
     report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
                         scenes=scenes, class_agnostic=class_agnostic, workers=workers,
                         progress=not quiet, log=lambda m: click.echo(m, err=True))
@@ -472,20 +482,35 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
                    "--image(s) or --random, its first 4 images.")
 @click.option("--grasp-method", type=click.Choice(["predictions", "ground_truth", "random"]),
               default="predictions", show_default=True, help="Whose grasps --grasps draws.")
+@click.option("--subset", default=None, help="train, val or test, when DATA is a dataset folder.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="PNG file to write.")
+              help="Image file to write: .png (default format), .jpg or .webp.")
 @_user_errors
 def show(subset_dir, image, images, random_n, seed, preds, view, score_min, grasps, grasp_method,
-         output) -> None:
-    """Draw scenes of SUBSET_DIR with their labels: masks, boxes, keypoints (filled when visible,
-    hollow when hidden) and the grasp manifold in black; predictions beside them."""
+         subset, output) -> None:
+    """Draw scenes of DATA (a subset folder, or a dataset folder with --subset) with their
+    labels: masks, boxes, keypoints (filled when visible, hollow when hidden) and the grasp
+    manifold in black; predictions beside them.
+
+    \b
+    Examples:
+      graspme-bench show data/part/test --images 0-3 --preds preds.json -o fig.png
+      graspme-bench show data/part --subset test --image 17 --view depth -o depth.png
+    """
     import json
 
     import numpy as np
 
+    from graspme_bench.dataset.layout import open_subset
     from graspme_bench.io import write_atomic
     from graspme_bench.viz import parse_images
     from graspme_bench.viz import show as draw
+
+    subset_dir = open_subset(subset_dir, subset)
+    fmt = IMAGE_FORMATS.get(output.suffix.lower())
+    if fmt is None:
+        raise GraspmeError(f"{output}: write .png, .jpg or .webp (the format follows the name)")
+    _writable(output)
 
     trials = None
     if grasps is not None:
@@ -509,7 +534,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
             raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
         ids = sorted(np.random.default_rng(seed).choice(n, min(random_n, n), replace=False).tolist())
     img = draw(subset_dir, ids, preds, view, score_min, grasps=trials, grasp_label=grasp_method)
-    write_atomic(output, lambda f: img.save(f, format="PNG"))
+    write_atomic(output, lambda f: img.convert("RGB").save(f, format=fmt))
     click.echo(f"wrote {output} ({len(ids)} image(s))")
 
 
@@ -578,6 +603,7 @@ def export_parquet_cmd(data, out) -> None:
     """Parquet shards with image bytes and all labels (Hugging Face datasets, pandas, DuckDB)."""
     from graspme_bench.export.parquet_export import export_parquet
 
+    _output_folder(out)
     paths = export_parquet(data, out)
     click.echo(f"wrote {len(paths)} shard(s) under {out}")
 
@@ -614,11 +640,14 @@ def verify(root, sample, seed) -> None:
     """Check a dataset folder: every file present with its recorded digest and nothing extra;
     the official lock, where it is an official split; and that sampled scenes regenerate here
     to the same bytes. Exits 1 on any mismatch, naming the file."""
+    from graspme_bench.dataset.layout import open_dataset
     from graspme_bench.verify import verify as run
 
-    if not root.is_dir():
-        raise GraspmeError(f"no dataset folder {root}")
-    rep = run(root, sample, seed, log=lambda m: click.echo(m, err=True))
+    view = open_dataset(root)
+    if view.root != root:
+        click.echo(f"{root} is the {root.name} subset of the dataset {view.root}: verifying the dataset",
+                   err=True)
+    rep = run(view.root, sample, seed, log=lambda m: click.echo(m, err=True))
     for line in rep.lines:
         click.echo(line)
     for p in rep.problems[:50]:
@@ -682,6 +711,8 @@ def leaderboard_check(root, rescore_data) -> None:
     """
     from graspme_bench import leaderboard as lb
 
+    if root is not None and not (Path(root) / "entries").is_dir():
+        raise GraspmeError(f"no leaderboard at {root} (no entries/ folder in it)")
     problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True))
     n = len(lb.load_entries(root))
     for p in problems:

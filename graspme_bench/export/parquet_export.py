@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from graspme_bench.errors import GraspmeError
+from graspme_bench.dataset.layout import open_dataset
 from graspme_bench.io import write_bytes_atomic
 
 SHARD = 500
@@ -86,13 +86,10 @@ def _row(sdir: Path, im: dict, anns: list[dict]) -> dict:
 
 
 def export_parquet(data: Path, out: Path) -> list[Path]:
-    data, out = Path(data), Path(out)
-    try:
-        meta = json.loads((data / "dataset.json").read_bytes())
-    except OSError:
-        raise GraspmeError(f"{data} is not a dataset folder (no dataset.json)") from None
+    view = open_dataset(data)
+    data, out, meta = view.root, Path(out), view.meta
     written, cats, counts = [], None, {}
-    for subset in meta["subsets"]:
+    for subset in view.subsets:
         sdir = data / subset
         coco = json.loads((sdir / "annotations.json").read_bytes())
         cats = coco["categories"]

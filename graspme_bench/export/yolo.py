@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from graspme_bench.errors import GraspmeError
+from graspme_bench.dataset.layout import open_dataset
 from graspme_bench.io import write_bytes_atomic
 
 
@@ -137,13 +137,10 @@ def seg_line(a: dict, w: int, h: int) -> str:
 
 
 def _export(data: Path, out: Path, line, task: str) -> Path:
-    data, out = Path(data), Path(out)
-    try:
-        meta = json.loads((data / "dataset.json").read_bytes())
-    except OSError:
-        raise GraspmeError(f"{data} is not a dataset folder (no dataset.json)") from None
+    view = open_dataset(data)
+    data, out, meta = view.root, Path(out), view.meta
     cats = None
-    for subset in meta["subsets"]:
+    for subset in view.subsets:
         coco = json.loads((data / subset / "annotations.json").read_bytes())
         cats = coco["categories"]
         by_image: dict[int, list[dict]] = {}
@@ -158,7 +155,7 @@ def _export(data: Path, out: Path, line, task: str) -> Path:
     yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}, benchmark "
             f"{meta.get('benchmark_version')}), exported for Ultralytics {task}", f"path: {out.resolve()}"]
     for subset in ("train", "val", "test"):
-        if subset in meta["subsets"]:
+        if subset in view.subsets:
             yaml.append(f"{subset}: images/{subset}")
     yaml += ["names:"] + [f"  {i}: {c['name']}" for i, c in enumerate(cats)]
     if task == "pose":

@@ -28,12 +28,9 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
     """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
     seed, generated into the cache the first time (the full subset: it is what is scored)."""
     if data is not None:
-        data = Path(data)
-        if (data / "annotations.json").exists():
-            return load_ground_truth(data)
-        if subset is None:
-            raise GraspmeError(f"{data} is a dataset folder: name the subset with --subset")
-        return load_ground_truth(data / subset)
+        from graspme_bench.dataset.layout import open_subset
+
+        return load_ground_truth(open_subset(data, subset))
     if split is None or subset is None:
         raise GraspmeError("name the ground truth: --data DIR [--subset S], or --split, --subset "
                            "and --seed (or a predictions object with split, subset and seed)")
@@ -72,7 +69,11 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
 
         if meta["split"] not in split_names():
             raise PredictionsError(f"top level: unknown split {meta['split']!r}")
-    gt = resolve_ground_truth(data, subset or meta.get("subset"), split or meta.get("split"),
+    from graspme_bench.dataset.layout import is_subset
+
+    # a subset folder names its subset; the wrapper's is then checked against it (below)
+    named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
+    gt = resolve_ground_truth(data, named, split or meta.get("split"),
                               seed if seed is not None else meta.get("seed"), log)
     for key, have in (("split", gt.split), ("subset", gt.subset)):
         if meta.get(key) and have and meta[key] != have:

@@ -1,0 +1,81 @@
+"""The mistakes users make, walked through the real command line: each gets one line on
+stderr naming what is wrong, exit status 2, and never a traceback; and paths a command will
+write are checked before its work starts."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from graspme_bench.baselines.oracle import plugin as oracle
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory, part_root):
+    d = tmp_path_factory.mktemp("mistakes")
+    preds = d / "preds.json"
+    preds.write_text(json.dumps(oracle.predict(part_root / "test", {})))
+    (d / "empty").mkdir()
+    (d / "a_file").write_text("x")
+    return d, preds
+
+
+def _cases(d, preds, data):
+    test = str(data / "test")
+    return [
+        # (argv, words the one line must hold)
+        (["leaderboard", "add", str(preds), "--method", "M"], "not a score report"),
+        (["export", "yolo-pose", str(data), str(d / "a_file" / "out")], "not a writable folder"),
+        (["export", "yolo-pose", str(data), str(d / "a_file")], "is a file"),
+        (["export", "parquet", str(data), str(d / "a_file" / "x" / "y")], "not a writable folder"),
+        (["export", "yolo-seg", str(d / "empty"), str(d / "o")], "empty folder"),
+        (["score", str(preds), "--data", str(d / "empty")], "empty folder"),
+        (["score", str(preds), "--data", str(d / "nowhere")], "does not exist"),
+        (["score", str(preds), "--data", str(data)], "name the subset with --subset"),
+        (["score", str(preds), "--data", test, "--json", str(d / "nowhere" / "r.json")], "does not exist"),
+        (["score", str(d / "missing.json"), "--data", test], "no predictions file"),
+        (["baseline", "run", "oracle", "--data", str(data), "--subset", "val", "-o", str(d / "p.json")],
+         "has no val subset (it has: test)"),
+        (["baseline", "run", "oracle", "--data", test, "-o", str(d / "a_file" / "p.json")], "is a file"),
+        (["baseline", "run", "nosuch", "--data", test, "-o", str(d / "p.json")], "nosuch"),
+        (["grasp-eval", str(preds), "--data", test, "--json", str(d / "nowhere" / "g.json")], "does not exist"),
+        (["grasp-eval", str(preds), "--data", str(d / "empty")], "empty folder"),
+        (["show", test, "--image", "0", "-o", str(d / "nowhere" / "x.png")], "does not exist"),
+        (["show", test, "--image", "0", "-o", str(d / "x.gif")], "write .png, .jpg or .webp"),
+        (["show", str(data), "--image", "0", "-o", str(d / "x.png")], "name the subset with --subset"),
+        (["verify", str(d / "empty")], "empty folder"),
+        (["leaderboard", "check", "--root", str(d / "nowhere")], "no leaderboard at"),
+        (["objects", "check-grasps", "nosuch"], "unknown object type"),
+        (["objects", "check-grasps", "cuboid", "--json", str(d / "nowhere" / "c.json")], "does not exist"),
+        (["generate", "--split", "nosuch"], "nosuch"),
+        (["score", str(preds), "--bogus-flag"], "bogus"),
+    ]
+
+
+def test_every_mistake_gets_one_line_and_exit_2(files, part_root):
+    d, preds = files
+    for argv, words in _cases(d, preds, part_root):
+        r = subprocess.run([sys.executable, "-m", "graspme_bench", *argv], capture_output=True, text=True,
+                           timeout=120)
+        lines = [x for x in r.stderr.splitlines() if x.strip() and not x.startswith("Usage:")
+                 and not x.startswith("Try ")]
+        assert r.returncode == 2, (argv, r.returncode, r.stderr)
+        assert "Traceback" not in r.stderr, (argv, r.stderr)
+        assert len(lines) == 1 and words in lines[0], (argv, r.stderr)
+    assert not (d / "nowhere").exists() and not (d / "p.json").exists()
+
+
+def test_a_subset_folder_and_a_dataset_folder_with_subset_are_alike(files, part_root, tmp_path):
+    d, preds = files
+    run = [sys.executable, "-m", "graspme_bench"]
+    a = subprocess.run([*run, "score", str(preds), "--data", str(part_root / "test")],
+                       capture_output=True, text=True)
+    b = subprocess.run([*run, "score", str(preds), "--data", str(part_root), "--subset", "test"],
+                       capture_output=True, text=True)
+    assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
+    r = subprocess.run([*run, "verify", str(part_root / "test"), "--sample", "0"], capture_output=True, text=True)
+    assert r.returncode == 0 and "verifying the dataset" in r.stderr, r.stderr
+    r = subprocess.run([*run, "show", str(part_root), "--subset", "test", "--image", "0",
+                        "-o", str(tmp_path / "x.jpg")], capture_output=True, text=True)
+    assert r.returncode == 0 and (tmp_path / "x.jpg").read_bytes()[:3] == b"\xff\xd8\xff"  # a JPEG
