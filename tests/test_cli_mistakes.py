@@ -39,7 +39,8 @@ def _cases(d, preds, data):
          "has no val subset (it has: test)"),
         (["baseline", "run", "oracle", "--data", test, "-o", str(d / "a_file" / "p.json")], "is a file"),
         (["baseline", "run", "nosuch", "--data", test, "-o", str(d / "p.json")], "nosuch"),
-        (["grasp-eval", str(preds), "--data", test, "--json", str(d / "nowhere" / "g.json")], "does not exist"),
+        (["grasp-eval", str(preds), "--data", test, "--json", str(d / "nowhere" / "g.json")],
+         "does not exist"),
         (["grasp-eval", str(preds), "--data", str(d / "empty")], "empty folder"),
         (["show", test, "--image", "0", "-o", str(d / "nowhere" / "x.png")], "does not exist"),
         (["show", test, "--image", "0", "-o", str(d / "x.gif")], "write .png, .jpg or .webp"),
@@ -74,7 +75,8 @@ def test_a_subset_folder_and_a_dataset_folder_with_subset_are_alike(files, part_
     b = subprocess.run([*run, "score", str(preds), "--data", str(part_root), "--subset", "test"],
                        capture_output=True, text=True)
     assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
-    r = subprocess.run([*run, "verify", str(part_root / "test"), "--sample", "0"], capture_output=True, text=True)
+    r = subprocess.run([*run, "verify", str(part_root / "test"), "--sample", "0"],
+                       capture_output=True, text=True)
     assert r.returncode == 0 and "verifying the dataset" in r.stderr, r.stderr
     r = subprocess.run([*run, "show", str(part_root), "--subset", "test", "--image", "0",
                         "-o", str(tmp_path / "x.jpg")], capture_output=True, text=True)
