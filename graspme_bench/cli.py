@@ -97,6 +97,11 @@ def _writable(path: Path) -> None:
         raise GraspmeError(f"cannot write {path}: the folder {parent} is not writable")
 
 
+def _cores(workers: int | None) -> int:
+    """The one default of every --workers: every core of this machine."""
+    return workers if workers is not None else (os.cpu_count() or 1)
+
+
 IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
 
 
@@ -140,8 +145,9 @@ def objects_list(defs_dir: Path | None) -> None:
 @click.option("--grasps", default=4, show_default=True, type=click.IntRange(1, 100),
               help="Grasps tried along the true manifold in each pose.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Seed of the draws.")
-@click.option("--workers", default=1, show_default=True, type=click.IntRange(1, 256),
-              help="Processes (one type at a time each); the report does not depend on it.")
+@click.option("--workers", default=None, type=click.IntRange(1, 256),
+              help="Processes (one type at a time each; default: every core); the report does not "
+                   "depend on it.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the report here: {\"types\": {NAME: {\"trials\", \"held\", \"success\", ...}}}.")
 @_defs_option
@@ -152,18 +158,13 @@ def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_pa
     (straight down; from the side up a steep manifold), lifts 10 cm and holds 1 s. Prints the
     held % per type against its target (simple types 95 %, complex 85 %); exits 1 when a type
     misses it. Run it on a type you add (docs/OBJECTS.md).
-
-    \b
-    Examples:
-      graspme-bench objects check-grasps
-      graspme-bench objects check-grasps mug pliers --instances 20 --json grasps.json
     """
     from graspme_bench.grasp.check import check_grasps
     from graspme_bench.io import write_json_atomic
 
     if json_path is not None:
         _writable(json_path)
-    report = check_grasps(list(types) or None, instances, poses, grasps, seed, workers, defs_dir)
+    report = check_grasps(list(types) or None, instances, poses, grasps, seed, _cores(workers), defs_dir)
     for name, r in report["types"].items():
         lo, hi = r["ci95"]
         click.echo(f"{name:<12} {100 * r['success']:5.1f} % held ({r['held']}/{r['trials']}, 95 % "
@@ -249,13 +250,12 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     count or order; a killed run, started again with the same arguments, completes only what
     is missing. The layout is described in docs/FORMAT.md.
     """
-    import os
 
     from graspme_bench.generate import Request
     from graspme_bench.generate import generate as run
 
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
-                  workers=workers if workers is not None else (os.cpu_count() or 1),
+                  workers=_cores(workers),
                   out=out or Path("data") / split, image_size=image_size, renderer=renderer,
                   executor=executor, address=address, ray_return_files=ray_return_files,
                   repair=repair)
@@ -432,8 +432,8 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
 @click.option("--scenes", type=click.IntRange(1), default=None,
               help="Only the first N images of the subset (default: all).")
 @click.option("--class-agnostic", is_flag=True, help="Match predictions to objects of any category.")
-@click.option("--workers", type=click.IntRange(1, 512), default=1, show_default=True,
-              help="Processes; the report does not depend on it.")
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes (default: every core); the report does not depend on it.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the full report (summary and every trial) here.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
@@ -453,7 +453,7 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
     if json_out:
         _writable(json_out)
     report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
-                        scenes=scenes, class_agnostic=class_agnostic, workers=workers,
+                        scenes=scenes, class_agnostic=class_agnostic, workers=_cores(workers),
                         progress=not quiet, log=lambda m: click.echo(m, err=True))
     click.echo(table(report))
     if json_out:
@@ -491,11 +491,6 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     """Draw scenes of DATA (a subset folder, or a dataset folder with --subset) with their
     labels: masks, boxes, keypoints (filled when visible, hollow when hidden) and the grasp
     manifold in black; predictions beside them.
-
-    \b
-    Examples:
-      graspme-bench show data/part/test --images 0-3 --preds preds.json -o fig.png
-      graspme-bench show data/part --subset test --image 17 --view depth -o depth.png
     """
     import json
 
@@ -564,11 +559,6 @@ def export_yolo(data, out) -> None:
     """An Ultralytics pose dataset (images, labels, data.yaml with kpt_oks_sigmas and kpt_names)
     from dataset folder DATA. Keypoints outside the image and padding are written 0 0 0, as
     Ultralytics expects (docs/FORMAT.md, "Exports").
-
-    \b
-    Example:
-      graspme-bench export yolo-pose data/part data/part-yolo
-      yolo pose train data=data/part-yolo/data.yaml model=yolov8n-pose.yaml pretrained=False
     """
     from graspme_bench.export.yolo import export_yolo_pose
 
@@ -583,11 +573,6 @@ def export_yolo(data, out) -> None:
 def export_yolo_seg_cmd(data, out) -> None:
     """An Ultralytics segmentation dataset (images, polygon labels, data.yaml) from dataset
     folder DATA: each visible mask's outline; a mask in pieces joined into one polygon.
-
-    \b
-    Example:
-      graspme-bench export yolo-seg data/part data/part-yolo-seg
-      yolo segment train data=data/part-yolo-seg/data.yaml model=yolov8n-seg.yaml pretrained=False
     """
     from graspme_bench.export.yolo import export_yolo_seg
 
@@ -616,7 +601,8 @@ def export_parquet_cmd(data, out) -> None:
               help="Split(s) to lock (default: all four).")
 @click.option("--scenes", default=20, show_default=True, type=click.IntRange(1, 1000),
               help="Scenes per subset the lock covers.")
-@click.option("--workers", default=2, show_default=True, type=click.IntRange(1, 256))
+@click.option("--workers", default=None, type=click.IntRange(1, 256),
+              help="Worker processes (default: every core); the lock does not depend on it.")
 @_user_errors
 def lock(splits, scenes, workers) -> None:
     """Write splits/<split>.lock: the SHA-256 of every file of the first scenes of each
@@ -625,7 +611,8 @@ def lock(splits, scenes, workers) -> None:
     from graspme_bench.splits import SPLITS
 
     for split in splits or SPLITS:
-        path = write_lock(split, make_lock(split, scenes, workers, log=lambda m: click.echo(m, err=True)))
+        path = write_lock(split, make_lock(split, scenes, _cores(workers),
+                                           log=lambda m: click.echo(m, err=True)))
         click.echo(f"wrote {path}")
 
 
@@ -703,11 +690,6 @@ def leaderboard_render(root) -> None:
 def leaderboard_check(root, rescore_data) -> None:
     """Re-validate every entry (schema, digests, metric version, official ground truth); with
     --rescore also re-score the reproducible ones. Exit 1 naming a bad one.
-
-    \b
-    Examples:
-      graspme-bench leaderboard check
-      graspme-bench leaderboard check --rescore data
     """
     from graspme_bench import leaderboard as lb
 
@@ -728,10 +710,6 @@ def leaderboard_check(root, rescore_data) -> None:
 def leaderboard_remake_baselines(data, root) -> None:
     """(Re)write the oracle and random entries of every official test subset under DATA
     (<split>/test, seed 0, 512 px), after `record-official` (a new benchmark version).
-
-    \b
-    Example:
-      graspme-bench leaderboard remake-baselines data
     """
     from graspme_bench import leaderboard as lb
 
@@ -767,6 +745,58 @@ def leaderboard_record_official(data, root) -> None:
         table[f"{meta['split']}/{subset}"] = digest
         click.echo(f"{meta['split']}/{subset}: {digest}")
     write_json_atomic(root / "official.json", dict(sorted(table.items())))
+
+
+# Every command's --help ends with real examples (tests/test_cli_mistakes.py checks each has some).
+EXAMPLES = [
+    ("objects list", "graspme-bench objects list"),
+    ("objects show", "graspme-bench objects show mug banana -o objects.png"),
+    ("objects show", "graspme-bench objects show --all -o all.png"),
+    ("objects check-grasps", "graspme-bench objects check-grasps"),
+    ("objects check-grasps", "graspme-bench objects check-grasps mug pliers --instances 20 --json g.json"),
+    ("generate", "graspme-bench generate --split part --seed 0 --subset test --scenes 20"),
+    ("generate", "graspme-bench generate --split simple --seed 0 --subset test --workers 2"),
+    ("score", "graspme-bench score preds.json --data data/part/test --per-category --json report.json"),
+    ("score", "graspme-bench score preds.json --data data/part --subset test --class-agnostic"),
+    ("baseline list", "graspme-bench baseline list"),
+    ("baseline run", "graspme-bench baseline run random --data data/part --subset test -o preds.json"),
+    ("baseline run", "graspme-bench baseline run maskrcnn --checkpoint runs/R50-P-M-40/model_final.pt "
+                     "--data data/part/test -o preds.json"),
+    ("baseline configs", "graspme-bench baseline configs"),
+    ("baseline train", "graspme-bench baseline train maskrcnn --config R50-P-M-40 --data data/part"),
+    ("grasp-eval", "graspme-bench grasp-eval preds.json --data data/part/test --scenes 100 --json g.json"),
+    ("show", "graspme-bench show data/part/test --images 0-3 --preds preds.json -o fig.png"),
+    ("show", "graspme-bench show data/part --subset test --image 17 --view depth -o depth.png"),
+    ("export yolo-pose", "graspme-bench export yolo-pose data/part data/part-yolo"),
+    ("export yolo-pose", "yolo pose train data=data/part-yolo/data.yaml model=yolov8n-pose.yaml"),
+    ("export yolo-seg", "graspme-bench export yolo-seg data/part data/part-yolo-seg"),
+    ("export yolo-seg", "yolo segment train data=data/part-yolo-seg/data.yaml model=yolov8n-seg.yaml"),
+    ("export parquet", "graspme-bench export parquet data/part data/part-hf"),
+    ("export parquet", "python -c \"import datasets; print(datasets.load_dataset('data/part-hf'))\""),
+    ("lock", "graspme-bench lock --split part"),
+    ("verify", "graspme-bench verify data/part"),
+    ("verify", "graspme-bench verify data/part/test --sample 0"),
+    ("leaderboard add", "graspme-bench leaderboard add report.json --method \"My model\" --url https://..."),
+    ("leaderboard render", "graspme-bench leaderboard render"),
+    ("leaderboard check", "graspme-bench leaderboard check"),
+    ("leaderboard check", "graspme-bench leaderboard check --rescore data"),
+    ("leaderboard remake-baselines", "graspme-bench leaderboard remake-baselines data"),
+    ("leaderboard record-official", "graspme-bench leaderboard record-official data/part"),
+]
+
+
+def _add_examples() -> None:
+    by_command: dict[str, list[str]] = {}
+    for path, line in EXAMPLES:
+        by_command.setdefault(path, []).append(line)
+    for path, lines in by_command.items():
+        cmd = cli
+        for name in path.split():
+            cmd = cmd.commands[name]
+        cmd.epilog = "\b\nExamples:\n" + "\n".join(f"  {line}" for line in lines)
+
+
+_add_examples()
 
 
 if __name__ == "__main__":

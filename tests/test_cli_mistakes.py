@@ -81,3 +81,24 @@ def test_a_subset_folder_and_a_dataset_folder_with_subset_are_alike(files, part_
     r = subprocess.run([*run, "show", str(part_root), "--subset", "test", "--image", "0",
                         "-o", str(tmp_path / "x.jpg")], capture_output=True, text=True)
     assert r.returncode == 0 and (tmp_path / "x.jpg").read_bytes()[:3] == b"\xff\xd8\xff"  # a JPEG
+
+
+def test_every_command_help_ends_with_examples():
+    import click
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+
+    def walk(group, prefix):
+        for name, cmd in group.commands.items():
+            if isinstance(cmd, click.Group):
+                yield from walk(cmd, [*prefix, name])
+            else:
+                yield [*prefix, name]
+
+    paths = list(walk(cli, []))
+    assert len(paths) > 20
+    for path in paths:
+        out = CliRunner().invoke(cli, [*path, "--help"]).output
+        assert "Examples:" in out, path
+        assert "graspme-bench" in out.rsplit("Examples:", 1)[1], path
