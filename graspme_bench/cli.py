@@ -251,14 +251,23 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     is missing. The layout is described in docs/FORMAT.md.
     """
 
-    from graspme_bench.generate import Request
+    from graspme_bench.generate import Request, plan
     from graspme_bench.generate import generate as run
+    from graspme_bench.splits import get_split
 
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
                   workers=_cores(workers),
                   out=out or Path("data") / split, image_size=image_size, renderer=renderer,
                   executor=executor, address=address, ray_return_files=ray_return_files,
                   repair=repair)
+    spec = get_split(split)
+    chosen = [(s, n) for s, n in spec.subsets if not subsets or s in subsets]
+    counts = [(s, min(n, scenes) if scenes else n) for s, n in chosen]
+    total = sum(n for _, n in counts)
+    if total >= 1000 and not quiet:  # a long official step: say what it will do, up front
+        click.echo(f"{split}: {total:,} scenes ({', '.join(f'{s} {n:,}' for s, n in counts)}) into "
+                   f"{req.out}: {plan(total, req.workers, image_size or spec.image_size)}; "
+                   f"--subset and --scenes make less, --out puts it elsewhere", err=True)
     run(req, progress=not quiet, log=lambda m: click.echo(m, err=True))
 
 

@@ -177,6 +177,20 @@ def validate(req: Request) -> None:
                                f"of {spec.name}/{s}")
 
 
+# Planning figures measured here (docs/BENCHMARKS.md): files per 512 px scene, scenes a second a core.
+BYTES_PER_SCENE_512 = 76_000
+SCENES_PER_SECOND_PER_CORE = 4.2
+
+
+def plan(scenes: int, workers: int, image_size: int = 512) -> str:
+    """'about 3.0 GB and 1 h 7 min on 2 cores' for `scenes` scenes (the figures measured here)."""
+    gb = scenes * BYTES_PER_SCENE_512 * (image_size / 512) ** 2 / 1e9
+    seconds = scenes / (SCENES_PER_SECOND_PER_CORE * max(workers, 1))
+    h, m = divmod(round(seconds / 60), 60)
+    size = f"{gb:.1f} GB" if gb >= 0.1 else f"{gb * 1000:.0f} MB"
+    return f"about {size} and {f'{h} h {m} min' if h else f'{max(m, 1)} min'} on {workers} core(s) here"
+
+
 @contextmanager
 def dataset_lock(out: Path) -> Iterator[None]:
     try:

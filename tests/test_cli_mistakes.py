@@ -102,3 +102,21 @@ def test_every_command_help_ends_with_examples():
         out = CliRunner().invoke(cli, [*path, "--help"]).output
         assert "Examples:" in out, path
         assert "graspme-bench" in out.rsplit("Examples:", 1)[1], path
+
+
+def test_a_long_official_step_says_what_it_will_do(monkeypatch):
+    """generate --split part --seed 0 (40,000 scenes) says up front how many, where, how much
+    disk and time, and how to make less; a small run says nothing of the kind."""
+    from click.testing import CliRunner
+
+    import graspme_bench.generate as gen
+    from graspme_bench.cli import cli
+
+    calls = []
+    monkeypatch.setattr(gen, "generate", lambda req, **kw: calls.append(req))
+    r = CliRunner().invoke(cli, ["generate", "--split", "part", "--seed", "0", "--workers", "2"])
+    assert r.exit_code == 0, r.output
+    assert "part: 40,000 scenes (train 32,000, val 4,000, test 4,000) into data/part" in r.output
+    assert " GB and " in r.output and "--subset and --scenes make less" in r.output
+    r = CliRunner().invoke(cli, ["generate", "--split", "part", "--subset", "test", "--scenes", "20"])
+    assert r.exit_code == 0 and "scenes (" not in r.output and len(calls) == 2

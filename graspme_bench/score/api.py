@@ -41,7 +41,12 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
     out = cache_dir() / "datasets" / f"{split}-seed{seed or 0}"
     sdir = out / subset
     if not (sdir / "annotations.json").exists():
-        log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating it into {out}")
+        from graspme_bench.generate import plan
+
+        n, cores = spec.subset_size(subset), os.cpu_count() or 1
+        log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating its {n:,} scenes "
+            f"({plan(n, cores)}) into {out}; set GRASPME_CACHE to put the cache elsewhere, or score "
+            f"with --data DIR/{subset} on data you generated")
         generate(Request(split=split, seed=seed or 0, subsets=(subset,), out=out,
                          workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log)
     return load_ground_truth(sdir)
