@@ -251,7 +251,7 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     is missing. The layout is described in docs/FORMAT.md.
     """
 
-    from graspme_bench.generate import Request, plan
+    from graspme_bench.generate import Request, plan, validate
     from graspme_bench.generate import generate as run
     from graspme_bench.splits import get_split
 
@@ -260,6 +260,7 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
                   out=out or Path("data") / split, image_size=image_size, renderer=renderer,
                   executor=executor, address=address, ray_return_files=ray_return_files,
                   repair=repair)
+    validate(req)  # a mistake gets its one line before any plan is printed
     spec = get_split(split)
     chosen = [(s, n) for s, n in spec.subsets if not subsets or s in subsets]
     counts = [(s, min(n, scenes) if scenes else n) for s, n in chosen]
