@@ -737,10 +737,12 @@ def leaderboard_record_official(data, root) -> None:
     import json
 
     from graspme_bench import leaderboard as lb
+    from graspme_bench.dataset.layout import open_dataset
     from graspme_bench.io import write_json_atomic
     from graspme_bench.splits import get_split
     from graspme_bench.verify import verify as run_verify
 
+    data = open_dataset(data).root  # a subset folder stands for its dataset
     rep = run_verify(data, sample=1)
     if not rep.ok or not any("compared with splits/" in line for line in rep.lines):
         raise GraspmeError(f"{data} is not verified official data: {(rep.problems or rep.lines)[0]}")

@@ -219,6 +219,7 @@ def test_ground_truth_from_the_cache(tmp_path, part_root, monkeypatch):
     from graspme_bench.score.api import resolve_ground_truth
 
     monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # no data/ here: nothing already generated to use instead
     calls = []
 
     def fake_generate(req, **kw):  # the real one would make all 4,000 scenes
@@ -233,3 +234,29 @@ def test_ground_truth_from_the_cache(tmp_path, part_root, monkeypatch):
     assert any("not cached" in m for m in logs)
     again = resolve_ground_truth(None, "test", "part", 0, log=logs.append)
     assert len(calls) == 1 and again.digest == gt.digest
+
+
+def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_root, monkeypatch):
+    """score --split finds data/<split>/<subset> when it is the complete official subset; a
+    folder of another size or seed is not taken for it."""
+    import shutil
+    from pathlib import Path
+
+    from graspme_bench.score.api import official_data_here
+    from graspme_bench.splits import get_split
+
+    root = tmp_path / "data"
+    shutil.copytree(part_root, root / "part")
+    assert official_data_here("part", "test", 0, root) is None  # 7 scenes at 128 px: not official
+    meta = json.loads((root / "part" / "dataset.json").read_text())
+    spec = get_split("part")
+    meta.update(image_size=spec.image_size, subsets={"test": 4000})
+    (root / "part" / "dataset.json").write_text(json.dumps(meta))
+    assert official_data_here("part", "test", 0, root) == root / "part" / "test"
+    assert official_data_here("part", "test", 1, root) is None
+    monkeypatch.chdir(tmp_path)
+    from graspme_bench.score.api import resolve_ground_truth
+
+    logs = []
+    gt = resolve_ground_truth(None, "test", "part", 0, log=logs.append)
+    assert gt.subset_dir == Path("data") / "part" / "test" and "already generated" in logs[0]

@@ -23,6 +23,27 @@ def cache_dir() -> Path:
     return Path(os.environ.get("GRASPME_CACHE", Path.home() / ".cache" / "graspme-bench"))
 
 
+def official_data_here(split: str, subset: str, seed: int, root: Path = Path("data")) -> Path | None:
+    """data/<split>/<subset> when it is the complete official subset (what `generate --split
+    SPLIT --seed SEED` wrote there: same seed, spec, benchmark version, size, renderer), else None."""
+    import json
+
+    from graspme_bench.splits import get_split
+
+    spec = get_split(split)
+    sdir = Path(root) / split / subset
+    try:
+        meta = json.loads((sdir.parent / "dataset.json").read_bytes())
+    except (OSError, ValueError):
+        return None
+    same = (meta.get("split") == split and meta.get("seed") == seed and meta.get("renderer") == "tiny"
+            and meta.get("image_size") == spec.image_size
+            and meta.get("benchmark_version") == spec.benchmark_version
+            and meta.get("split_spec_sha256") == spec.digest
+            and meta.get("subsets", {}).get(subset) == spec.subset_size(subset))
+    return sdir if same and (sdir / "annotations.json").is_file() else None
+
+
 def resolve_ground_truth(data: Path | None, subset: str | None, split: str | None, seed: int | None,
                          log: Callable[[str], None] = print) -> GroundTruth:
     """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
@@ -38,6 +59,11 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
     from graspme_bench.splits import get_split
 
     spec = get_split(split)
+    mine = official_data_here(split, subset, seed or 0)
+    if mine is not None:
+        log(f"ground truth {split}/{subset} (seed {seed or 0}): the official data already generated "
+            f"in {mine}")
+        return load_ground_truth(mine)
     out = cache_dir() / "datasets" / f"{split}-seed{seed or 0}"
     sdir = out / subset
     if not (sdir / "annotations.json").exists():
