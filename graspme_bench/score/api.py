@@ -114,3 +114,31 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
     for w in preds.warnings:
         log(f"warning: {w}")
     return score(gt, preds, class_agnostic)
+
+
+def score_records(predictions: list | dict, *, data: Path | None = None, subset: str | None = None,
+                  split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
+                  log: Callable[[str], None] = lambda m: None) -> dict:
+    """The report for predictions held in memory (a COCO results list, or the wrapper object),
+    checked as a file would be; `predictions.sha256` is that of their canonical JSON."""
+    import hashlib
+    import json
+
+    try:
+        text = json.dumps(predictions, allow_nan=False, separators=(",", ":"))
+    except (TypeError, ValueError) as e:
+        raise PredictionsError(f"predictions are not plain JSON data: {e}") from None
+    raw, meta = unwrap(json.loads(text))
+    if meta.get("split"):
+        from graspme_bench.splits import split_names
+
+        if meta["split"] not in split_names():
+            raise PredictionsError(f"top level: unknown split {meta['split']!r}")
+    gt = resolve_ground_truth(data, subset or meta.get("subset"), split or meta.get("split"),
+                              seed if seed is not None else meta.get("seed"), log)
+    records, warnings = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
+    preds = Predictions(records, hashlib.sha256(text.encode()).hexdigest(), meta.get("split"),
+                        meta.get("subset"), meta.get("seed"), warnings)
+    for w in warnings:
+        log(f"warning: {w}")
+    return score(gt, preds, class_agnostic)

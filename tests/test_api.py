@@ -1,0 +1,44 @@
+"""The Python API at the package root: a full round trip, records scored in memory as a file
+would be, and an import that stays light."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import graspme_bench as gb
+
+
+def test_round_trip_in_python(tmp_path):
+    root = gb.generate_split("part", subsets=("test",), scenes=3, out=tmp_path / "part", image_size=64,
+                             workers=1)
+    sdir = gb.open_subset(root, "test")
+    assert sdir == root / "test" and gb.open_subset(sdir) == sdir
+    preds = gb.baselines.get("oracle").predict(sdir, {})
+    in_memory = gb.score_predictions(preds, data=root, subset="test")
+    assert in_memory["metrics"]["AP_kp"] == pytest.approx(100.0)
+    path = tmp_path / "preds.json"
+    path.write_text(json.dumps(preds, separators=(",", ":")))
+    from_file = gb.score_predictions(path, data=sdir)
+    assert from_file["metrics"] == in_memory["metrics"]
+    assert from_file["predictions"]["sha256"] == in_memory["predictions"]["sha256"]  # same bytes
+    assert gb.verify_dataset(root, sample=1).ok
+    assert "part" in gb.split_names() and gb.get_split("part").num_keypoints == 10
+    assert "mug" in gb.load_catalog()
+
+
+def test_bad_records_in_memory_are_refused_like_a_file(part_ds):
+    with pytest.raises(gb.PredictionsError, match="prediction 0: missing field 'score'"):
+        gb.score_predictions([{"image_id": 0, "category_id": 1}], data=part_ds)
+    with pytest.raises(gb.GraspmeError, match="not plain JSON"):
+        gb.score_predictions([{"image_id": 0, "category_id": 1, "score": float("nan"), "bbox": [0, 0, 1, 1]}],
+                 data=part_ds)
+
+
+def test_every_public_name_resolves_and_import_stays_light():
+    for name in gb.__all__:
+        assert getattr(gb, name) is not None, name
+    code = "import sys, graspme_bench; print('pybullet' in sys.modules, 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
