@@ -30,7 +30,7 @@ _LAZY = {
     "get_split": ("graspme_bench.splits", "get_split"),
     "split_names": ("graspme_bench.splits", "split_names"),
     "load_catalog": ("graspme_bench.objects.catalog", "load_catalog"),
-    "baselines": ("graspme_bench.baselines.registry", None),
+    "baselines": ("graspme_bench.baselines", None),
     "Request": ("graspme_bench.generate", "Request"),
 }
 
