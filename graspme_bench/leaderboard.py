@@ -150,10 +150,11 @@ def check(root: Path | None = None, rescore_data: Path | None = None,
 
 def find_subset(data: Path, split: str, subset: str) -> Path | None:
     """<data>/<split>/<subset>, or <data>/<subset> when data is a dataset folder of `split`."""
+    from graspme_bench.dataset.layout import DATASET_FILE, is_dataset, is_subset
+
     for ds in (data / split, data):
-        meta = ds / "dataset.json"
-        if (ds / subset / "annotations.json").exists() and meta.exists():
-            if json.loads(meta.read_bytes()).get("split") == split:
+        if is_dataset(ds) and is_subset(ds / subset):
+            if json.loads((ds / DATASET_FILE).read_bytes()).get("split") == split:
                 return ds / subset
     return None
 

@@ -93,27 +93,8 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
     path = Path(path)
     if not path.is_file():
         raise PredictionsError(f"no predictions file {path}")
-    parsed = read_json(path, max_mb)
-    _, meta = unwrap(parsed[0])  # the wrapper may name the ground truth
-    if meta.get("split"):
-        from graspme_bench.splits import split_names
-
-        if meta["split"] not in split_names():
-            raise PredictionsError(f"top level: unknown split {meta['split']!r}")
-    from graspme_bench.dataset.layout import is_subset
-
-    # a subset folder names its subset; the wrapper's is then checked against it (below)
-    named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
-    gt = resolve_ground_truth(data, named, split or meta.get("split"),
-                              seed if seed is not None else meta.get("seed"), log)
-    for key, have in (("split", gt.split), ("subset", gt.subset)):
-        if meta.get(key) and have and meta[key] != have:
-            raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
-                                   f"ground truth is {have!r}")
-    preds = load_predictions(path, gt, max_mb, parsed)
-    for w in preds.warnings:
-        log(f"warning: {w}")
-    return score(gt, preds, class_agnostic)
+    value, digest = read_json(path, max_mb)
+    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log)
 
 
 def score_records(predictions: list | dict, *, data: Path | None = None, subset: str | None = None,
@@ -128,17 +109,31 @@ def score_records(predictions: list | dict, *, data: Path | None = None, subset:
         text = json.dumps(predictions, allow_nan=False, separators=(",", ":"))
     except (TypeError, ValueError) as e:
         raise PredictionsError(f"predictions are not plain JSON data: {e}") from None
-    raw, meta = unwrap(json.loads(text))
+    return _score_parsed(json.loads(text), hashlib.sha256(text.encode()).hexdigest(), data, subset,
+                         split, seed, class_agnostic, log)
+
+
+def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic: bool,
+                  log: Callable[[str], None]) -> dict:
+    """Score parsed predictions (a list or the wrapper object) whose bytes had `digest`."""
+    from graspme_bench.dataset.layout import is_subset
+
+    raw, meta = unwrap(value)  # the wrapper may name the ground truth
     if meta.get("split"):
         from graspme_bench.splits import split_names
 
         if meta["split"] not in split_names():
             raise PredictionsError(f"top level: unknown split {meta['split']!r}")
-    gt = resolve_ground_truth(data, subset or meta.get("subset"), split or meta.get("split"),
+    # a subset folder names its subset; the wrapper's is then checked against it (below)
+    named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
+    gt = resolve_ground_truth(data, named, split or meta.get("split"),
                               seed if seed is not None else meta.get("seed"), log)
+    for key, have in (("split", gt.split), ("subset", gt.subset)):
+        if meta.get(key) and have and meta[key] != have:
+            raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
+                                   f"ground truth is {have!r}")
     records, warnings = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
-    preds = Predictions(records, hashlib.sha256(text.encode()).hexdigest(), meta.get("split"),
-                        meta.get("subset"), meta.get("seed"), warnings)
     for w in warnings:
         log(f"warning: {w}")
+    preds = Predictions(records, digest, meta.get("split"), meta.get("subset"), meta.get("seed"), warnings)
     return score(gt, preds, class_agnostic)
