@@ -28,8 +28,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from graspme_bench.generate import SHARDS_PER_WORKER, Request, generate
-from graspme_bench.pipeline import Timings
+from graspme_bench.generate import Request, generate
+from graspme_bench.generate.executors import SHARDS_PER_WORKER
+from graspme_bench.generate.scene import Timings
 
 
 def timed_run(out: Path, scenes: int, workers: int, size: int, split: str, subset: str = "test",
@@ -111,7 +112,7 @@ def main() -> None:
 def _extras(tmp: Path, n: int, args, wall1: float, wall2: float) -> dict:
     out = {}
     try:
-        from graspme_bench.generate import _simulator
+        from graspme_bench.generate.worker import _simulator
 
         _simulator("egl")
         wall_egl, _, _ = timed_run(tmp / "egl", n, 1, args.size, args.split, renderer="egl")

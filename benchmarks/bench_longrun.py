@@ -18,7 +18,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_generate import rss_summary, timed_run  # noqa: E402
 
-from graspme_bench.generate import SHARDS_PER_WORKER  # noqa: E402
+from graspme_bench.generate.executors import SHARDS_PER_WORKER  # noqa: E402
 
 
 def main() -> None:

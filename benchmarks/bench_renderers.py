@@ -15,9 +15,9 @@ import json
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from graspme_bench.generate import _simulator
-from graspme_bench.pipeline import make_scene
-from graspme_bench.splits import get_split, split_objects
+from graspme_bench.generate.scene import make_scene
+from graspme_bench.generate.worker import _simulator
+from graspme_bench.specs.registry import get_split, split_objects
 
 
 def main() -> None:

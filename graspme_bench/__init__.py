@@ -5,7 +5,7 @@ stays light (no pybullet, no torch):
 
     import graspme_bench as gb
     root = gb.generate_split("part", subsets=("test",), scenes=4, out="data/part")
-    preds = gb.baselines.get("oracle").predict(gb.open_subset(root, "test"), {})
+    preds = gb.baselines.run("oracle", gb.open_subset(root, "test"))
     report = gb.score_predictions(preds, data=root, subset="test")   # records, or a file path
     assert gb.verify_dataset(root).ok
 
@@ -24,14 +24,16 @@ __version__ = "0.1.0"
 _LAZY = {
     "GraspmeError": ("graspme_bench.errors", "GraspmeError"),
     "DefinitionError": ("graspme_bench.errors", "DefinitionError"),
+    "OptionError": ("graspme_bench.errors", "OptionError"),
+    "MissingDependency": ("graspme_bench.errors", "MissingDependency"),
     "PredictionsError": ("graspme_bench.score.validate", "PredictionsError"),
     "open_subset": ("graspme_bench.dataset.layout", "open_subset"),
     "open_dataset": ("graspme_bench.dataset.layout", "open_dataset"),
-    "get_split": ("graspme_bench.splits", "get_split"),
-    "split_names": ("graspme_bench.splits", "split_names"),
+    "get_split": ("graspme_bench.specs.registry", "get_split"),
+    "split_names": ("graspme_bench.specs.registry", "split_names"),
     "load_catalog": ("graspme_bench.objects.catalog", "load_catalog"),
     "baselines": ("graspme_bench.baselines", None),
-    "Request": ("graspme_bench.generate", "Request"),
+    "Request": ("graspme_bench.generate.request", "Request"),
 }
 
 __all__ = ["__version__", "generate_split", "score_predictions", "verify_dataset", *sorted(_LAZY)]
@@ -52,13 +54,13 @@ def generate_split(split: str, *, seed: int = 0, subsets: tuple[str, ...] = (), 
     (default data/<split>); resumable and deterministic. Returns the dataset folder."""
     import os
 
-    from graspme_bench.generate import Request
-    from graspme_bench.generate import generate as run
+    from graspme_bench.generate.request import Request
+    from graspme_bench.generate.run import generate as run
 
     out = Path(out) if out is not None else Path("data") / split
     run(Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes, out=out,
                 workers=workers or os.cpu_count() or 1, image_size=image_size, renderer=renderer),
-        progress=progress, log=lambda m: None)
+        progress=progress)
     return out
 
 
@@ -71,7 +73,7 @@ def score_predictions(predictions, *, data: str | Path | None = None, subset: st
 
     if isinstance(predictions, (str, Path)):
         return score_file(Path(predictions), data=data, subset=subset, split=split, seed=seed,
-                          class_agnostic=class_agnostic, log=lambda m: None)
+                          class_agnostic=class_agnostic)
     return score_records(predictions, data=data, subset=subset, split=split, seed=seed,
                          class_agnostic=class_agnostic)
 
@@ -80,6 +82,6 @@ def verify_dataset(root: str | Path, sample: int = 3, seed: int = 0):
     """Check a dataset folder (files, digests, the official lock, regeneration of `sample`
     scenes a subset): a report with `.ok`, `.problems` and `.lines`."""
     from graspme_bench.dataset.layout import open_dataset
-    from graspme_bench.verify import verify as run
+    from graspme_bench.generate.verify import verify as run
 
     return run(open_dataset(root).root, sample, seed)

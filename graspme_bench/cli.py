@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import functools
 import os
 import signal
 import sys
@@ -11,28 +10,29 @@ from pathlib import Path
 import click
 
 from graspme_bench import __version__
+from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE, open_dataset, open_subset
 from graspme_bench.errors import GraspmeError
 
+INTERRUPTED = "interrupted; nothing half-written is left: run the same command again to resume"
 
-def _user_errors(fn):
-    """Turn the library's user-facing errors into one line on stderr and exit status 2."""
 
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
+class Boundary(click.Group):
+    """The CLI's one error boundary: the library's errors for bad input (GraspmeError and its
+    subclasses, wherever in a command they are raised) become one line on stderr and exit status
+    2; Ctrl-C becomes one line and 130. Nothing else is caught: a bug still shows its traceback."""
+
+    def invoke(self, ctx):
         try:
-            return fn(*args, **kwargs)
+            return super().invoke(ctx)
         except GraspmeError as e:
             click.echo(f"error: {e}", err=True)
             sys.exit(2)
         except KeyboardInterrupt:
-            click.echo("interrupted; nothing half-written is left: run the same command again to "
-                       "resume", err=True)
+            click.echo(INTERRUPTED, err=True)
             sys.exit(130)
 
-    return wrapper
 
-
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.group(cls=Boundary, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="graspme-bench")
 def cli() -> None:
     """graspme-bench: the GraspME grasp-manifold benchmark.
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         cli.main(args=argv, prog_name="graspme-bench", standalone_mode=False)
     except (click.exceptions.Abort, KeyboardInterrupt):
-        click.echo("interrupted; run the same command again to resume", err=True)
+        click.echo(INTERRUPTED, err=True)
         sys.exit(130)
     except Terminated as e:
         name = signal.Signals(e.signum).name
@@ -118,7 +118,6 @@ _defs_option = click.option(
 
 @objects.command("list")
 @_defs_option
-@_user_errors
 def objects_list(defs_dir: Path | None) -> None:
     """A table of every object type: set, keypoints, manifold, symmetry and size range."""
     from graspme_bench.objects.extent import size_range
@@ -151,7 +150,6 @@ def objects_list(defs_dir: Path | None) -> None:
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the report here: {\"types\": {NAME: {\"trials\", \"held\", \"success\", ...}}}.")
 @_defs_option
-@_user_errors
 def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_path, defs_dir) -> None:
     """Do the true manifolds of object TYPES (default: all) hold when grasped? Each instance
     is dropped alone on the table; the benchmark's gripper closes at points along its manifold
@@ -164,7 +162,8 @@ def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_pa
 
     if json_path is not None:
         _writable(json_path)
-    report = check_grasps(list(types) or None, instances, poses, grasps, seed, _cores(workers), defs_dir)
+    report = check_grasps(list(types) or None, instances, poses, grasps, seed, _cores(workers), defs_dir,
+                          progress=True)
     for name, r in report["types"].items():
         lo, hi = r["ci95"]
         click.echo(f"{name:<12} {100 * r['success']:5.1f} % held ({r['held']}/{r['trials']}, 95 % "
@@ -188,12 +187,11 @@ def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_pa
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="PNG file to write.")
 @_defs_option
-@_user_errors
 def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
     """Render instances of object types NAMES (or --all) on a grid, with their keypoints
     (dots) and grasp manifold (black lines; outlines for surfaces)."""
-    from graspme_bench.gallery import gallery
     from graspme_bench.io import write_atomic
+    from graspme_bench.viz.gallery import gallery
 
     cat = _catalog(defs_dir)
     if all_ == bool(names):
@@ -241,7 +239,6 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
 @click.option("--repair", is_flag=True,
               help="Check the scenes already made against the index's digests and make damaged ones again.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
-@_user_errors
 def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, executor, address,
              ray_return_files, repair, quiet) -> None:
     """Render a split's scenes with annotations into a folder (resumable, deterministic).
@@ -251,9 +248,9 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     is missing. The layout is described in docs/FORMAT.md.
     """
 
-    from graspme_bench.generate import Request, plan, validate
-    from graspme_bench.generate import generate as run
-    from graspme_bench.splits import get_split
+    from graspme_bench.generate.request import Request, plan, validate
+    from graspme_bench.generate.run import generate as run
+    from graspme_bench.specs.registry import get_split
 
     req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
                   workers=_cores(workers),
@@ -290,7 +287,6 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
 @click.option("--per-category", is_flag=True, help="Also print the metrics of each category.")
 @click.option("--max-size-mb", type=float, default=512, show_default=True,
               help="Refuse larger predictions files.")
-@_user_errors
 def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb) -> None:
     """Score a predictions file PREDS: COCO AP (boxes, masks, keypoints), AP_kp_sym, grasp-manifold
     IoU and keypoint distances (docs/METRICS.md).
@@ -323,58 +319,128 @@ def baseline() -> None:
 
 
 @baseline.command("list")
-@_user_errors
 def baseline_list() -> None:
-    """The known baselines."""
+    """The known baselines, what each does, and the options it takes."""
     from graspme_bench.baselines import registry
+    from graspme_bench.baselines.options import describe
 
     for name in registry.known():
-        click.echo(f"{name:<10} {registry.get(name).description}")
+        p = registry.get(name)
+        click.echo(f"{name:<10} {p.description}")
+        for what, opts in (("run", registry.run_options(p)), ("train", registry.train_options(p))):
+            if what == "train" and not registry.trains(p):
+                continue
+            click.echo(f"  {what}: {'no options' if not opts else 'options'}")
+            for line in describe(opts):
+                click.echo(f"    {line}")
 
 
-@baseline.command("run")
-@click.argument("name")
-@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="A dataset folder (with --subset) or a subset folder.")
-@click.option("--subset", default=None, help="train, val or test.")
-@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
-              help="Predictions file to write (JSON).")
-@click.option("--boxes", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="random: take the boxes of this predictions file instead of the ground truth's.")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of a random baseline.")
-@click.option("--checkpoint", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="maskrcnn: the trained model (RUN/model_final.pt).")
-@click.option("--device", default="cpu", show_default=True, help="maskrcnn: cpu or cuda.")
-@click.option("--batch-size", type=click.IntRange(1, 256), default=2, show_default=True,
-              help="maskrcnn: images per forward pass.")
-@click.option("--max-detections", type=click.IntRange(1, 100), default=100, show_default=True,
-              help="maskrcnn: detections kept per image (the mask and keypoint heads run on each).")
-@click.option("--score-min", type=click.FloatRange(0, 1), default=0.05, show_default=True,
-              help="maskrcnn: drop detections scoring below this (torchvision's box_score_thresh).")
-@click.option("--proposals", type=click.IntRange(1, 10000), default=1000, show_default=True,
-              help="maskrcnn: RPN proposals kept after NMS per image (the box head runs on each).")
-@_user_errors
-def baseline_run(name, data, subset, output, boxes, seed, checkpoint, device, batch_size, max_detections,
-                 score_min, proposals) -> None:
-    """Run baseline NAME on a generated subset and write its predictions."""
+def _click_option(o) -> click.Option:
+    """A plugin's declared option (baselines/options.py) as a click option."""
+    if o.type is bool:
+        return click.Option([o.flag, o.name], is_flag=True, default=bool(o.default), help=o.help)
+    if o.choices:
+        typ = click.Choice(o.choices)
+    elif o.type is int:
+        typ = click.IntRange(None if o.min is None else int(o.min), None if o.max is None else int(o.max))
+    elif o.type is float:
+        typ = click.FloatRange(o.min, o.max)
+    elif o.type is Path:
+        typ = click.Path(path_type=Path)
+    else:
+        typ = str
+    return click.Option([o.flag, o.name], type=typ, default=o.default, required=o.required,
+                        show_default=o.default is not None, help=o.help)
+
+
+class PluginCommands(click.Group):
+    """`baseline run NAME` / `baseline train NAME`: one command per plugin, its flags made from
+    the options the plugin declares (so a third party's plugin gets its own), beside the
+    command's common ones. An unknown NAME gets the registry's "did you mean"."""
+
+    def __init__(self, *args, action: str, common: list, example: str, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.action, self.common, self.example = action, common, example
+
+    def list_commands(self, ctx) -> list[str]:
+        from graspme_bench.baselines import registry
+
+        names = registry.known()
+        return names if self.action == "run" else [n for n in names if registry.trains(registry.get(n))]
+
+    def get_command(self, ctx, name: str):
+        from graspme_bench.baselines import registry
+
+        plugin = registry.get(name)  # GraspmeError with "did you mean" when unknown
+        if self.action == "train" and not registry.trains(plugin):
+            raise GraspmeError(f"baseline {name} does not train; these do: "
+                               f"{', '.join(self.list_commands(ctx)) or 'none'}")
+        opts = registry.run_options(plugin) if self.action == "run" else registry.train_options(plugin)
+        taken = {p.name for p in self.common}
+        clash = [o.name for o in opts if o.name in taken]
+        if clash:
+            raise GraspmeError(f"baseline {name} declares the option {clash[0]!r}, which "
+                               f"`baseline {self.action}` has already")
+        needed = " ".join(f"{o.flag} {o.name.upper()}" for o in opts if o.required)
+        example = self.example.format(name=name, needed=f" {needed}" if needed else "")
+
+        def callback(**kwargs):
+            common = {p.name: kwargs.pop(p.name) for p in self.common}
+            given = {k: v for k, v in kwargs.items() if v is not None}
+            (_run_baseline if self.action == "run" else _train_baseline)(plugin, given, **common)
+
+        return click.Command(name, params=[*self.common, *(_click_option(o) for o in opts)],
+                             callback=callback, help=plugin.description, short_help=plugin.description,
+                             epilog=f"\b\nExamples:\n  {example}")
+
+    def resolve_command(self, ctx, args):
+        cmd = self.get_command(ctx, args[0])
+        return cmd.name, cmd, args[1:]
+
+
+_DATA = click.Option(["--data"], type=click.Path(file_okay=False, path_type=Path), required=True,
+                     help="A dataset folder (with --subset) or a subset folder.")
+
+
+@baseline.group("run", cls=PluginCommands, action="run", common=[
+    _DATA,
+    click.Option(["--subset"], default=None, help="train, val or test."),
+    click.Option(["-o", "--output"], type=click.Path(dir_okay=False, path_type=Path), required=True,
+                 help="Predictions file to write (JSON)."),
+], example="graspme-bench baseline run {name}{needed} --data data/part --subset test -o preds.json")
+def baseline_run() -> None:
+    """Run baseline NAME on a generated subset and write its predictions. Each baseline takes the
+    options it declares: `baseline run NAME --help` shows them."""
+
+
+def _run_baseline(plugin, options: dict, data: Path, subset: str | None, output: Path) -> None:
     from graspme_bench.baselines import registry
-    from graspme_bench.dataset.layout import open_subset
-    from graspme_bench.dataset.writer import dumps
-    from graspme_bench.io import write_bytes_atomic
+    from graspme_bench.io import dumps, write_bytes_atomic
 
     sdir = open_subset(data, subset)
     _writable(output)
-    plugin = registry.get(name)
-    preds = plugin.predict(sdir, {"boxes": boxes, "seed": seed, "checkpoint": checkpoint,
-                                  "device": device, "batch_size": batch_size,
-                                  "max_detections": max_detections, "score_min": score_min,
-                                  "proposals": proposals})
+    preds = registry.run(plugin, sdir, options)
     write_bytes_atomic(output, dumps(preds))
-    click.echo(f"wrote {len(preds)} predictions of {name} to {output}", err=True)
+    click.echo(f"wrote {len(preds)} predictions of {plugin.name} to {output}", err=True)
+
+
+@baseline.group("train", cls=PluginCommands, action="train", common=[
+    click.Option(["--data"], type=click.Path(file_okay=False, path_type=Path), required=True,
+                 help="A dataset folder (its train subset is used) or a subset folder."),
+], example="graspme-bench baseline train {name}{needed} --data data/part")
+def baseline_train() -> None:
+    """Train baseline NAME from scratch (the baselines that offer training: `baseline list`).
+    Each takes the options it declares: `baseline train NAME --help` shows them."""
+
+
+def _train_baseline(plugin, options: dict, data: Path) -> None:
+    from graspme_bench.baselines import registry
+
+    final = registry.train(plugin, data, options, log=lambda m: click.echo(m, err=True))
+    click.echo(f"wrote {final}")
 
 
 @baseline.command("configs")
-@_user_errors
 def baseline_configs() -> None:
     """The Mask R-CNN configs (the paper's Table I) and their schedules."""
     from graspme_bench.baselines.maskrcnn.config import load_configs
@@ -384,46 +450,6 @@ def baseline_configs() -> None:
                    f"{'class-agnostic' if c.class_agnostic else 'per class':<14} {c.iterations:>6} it  "
                    f"lr {c.lr:g} /10 at {', '.join(map(str, c.lr_steps))}  batch {c.batch_size}  "
                    f"{c.image_size} px")
-
-
-@baseline.command("train")
-@click.argument("name")
-@click.option("--config", "config_name", required=True, help="A config of `baseline configs`.")
-@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
-              help="A dataset folder (its train subset is used) or a subset folder.")
-@click.option("--iterations", type=click.IntRange(1), default=None, help="Override (small runs).")
-@click.option("--image-size", type=click.IntRange(32, 4096), default=None, help="Override.")
-@click.option("--batch-size", type=click.IntRange(1, 512), default=None, help="Override.")
-@click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Override.")
-@click.option("--lr", type=click.FloatRange(0, 10, min_open=True), default=None,
-              help="Override the base learning rate (from-scratch short runs need more than 0.001).")
-@click.option("--warmup", type=click.IntRange(0), default=None,
-              help="Override: linear lr warm-up over the first N iterations (default 0).")
-@click.option("--roi-samples", type=click.IntRange(4, 4096), default=None,
-              help="Override the ROI samples per image (128); a quarter are positives, and the mask "
-                   "and keypoint heads run on those: the bulk of a CPU iteration.")
-@click.option("--device", default="cpu", show_default=True, help="cpu or cuda.")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
-              help="Run folder (default: runs/<config>); a killed run resumes from its last checkpoint.")
-@_user_errors
-def baseline_train(name, config_name, data, iterations, image_size, batch_size, checkpoint_every,
-                   lr, warmup, roi_samples, device, out) -> None:
-    """Train baseline NAME (maskrcnn) from scratch; writes RUN/model_final.pt."""
-    if name != "maskrcnn":
-        raise GraspmeError(f"only the maskrcnn baseline is trained; {name!r} is not")
-    from graspme_bench.baselines.maskrcnn.config import get_config
-    from graspme_bench.baselines.maskrcnn.plugin import require_torch
-
-    cfg = get_config(config_name).with_overrides(iterations=iterations, image_size=image_size,
-                                                 batch_size=batch_size, checkpoint_every=checkpoint_every,
-                                                 lr=lr, warmup_iterations=warmup,
-                                                 box_batch_size_per_image=roi_samples)
-    require_torch()
-    from graspme_bench.baselines.maskrcnn.train import train
-
-    final = train(cfg, data, out or Path("runs") / cfg.name, device=device,
-                  log=lambda m: click.echo(m, err=True))
-    click.echo(f"wrote {final}")
 
 
 # -- grasp-eval ------------------------------------------------------------------------------
@@ -447,14 +473,12 @@ def baseline_train(name, config_name, data, iterations, image_size, batch_size, 
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the full report (summary and every trial) here.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
-@_user_errors
 def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scenes, class_agnostic,
                    workers, json_out, quiet) -> None:
     """Do the predicted manifolds give grasps that hold? Rebuild each scene in pybullet, sample
     grasps along the manifold of every object a prediction matches (and along the ground truth's
     and random ones, the ceiling and the floor), and try each with a parallel gripper: approach,
     close, lift 10 cm, hold 1 s (docs/GRASPING.md)."""
-    from graspme_bench.dataset.layout import open_subset
     from graspme_bench.grasp.evaluate import grasp_eval, table, write_report
 
     sdir = open_subset(data, subset)
@@ -495,7 +519,6 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
 @click.option("--subset", default=None, help="train, val or test, when DATA is a dataset folder.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Image file to write: .png (default format), .jpg or .webp.")
-@_user_errors
 def show(subset_dir, image, images, random_n, seed, preds, view, score_min, grasps, grasp_method,
          subset, output) -> None:
     """Draw scenes of DATA (a subset folder, or a dataset folder with --subset) with their
@@ -506,10 +529,9 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
 
     import numpy as np
 
-    from graspme_bench.dataset.layout import open_subset
     from graspme_bench.io import write_atomic
-    from graspme_bench.viz import parse_images
-    from graspme_bench.viz import show as draw
+    from graspme_bench.viz.show import parse_images
+    from graspme_bench.viz.show import show as draw
 
     subset_dir = open_subset(subset_dir, subset)
     fmt = IMAGE_FORMATS.get(output.suffix.lower())
@@ -534,7 +556,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
         ids = parse_images(images)
     else:
         try:
-            n = len(json.loads((subset_dir / "annotations.json").read_bytes())["images"])
+            n = len(json.loads((subset_dir / ANNOTATIONS).read_bytes())["images"])
         except OSError:
             raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
         ids = sorted(np.random.default_rng(seed).choice(n, min(random_n, n), replace=False).tolist())
@@ -564,7 +586,6 @@ def _output_folder(out: Path) -> None:
 @export.command("yolo-pose")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@_user_errors
 def export_yolo(data, out) -> None:
     """An Ultralytics pose dataset (images, labels, data.yaml with kpt_oks_sigmas and kpt_names)
     from dataset folder DATA. Keypoints outside the image and padding are written 0 0 0, as
@@ -579,7 +600,6 @@ def export_yolo(data, out) -> None:
 @export.command("yolo-seg")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@_user_errors
 def export_yolo_seg_cmd(data, out) -> None:
     """An Ultralytics segmentation dataset (images, polygon labels, data.yaml) from dataset
     folder DATA: each visible mask's outline; a mask in pieces joined into one polygon.
@@ -593,7 +613,6 @@ def export_yolo_seg_cmd(data, out) -> None:
 @export.command("parquet")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-@_user_errors
 def export_parquet_cmd(data, out) -> None:
     """Parquet shards with image bytes and all labels (Hugging Face datasets, pandas, DuckDB)."""
     from graspme_bench.export.parquet_export import export_parquet
@@ -613,12 +632,11 @@ def export_parquet_cmd(data, out) -> None:
               help="Scenes per subset the lock covers.")
 @click.option("--workers", default=None, type=click.IntRange(1, 256),
               help="Worker processes (default: every core); the lock does not depend on it.")
-@_user_errors
 def lock(splits, scenes, workers) -> None:
     """Write splits/<split>.lock: the SHA-256 of every file of the first scenes of each
     official subset (seed 0), made here. Commit it; verify and the tests compare with it."""
-    from graspme_bench.lock import make_lock, write_lock
-    from graspme_bench.splits import SPLITS
+    from graspme_bench.generate.lock import make_lock, write_lock
+    from graspme_bench.specs.registry import SPLITS
 
     for split in splits or SPLITS:
         path = write_lock(split, make_lock(split, scenes, _cores(workers),
@@ -632,13 +650,11 @@ def lock(splits, scenes, workers) -> None:
               help="Scenes per subset to regenerate here and compare byte for byte.")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
               help="Seed of the choice of sampled scenes.")
-@_user_errors
 def verify(root, sample, seed) -> None:
     """Check a dataset folder: every file present with its recorded digest and nothing extra;
     the official lock, where it is an official split; and that sampled scenes regenerate here
     to the same bytes. Exits 1 on any mismatch, naming the file."""
-    from graspme_bench.dataset.layout import open_dataset
-    from graspme_bench.verify import verify as run
+    from graspme_bench.generate.verify import verify as run
 
     view = open_dataset(root)
     if view.root != root:
@@ -672,7 +688,6 @@ def leaderboard() -> None:
 @click.option("--url", default="", help="Link to the paper or code.")
 @click.option("--config", default="", help="Configuration, in a few words.")
 @_root_option
-@_user_errors
 def leaderboard_add(report, method, url, config, root) -> None:
     """Add the score REPORT (graspme-bench score --json) as an entry."""
     from graspme_bench import leaderboard as lb
@@ -682,7 +697,6 @@ def leaderboard_add(report, method, url, config, root) -> None:
 
 @leaderboard.command("render")
 @_root_option
-@_user_errors
 def leaderboard_render(root) -> None:
     """Write leaderboard/README.md (a table per split, sorted by AP_kp) and a bar chart per split."""
     from graspme_bench import leaderboard as lb
@@ -696,7 +710,6 @@ def leaderboard_render(root) -> None:
               default=None, help="A folder with official data (<split>/<subset>, as generate writes "
               "it): make the predictions of every reproducible entry (oracle, random) again and "
               "re-score them.")
-@_user_errors
 def leaderboard_check(root, rescore_data) -> None:
     """Re-validate every entry (schema, digests, metric version, official ground truth); with
     --rescore also re-score the reproducible ones. Exit 1 naming a bad one.
@@ -716,7 +729,6 @@ def leaderboard_check(root, rescore_data) -> None:
 @leaderboard.command("remake-baselines")
 @click.argument("data", type=click.Path(file_okay=False, exists=True, path_type=Path))
 @_root_option
-@_user_errors
 def leaderboard_remake_baselines(data, root) -> None:
     """(Re)write the oracle and random entries of every official test subset under DATA
     (<split>/test, seed 0, 512 px), after `record-official` (a new benchmark version).
@@ -729,7 +741,6 @@ def leaderboard_remake_baselines(data, root) -> None:
 @leaderboard.command("record-official")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @_root_option
-@_user_errors
 def leaderboard_record_official(data, root) -> None:
     """Record the annotations digests of an official dataset folder DATA (seed 0, 512 px),
     after verifying it against the lock, in leaderboard/official.json."""
@@ -737,23 +748,22 @@ def leaderboard_record_official(data, root) -> None:
     import json
 
     from graspme_bench import leaderboard as lb
-    from graspme_bench.dataset.layout import open_dataset
+    from graspme_bench.generate.verify import verify as run_verify
     from graspme_bench.io import write_json_atomic
-    from graspme_bench.splits import get_split
-    from graspme_bench.verify import verify as run_verify
+    from graspme_bench.specs.registry import get_split
 
     data = open_dataset(data).root  # a subset folder stands for its dataset
     rep = run_verify(data, sample=1)
     if not rep.ok or not any("compared with splits/" in line for line in rep.lines):
         raise GraspmeError(f"{data} is not verified official data: {(rep.problems or rep.lines)[0]}")
-    meta = json.loads((data / "dataset.json").read_bytes())
+    meta = json.loads((data / DATASET_FILE).read_bytes())
     root = root or lb.board_dir()
     table = lb.official_digests(root)
     for subset, n in meta["subsets"].items():
         spec_n = get_split(meta["split"]).subset_size(subset)
         if n != spec_n:
             raise GraspmeError(f"{data}/{subset} has {n} of its {spec_n} scenes; generate all of them")
-        digest = hashlib.sha256((data / subset / "annotations.json").read_bytes()).hexdigest()
+        digest = hashlib.sha256((data / subset / ANNOTATIONS).read_bytes()).hexdigest()
         table[f"{meta['split']}/{subset}"] = digest
         click.echo(f"{meta['split']}/{subset}: {digest}")
     write_json_atomic(root / "official.json", dict(sorted(table.items())))

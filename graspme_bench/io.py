@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +46,9 @@ def write_bytes_atomic(path: str | Path, data: bytes, durable: bool = True) -> N
 
 def write_json_atomic(path: str | Path, obj, sort_keys: bool = False) -> None:
     """Indented JSON for files people read and commit (locks, leaderboard entries)."""
-    import json
-
     write_bytes_atomic(path, json.dumps(obj, indent=1, sort_keys=sort_keys).encode() + b"\n")
+
+
+def dumps(obj) -> bytes:
+    """Canonical JSON: fixed key order as built, no spaces, no NaN."""
+    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()

@@ -16,16 +16,20 @@ from __future__ import annotations
 import datetime
 import hashlib
 import json
+import logging
 import re
 from pathlib import Path
 
 from PIL import Image, ImageDraw
 
+from graspme_bench.dataset.layout import ANNOTATIONS
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
 from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION
-from graspme_bench.splits import SPLITS, get_split
+from graspme_bench.specs.registry import SPLITS, get_split
+
+_log = logging.getLogger(__name__)
 
 ENTRY_KEYS = ("method", "url", "config", "split", "subset", "seed", "date", "metric_version",
               "dataset_sha256", "split_spec_sha256", "predictions_sha256", "report")
@@ -63,7 +67,7 @@ def make_entry(report: dict, method: str, url: str = "", config: str = "",
                date: str | None = None, reproduce: dict | None = None) -> dict:
     ds = report.get("dataset", {})
     if not method.strip():
-        raise GraspmeError("--method must not be empty")
+        raise GraspmeError("the method name must not be empty")
     entry = {"method": method, "url": url, "config": config, "split": ds.get("split"),
              "subset": ds.get("subset"), "seed": ds.get("seed"),
              "date": date or datetime.date.today().isoformat(),
@@ -164,7 +168,7 @@ def baseline_predictions(baseline: str, options: dict, subset_dir: Path) -> byte
     from graspme_bench.baselines import registry
     from graspme_bench.dataset.writer import dumps
 
-    return dumps(registry.get(baseline).predict(subset_dir, dict(options)))
+    return dumps(registry.run(baseline, subset_dir, dict(options)))
 
 
 def _score_bytes(data: bytes, subset_dir: Path, class_agnostic: bool) -> dict:
@@ -184,7 +188,7 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
     if not isinstance(r, dict) or not isinstance(r.get("baseline"), str) or \
             not isinstance(r.get("options", {}), dict):
         return ["reproduce must be {\"baseline\": NAME, \"options\": {...}}"]
-    digest = hashlib.sha256((subset_dir / "annotations.json").read_bytes()).hexdigest()
+    digest = hashlib.sha256((subset_dir / ANNOTATIONS).read_bytes()).hexdigest()
     if digest != entry["dataset_sha256"]:
         return [f"{subset_dir} is not the ground truth the entry was scored on"]
     data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)
@@ -199,7 +203,7 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
     return []
 
 
-def remake_baseline_entries(data: Path, root: Path | None = None, log=print) -> list[Path]:
+def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info) -> list[Path]:
     """(Re)write the oracle and random entries of every official test subset found in `data`."""
     root = root or board_dir()
     written = []

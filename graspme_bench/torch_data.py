@@ -33,12 +33,13 @@ import numpy as np
 from PIL import Image
 from pycocotools import mask as mask_utils
 
-from graspme_bench.errors import GraspmeError
+from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.errors import GraspmeError, MissingDependency
 
 try:
     import torch
-except ImportError as e:  # pragma: no cover - exercised where torch is absent
-    raise ImportError("graspme_bench.torch_data needs torch: pip install 'graspme-bench[baseline]'") from e
+except ImportError:  # pragma: no cover - exercised where torch is absent
+    raise MissingDependency("torch (for graspme_bench.torch_data)", "baseline") from None
 
 
 class GraspmeDataset(torch.utils.data.Dataset):
@@ -46,7 +47,7 @@ class GraspmeDataset(torch.utils.data.Dataset):
         self.dir = Path(subset_dir)
         self.transforms = transforms
         try:
-            coco = json.loads((self.dir / "annotations.json").read_bytes())
+            coco = json.loads((self.dir / ANNOTATIONS).read_bytes())
         except OSError:
             raise GraspmeError(f"no annotations.json in {self.dir}") from None
         self.images = coco["images"]

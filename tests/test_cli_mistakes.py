@@ -32,7 +32,7 @@ def _cases(d, preds, data):
         (["export", "yolo-seg", str(d / "empty"), str(d / "o")], "empty folder"),
         (["score", str(preds), "--data", str(d / "empty")], "empty folder"),
         (["score", str(preds), "--data", str(d / "nowhere")], "does not exist"),
-        (["score", str(preds), "--data", str(data)], "name the subset with --subset"),
+        (["score", str(preds), "--data", str(data)], "name its subset"),
         (["score", str(preds), "--data", test, "--json", str(d / "nowhere" / "r.json")], "does not exist"),
         (["score", str(d / "missing.json"), "--data", test], "no predictions file"),
         (["baseline", "run", "oracle", "--data", str(data), "--subset", "val", "-o", str(d / "p.json")],
@@ -44,7 +44,7 @@ def _cases(d, preds, data):
         (["grasp-eval", str(preds), "--data", str(d / "empty")], "empty folder"),
         (["show", test, "--image", "0", "-o", str(d / "nowhere" / "x.png")], "does not exist"),
         (["show", test, "--image", "0", "-o", str(d / "x.gif")], "write .png, .jpg or .webp"),
-        (["show", str(data), "--image", "0", "-o", str(d / "x.png")], "name the subset with --subset"),
+        (["show", str(data), "--image", "0", "-o", str(d / "x.png")], "name its subset"),
         (["verify", str(d / "empty")], "empty folder"),
         (["leaderboard", "check", "--root", str(d / "nowhere")], "no leaderboard at"),
         (["objects", "check-grasps", "nosuch"], "unknown object type"),
@@ -87,17 +87,22 @@ def test_every_command_help_ends_with_examples():
     import click
     from click.testing import CliRunner
 
-    from graspme_bench.cli import cli
+    from graspme_bench.cli import PluginCommands, cli
 
-    def walk(group, prefix):
-        for name, cmd in group.commands.items():
+    def walk(group, prefix):  # `baseline run` and `baseline train` list a command per plugin
+        ctx = click.Context(group)
+        for name in group.list_commands(ctx):
+            cmd = group.get_command(ctx, name)
             if isinstance(cmd, click.Group):
+                if isinstance(cmd, PluginCommands):  # a command users run, with a plugin name
+                    yield [*prefix, name]
                 yield from walk(cmd, [*prefix, name])
             else:
                 yield [*prefix, name]
 
     paths = list(walk(cli, []))
-    assert len(paths) > 20
+    assert len(paths) > 20 and ["baseline", "run", "random"] in paths
+    assert ["baseline", "train", "maskrcnn"] in paths
     for path in paths:
         out = CliRunner().invoke(cli, [*path, "--help"]).output
         assert "Examples:" in out, path
@@ -109,7 +114,7 @@ def test_a_long_official_step_says_what_it_will_do(monkeypatch):
     disk and time, and how to make less; a small run says nothing of the kind."""
     from click.testing import CliRunner
 
-    import graspme_bench.generate as gen
+    import graspme_bench.generate.run as gen
     from graspme_bench.cli import cli
 
     calls = []

@@ -7,9 +7,9 @@ from click.testing import CliRunner
 
 from graspme_bench.cli import cli as main
 from graspme_bench.errors import DefinitionError
-from graspme_bench.expr import ExpressionError, evaluate
 from graspme_bench.resources import data_dir
 from graspme_bench.specs import load_object_def, load_split_spec
+from graspme_bench.specs.expr import ExpressionError, evaluate
 from tests.helpers import STICK_DEF as GOOD  # noqa: E402
 
 KP = '[[keypoints]]\nat = [0, 0, 0.01]\n'

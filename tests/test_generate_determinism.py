@@ -86,7 +86,7 @@ def test_extending_a_subset_equals_making_it_at_once(part_root, tmp_path):
 
 @pytest.mark.parametrize("change", [{"seed": 1}, {"image_size": 96}, {"split": "simple"}])
 def test_other_arguments_into_the_same_folder_are_refused(part_root, change):
-    with pytest.raises(GraspmeError, match="choose another --out"):
+    with pytest.raises(GraspmeError, match="choose another output folder"):
         generate(_req(part_root, **change), **QUIET)
 
 

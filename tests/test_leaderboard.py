@@ -8,6 +8,7 @@ from click.testing import CliRunner
 from PIL import Image
 
 from graspme_bench import leaderboard as lb
+from graspme_bench.baselines import registry
 from graspme_bench.baselines.oracle import plugin as oracle
 from graspme_bench.baselines.random_keypoints import plugin as random_baseline
 from graspme_bench.cli import cli
@@ -25,7 +26,7 @@ def board(tmp_path, part_ds):
     reports = {}
     for plugin in (oracle, random_baseline):
         p = tmp_path / f"{plugin.name}.json"
-        p.write_text(json.dumps(plugin.predict(part_ds, {})))
+        p.write_text(json.dumps(registry.run(plugin, part_ds)))
         r = tmp_path / f"{plugin.name}-report.json"
         r.write_text(json.dumps(score_file(p, data=part_ds, log=lambda m: None)))
         reports[plugin.name] = r

@@ -7,10 +7,10 @@ import pytest
 from click.testing import CliRunner
 
 from graspme_bench.cli import cli
+from graspme_bench.dataset.layout import FILES, annotation_digest
 from graspme_bench.generate import Request, generate, run_shard
-from graspme_bench.lock import FILES, annotation_digest, read_lock
-from graspme_bench.splits import SPLITS, get_split
-from graspme_bench.verify import verify
+from graspme_bench.generate.verify import verify
+from graspme_bench.specs.registry import SPLITS, get_split, read_lock
 
 
 @pytest.mark.parametrize("split", SPLITS)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from graspme_bench.verify import verify
+from graspme_bench.generate.verify import verify
 from tests.helpers import tree_digest
 
 ARGS = ["--split", "simple", "--subset", "test", "--scenes", "16", "--image-size", "64", "--quiet"]

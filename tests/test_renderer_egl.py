@@ -9,7 +9,7 @@ from graspme_bench.errors import GraspmeError
 
 
 def _egl_or_skip():
-    from graspme_bench.generate import _simulator
+    from graspme_bench.generate.worker import _simulator
 
     try:
         _simulator("egl")  # the process's one EGL client, kept for the tests below
@@ -21,7 +21,7 @@ def _egl_or_skip():
 def test_egl_dataset_is_recorded_verified_and_never_official(tmp_path):
     _egl_or_skip()
     from graspme_bench.generate import Request, generate
-    from graspme_bench.verify import verify
+    from graspme_bench.generate.verify import verify
 
     out = tmp_path / "egl"
     generate(Request(split="part", seed=0, subsets=("test",), scenes=2, workers=1, out=out,

@@ -12,6 +12,7 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from graspme_bench.baselines import registry
 from graspme_bench.baselines.oracle import plugin as oracle
 from graspme_bench.baselines.random_keypoints import plugin as random_baseline
 from graspme_bench.score.api import score_file
@@ -154,8 +155,8 @@ def test_manifold_iou_known_answers():
 
 
 def test_random_baseline_far_below_oracle(tmp_path, part_ds):
-    r1 = random_baseline.predict(part_ds, {"seed": 0})
-    r2 = random_baseline.predict(part_ds, {"seed": 0})
+    r1 = registry.run(random_baseline, part_ds, {"seed": 0})
+    r2 = registry.run(random_baseline, part_ds, {"seed": 0})
     assert r1 == r2  # seeded
     m = _score(tmp_path, r1, part_ds)["metrics"]
     assert m["AP_kp"] < 5 and m["mDist"] > 5 and m["IoU_clip"] < 50
@@ -167,7 +168,7 @@ def test_random_with_boxes_file(tmp_path, part_ds):
     boxes = tmp_path / "boxes.json"
     boxes.write_text(json.dumps([{k: v for k, v in p.items() if k != "keypoints"}
                                  for p in _noisy(part_ds)]))
-    preds = random_baseline.predict(part_ds, {"seed": 1, "boxes": boxes})
+    preds = registry.run(random_baseline, part_ds, {"seed": 1, "boxes": boxes})
     assert len(preds) == len(json.loads(boxes.read_text()))
 
 
@@ -215,7 +216,7 @@ def test_ground_truth_from_the_cache(tmp_path, part_root, monkeypatch):
     """Named by split/subset/seed, the ground truth is generated into the cache once, then reused."""
     import shutil
 
-    import graspme_bench.generate as gen
+    import graspme_bench.generate.run as gen
     from graspme_bench.score.api import resolve_ground_truth
 
     monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
@@ -243,7 +244,7 @@ def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_ro
     from pathlib import Path
 
     from graspme_bench.score.api import official_data_here
-    from graspme_bench.splits import get_split
+    from graspme_bench.specs.registry import get_split
 
     root = tmp_path / "data"
     shutil.copytree(part_root, root / "part")

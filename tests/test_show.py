@@ -5,6 +5,7 @@ import pytest
 from click.testing import CliRunner
 from PIL import Image
 
+from graspme_bench.baselines import registry
 from graspme_bench.baselines.random_keypoints import plugin as random_baseline
 from graspme_bench.cli import cli
 
@@ -26,7 +27,7 @@ def test_show_ground_truth_each_view(tmp_path, part_ds, view):
 
 def test_show_with_predictions_side_by_side(tmp_path, part_ds):
     preds = tmp_path / "p.json"
-    preds.write_text(json.dumps(random_baseline.predict(part_ds, {})))
+    preds.write_text(json.dumps(registry.run(random_baseline, part_ds, {})))
     one = tmp_path / "one.png"
     r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "1", "-o", str(one)])
     assert r.exit_code == 0

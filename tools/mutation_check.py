@@ -55,7 +55,7 @@ MUTATIONS = [
     ("interior keypoints judged as surface ones", "graspme_bench/annotate.py",
      "inside = np.zeros(len(uv)) if inside is None else", "inside = np.zeros(len(uv)) if True else",
      "tests/test_annotate.py tests/test_generate_labels.py"),
-    ("train draws val's seeds", "graspme_bench/splits.py",
+    ("train draws val's seeds", "graspme_bench/specs/registry.py",
      "return [_code(split), int(seed), _code(subset), int(index)]",
      'return [_code(split), int(seed), _code("val" if subset == "train" else subset), int(index)]',
      "tests/test_lock_verify.py"),

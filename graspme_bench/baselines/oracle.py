@@ -11,6 +11,7 @@ from graspme_bench.score.groundtruth import load_ground_truth
 class Oracle:
     name = "oracle"
     description = "ground truth as predictions (must score 100)"
+    options = ()
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
         gt = load_ground_truth(Path(subset_dir))

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspme_bench.baselines.options import Option
 from graspme_bench.errors import GraspmeError
 from graspme_bench.score.groundtruth import load_ground_truth
 
@@ -20,12 +21,15 @@ def points_in_box(rng: np.random.Generator, box, k: int) -> np.ndarray:
 
 class RandomKeypoints:
     name = "random"
-    description = "keypoints uniform inside each box (of --boxes, or of the ground truth)"
+    description = "keypoints uniform inside each box (of a detections file, or of the ground truth)"
+    options = (
+        Option("boxes", Path, help="Take the boxes of this predictions file instead of the ground truth's."),
+        Option("seed", int, 0, "Seed of the keypoints (image i draws from SeedSequence([seed, i]))."),
+    )
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
         gt = load_ground_truth(Path(subset_dir))
-        seed = int(options.get("seed") or 0)
-        boxes_file = options.get("boxes")
+        seed, boxes_file = options["seed"], options["boxes"]
         if boxes_file:
             from graspme_bench.score.api import load_predictions
 

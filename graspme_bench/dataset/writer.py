@@ -13,7 +13,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from graspme_bench.io import write_bytes_atomic
+from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX
+from graspme_bench.io import dumps, write_bytes_atomic
 
 _F = pa.float64()
 _LF = pa.list_(pa.float64())
@@ -35,11 +36,6 @@ OBJECT_SCHEMA = pa.schema([
 ])
 
 
-def dumps(obj) -> bytes:
-    """Canonical JSON: fixed key order as built, no spaces, no NaN."""
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-
-
 def _parquet_bytes(rows: list[dict], schema: pa.Schema, provenance: dict) -> bytes:
     table = pa.Table.from_pylist(rows, schema=schema).replace_schema_metadata(
         {b"graspme_bench": dumps(provenance)})
@@ -54,18 +50,18 @@ def write_subset(subset_dir: Path, records: list[dict], categories: list[dict], 
     coco = {"info": info, "licenses": [], "categories": categories,
             "images": [r["image"] for r in records],
             "annotations": [a for r in records for a in r["annotations"]]}
-    write_bytes_atomic(subset_dir / "scenes.parquet",
+    write_bytes_atomic(subset_dir / SCENES_INDEX,
                        _parquet_bytes([r["scene"] for r in records], SCENE_SCHEMA, info))
-    write_bytes_atomic(subset_dir / "objects.parquet",
+    write_bytes_atomic(subset_dir / OBJECTS_INDEX,
                        _parquet_bytes([o for r in records for o in r["objects"]], OBJECT_SCHEMA, info))
-    write_bytes_atomic(subset_dir / "annotations.json", dumps(coco))
+    write_bytes_atomic(subset_dir / ANNOTATIONS, dumps(coco))
 
 
 def read_subset_records(subset_dir: Path) -> list[dict]:
     """The per-scene records back from a subset's merged files (to extend a subset)."""
-    coco = json.loads((subset_dir / "annotations.json").read_bytes())
-    scenes = pq.read_table(subset_dir / "scenes.parquet").to_pylist()
-    objects = pq.read_table(subset_dir / "objects.parquet").to_pylist()
+    coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
+    scenes = pq.read_table(subset_dir / SCENES_INDEX).to_pylist()
+    objects = pq.read_table(subset_dir / OBJECTS_INDEX).to_pylist()
     by_image: dict[int, list] = {}
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)

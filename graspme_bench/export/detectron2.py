@@ -25,7 +25,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from graspme_bench.errors import GraspmeError
+from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.errors import GraspmeError, MissingDependency
 
 BOX_MODE_XYWH_ABS = 1  # detectron2.structures.BoxMode.XYWH_ABS
 
@@ -48,7 +49,7 @@ def dataset_dicts(subset_dir: str | Path) -> list[dict]:
     """detectron2's standard dataset dicts of a subset: one per image, our coordinates as they
     are (no half-pixel shift), category ids contiguous from 0, masks as COCO RLE."""
     sdir = Path(subset_dir)
-    coco = json.loads((sdir / "annotations.json").read_bytes())
+    coco = json.loads((sdir / ANNOTATIONS).read_bytes())
     contiguous = {c["id"]: i for i, c in enumerate(coco["categories"])}
     by_image: dict[int, list[dict]] = {}
     for a in coco["annotations"]:
@@ -69,9 +70,9 @@ def register_graspme(name: str, data: str | Path, subset: str) -> None:
     try:
         from detectron2.data import DatasetCatalog, MetadataCatalog
     except ImportError:
-        raise GraspmeError("detectron2 is not installed (see docs/TRAINING.md)") from None
+        raise MissingDependency("detectron2", install="see docs/TRAINING.md") from None
     sdir = Path(data) / subset
-    ann = sdir / "annotations.json"
+    ann = sdir / ANNOTATIONS
     if not ann.exists():
         raise GraspmeError(f"no {ann}")
     coco = json.loads(ann.read_bytes())

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from graspme_bench.dataset.layout import open_dataset
+from graspme_bench.dataset.layout import ANNOTATIONS, open_dataset
 from graspme_bench.io import write_bytes_atomic
 
 
@@ -141,7 +141,7 @@ def _export(data: Path, out: Path, line, task: str) -> Path:
     data, out, meta = view.root, Path(out), view.meta
     cats = None
     for subset in view.subsets:
-        coco = json.loads((data / subset / "annotations.json").read_bytes())
+        coco = json.loads((data / subset / ANNOTATIONS).read_bytes())
         cats = coco["categories"]
         by_image: dict[int, list[dict]] = {}
         for a in coco["annotations"]:  # once: the export is linear in the number of scenes

@@ -30,7 +30,7 @@ from graspme_bench.objects.instance import sample_instance
 from graspme_bench.progress import Progress
 from graspme_bench.sim.physics import Pose, Simulator
 from graspme_bench.sim.scene import random_quaternion
-from graspme_bench.splits import _code
+from graspme_bench.specs.registry import _code
 
 TABLE = 1.0  # m, the side of the table the object is dropped on
 DROP_HEIGHT = 0.05  # m of clearance between the object's lowest point and the table at the drop
@@ -121,7 +121,7 @@ def _type_trials(job: tuple) -> dict:
 
 def check_grasps(types: list[str] | None = None, instances: int = 10, poses: int = 3, grasps: int = 4,
                  seed: int = 0, workers: int = 1, defs_dir: str | None = None,
-                 progress: bool = True) -> dict:
+                 progress: bool = False) -> dict:
     """The report {"types": {name: {"trials", "held", "success", "ci95", "target", "passes",
     "poses"}}, "settings": {...}} for `types` (default: every type of the catalog in
     `defs_dir`, the shipped object_defs/ by default)."""

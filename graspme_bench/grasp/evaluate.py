@@ -11,6 +11,7 @@ scene's saved state, so the report depends on the seed alone (not on workers or 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ import numpy as np
 from PIL import Image
 
 from graspme_bench.baselines.random_keypoints import points_in_box
+from graspme_bench.dataset.layout import MERGED
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.geometry import (
     APPROACHES,
@@ -38,6 +40,8 @@ from graspme_bench.grasp.trial import GraspScene, scene_objects
 from graspme_bench.progress import Progress
 from graspme_bench.score.groundtruth import load_ground_truth
 from graspme_bench.score.manifold import match
+
+_log = logging.getLogger(__name__)
 
 REPORT_VERSION = "1.1"  # 1.1: top-down by default, in-image points, centred closing
 METHODS = ("predictions", "ground_truth", "random")
@@ -149,14 +153,14 @@ def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
                approach: str = "top", scenes: int | None = None, class_agnostic: bool = False,
                workers: int = 1, progress: bool = False,
-               log: Callable[[str], None] = print, methods: tuple[str, ...] = METHODS) -> dict:
+               log: Callable[[str], None] = _log.info, methods: tuple[str, ...] = METHODS) -> dict:
     """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""
     from graspme_bench.score.api import load_predictions
 
     subset_dir = Path(subset_dir)
     if approach not in APPROACHES:
         raise GraspmeError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")
-    for f in ("annotations.json", "objects.parquet", "scenes.parquet"):
+    for f in MERGED:
         if not (subset_dir / f).is_file():
             raise GraspmeError(f"no {f} in {subset_dir}: give a subset folder made by generate")
     gt = load_ground_truth(subset_dir)
@@ -219,7 +223,7 @@ def read_report(path: Path) -> dict:
         raise GraspmeError(f"cannot read grasp report {path}: {e}") from None
     if not isinstance(report, dict) or "grasp_eval_version" not in report or \
             not isinstance(report.get("trials"), list):
-        raise GraspmeError(f"{path} is not a report of graspme-bench grasp-eval --json")
+        raise GraspmeError(f"{path} is not a grasp-eval report")
     return report
 
 

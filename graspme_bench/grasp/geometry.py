@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from trimesh.transformations import quaternion_from_matrix
 
+from graspme_bench.errors import OptionError
 from graspme_bench.sim.camera import project
 
 INWARD = 0.01  # m past the visible surface, along the view ray
@@ -241,4 +242,4 @@ def _grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: flo
         if np.linalg.norm(along) < 1e-9:
             along = np.array([1.0, 0.0, 0.0])
         return GraspPose(point, frame(down, np.cross(down, along)))
-    raise ValueError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")
+    raise OptionError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")

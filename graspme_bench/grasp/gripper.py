@@ -106,9 +106,6 @@ class Gripper:
                                      force=self.spec.force, maxVelocity=self.spec.finger_speed,
                                      physicsClientId=self.client)
 
-    def finger_positions(self) -> tuple[float, float]:
-        return tuple(pb.getJointState(self.body, j, physicsClientId=self.client)[0] for j in (0, 1))
-
     def touches(self, body: int) -> set[int]:
         """The gripper's links (-1 palm, 0 and 1 fingers) in contact with `body`."""
         return {p[3] for p in pb.getContactPoints(self.body, body, physicsClientId=self.client)}

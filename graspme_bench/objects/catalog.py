@@ -5,7 +5,7 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from graspme_bench.errors import DefinitionError, GraspmeError
+from graspme_bench.errors import DefinitionError
 from graspme_bench.resources import data_dir
 from graspme_bench.specs import ObjectDef, load_object_def
 
@@ -27,10 +27,3 @@ def load_catalog(folder: str | Path | None = None) -> dict[str, ObjectDef]:
 @lru_cache(maxsize=4)
 def default_catalog() -> dict[str, ObjectDef]:
     return load_catalog()
-
-
-def get_object(name: str, catalog: dict[str, ObjectDef] | None = None) -> ObjectDef:
-    cat = catalog if catalog is not None else default_catalog()
-    if name not in cat:
-        raise GraspmeError(f"unknown object type {name!r}; known: {', '.join(cat)}")
-    return cat[name]

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.errors import DefinitionError
-from graspme_bench.expr import evaluate
 from graspme_bench.objects import meshes
 from graspme_bench.specs import ObjectDef, Part
+from graspme_bench.specs.expr import evaluate
 
 # A keypoint expression is snapped to the nearest surface point; further than this from the
 # surface means the definition is wrong, not that the surface moved a little.
@@ -47,10 +47,6 @@ class ObjectInstance:
         for p in self.pieces:
             h.update(np.ascontiguousarray(p, dtype=np.float64).tobytes())
         return h.hexdigest()
-
-    @property
-    def extents(self) -> np.ndarray:
-        return np.ptp(self.vertices, axis=0)
 
 
 def sample_params(defn: ObjectDef, rng: np.random.Generator) -> dict[str, float]:

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
 
+from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE, open_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.score.groundtruth import GroundTruth, load_ground_truth
 from graspme_bench.score.report import score
@@ -18,6 +20,8 @@ from graspme_bench.score.validate import (
     validate_records,
 )
 
+_log = logging.getLogger(__name__)
+
 
 def cache_dir() -> Path:
     return Path(os.environ.get("GRASPME_CACHE", Path.home() / ".cache" / "graspme-bench"))
@@ -28,12 +32,12 @@ def official_data_here(split: str, subset: str, seed: int, root: Path = Path("da
     SPLIT --seed SEED` wrote there: same seed, spec, benchmark version, size, renderer), else None."""
     import json
 
-    from graspme_bench.splits import get_split
+    from graspme_bench.specs.registry import get_split
 
     spec = get_split(split)
     sdir = Path(root) / split / subset
     try:
-        meta = json.loads((sdir.parent / "dataset.json").read_bytes())
+        meta = json.loads((sdir.parent / DATASET_FILE).read_bytes())
     except (OSError, ValueError):
         return None
     same = (meta.get("split") == split and meta.get("seed") == seed and meta.get("renderer") == "tiny"
@@ -41,22 +45,21 @@ def official_data_here(split: str, subset: str, seed: int, root: Path = Path("da
             and meta.get("benchmark_version") == spec.benchmark_version
             and meta.get("split_spec_sha256") == spec.digest
             and meta.get("subsets", {}).get(subset) == spec.subset_size(subset))
-    return sdir if same and (sdir / "annotations.json").is_file() else None
+    return sdir if same and (sdir / ANNOTATIONS).is_file() else None
 
 
 def resolve_ground_truth(data: Path | None, subset: str | None, split: str | None, seed: int | None,
-                         log: Callable[[str], None] = print) -> GroundTruth:
+                         log: Callable[[str], None] = _log.info) -> GroundTruth:
     """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
     seed, generated into the cache the first time (the full subset: it is what is scored)."""
     if data is not None:
-        from graspme_bench.dataset.layout import open_subset
-
         return load_ground_truth(open_subset(data, subset))
     if split is None or subset is None:
-        raise GraspmeError("name the ground truth: --data DIR [--subset S], or --split, --subset "
-                           "and --seed (or a predictions object with split, subset and seed)")
-    from graspme_bench.generate import Request, generate
-    from graspme_bench.splits import get_split
+        raise GraspmeError("name the ground truth: a data folder (and its subset), or the official "
+                           "split, subset and seed (or a predictions object that names them)")
+    from graspme_bench.generate.request import Request
+    from graspme_bench.generate.run import generate
+    from graspme_bench.specs.registry import get_split
 
     spec = get_split(split)
     mine = official_data_here(split, subset, seed or 0)
@@ -66,8 +69,8 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
         return load_ground_truth(mine)
     out = cache_dir() / "datasets" / f"{split}-seed{seed or 0}"
     sdir = out / subset
-    if not (sdir / "annotations.json").exists():
-        from graspme_bench.generate import plan
+    if not (sdir / ANNOTATIONS).exists():
+        from graspme_bench.generate.request import plan
 
         n, cores = spec.subset_size(subset), os.cpu_count() or 1
         log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating its {n:,} scenes "
@@ -88,7 +91,7 @@ def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB
 
 def score_file(path: Path, *, data: Path | None = None, subset: str | None = None,
                split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
-               max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = print) -> dict:
+               max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = _log.info) -> dict:
     """The report for a predictions file (raises GraspmeError with a one-line message)."""
     path = Path(path)
     if not path.is_file():
@@ -120,7 +123,7 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
 
     raw, meta = unwrap(value)  # the wrapper may name the ground truth
     if meta.get("split"):
-        from graspme_bench.splits import split_names
+        from graspme_bench.specs.registry import split_names
 
         if meta["split"] not in split_names():
             raise PredictionsError(f"top level: unknown split {meta['split']!r}")

@@ -25,6 +25,7 @@ from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from graspme_bench.errors import OptionError
 from graspme_bench.score.groundtruth import GroundTruth
 
 AGNOSTIC_ID = 1
@@ -41,7 +42,8 @@ def backend_name(name: str | None = None) -> str:
         except ImportError:
             return "pycocotools"
     if name not in BACKENDS:
-        raise ValueError(f"unknown COCO backend {name!r}; known: {', '.join(BACKENDS)}")
+        raise OptionError(f"unknown COCO backend {name!r} (GRASPME_COCO_BACKEND); "
+                          f"known: {', '.join(BACKENDS)}")
     return name
 
 

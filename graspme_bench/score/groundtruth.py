@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
+from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE
 from graspme_bench.errors import GraspmeError
 
 
@@ -48,7 +49,7 @@ def symmetry_permutations(symmetry: str, k: int) -> list[list[int]]:
 
 
 def load_ground_truth(subset_dir: Path) -> GroundTruth:
-    path = Path(subset_dir) / "annotations.json"
+    path = Path(subset_dir) / ANNOTATIONS
     try:
         raw = path.read_bytes()
         coco = json.loads(raw)
@@ -57,7 +58,7 @@ def load_ground_truth(subset_dir: Path) -> GroundTruth:
     except ValueError:
         raise GraspmeError(f"{path} is not valid JSON") from None
     meta = {}
-    ds = Path(subset_dir).parent / "dataset.json"
+    ds = Path(subset_dir).parent / DATASET_FILE
     if ds.exists():
         meta = json.loads(ds.read_bytes())
     k = meta.get("num_keypoints") or len(coco["categories"][0]["keypoints"])

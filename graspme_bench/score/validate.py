@@ -59,7 +59,7 @@ def read_json(path: Path, max_mb: float = DEFAULT_MAX_MB) -> tuple[object, str]:
         raise PredictionsError(f"cannot read {path}: {e.strerror}") from None
     if size > max_mb * 1024 * 1024:
         raise PredictionsError(f"{path} is {size / 2**20:.0f} MB, more than the limit of {max_mb:g} MB "
-                               f"(raise it with --max-size-mb)")
+                               f"(raise the size limit)")
     data = path.read_bytes()
     if not data.strip():
         raise PredictionsError(f"{path} is empty")

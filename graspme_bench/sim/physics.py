@@ -194,10 +194,6 @@ class Simulator:
             os.replace(tmp, path)
         return path
 
-    def remove(self, body: int) -> None:
-        pb.removeBody(body, physicsClientId=self.client)
-        self._com.pop(body, None)
-
     # -- state ------------------------------------------------------------------------------
 
     def pose(self, body: int) -> Pose:

@@ -1,12 +1,13 @@
-"""The `maskrcnn` baseline plugin (torch is imported only when it runs)."""
+"""The `maskrcnn` baseline plugin: its options, declared once, and how it runs and trains
+(torch is imported only when it does)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
-from graspme_bench.errors import GraspmeError
-
-INSTALL = "the maskrcnn baseline needs torch and torchvision: pip install 'graspme-bench[baseline]'"
+from graspme_bench.baselines.options import Option
+from graspme_bench.errors import MissingDependency
 
 
 def require_torch() -> None:
@@ -14,25 +15,61 @@ def require_torch() -> None:
         import torch  # noqa: F401
         import torchvision  # noqa: F401
     except ImportError:
-        raise GraspmeError(INSTALL) from None
+        raise MissingDependency("torch and torchvision (for the maskrcnn baseline)", "baseline") from None
 
 
 class MaskRCNNBaseline:
     name = "maskrcnn"
-    description = "Mask R-CNN with a keypoint head (the paper's GraspME); needs --checkpoint"
+    description = "Mask R-CNN with a keypoint head (the paper's GraspME), trained from scratch"
+    options = (
+        Option("checkpoint", Path, help="The trained model (RUN/model_final.pt).", required=True),
+        Option("device", str, "cpu", "cpu or cuda."),
+        Option("batch_size", int, 2, "Images per forward pass.", min=1, max=256),
+        Option("max_detections", int, 100, "Detections kept per image (the mask and keypoint heads "
+               "run on each).", min=1, max=100),
+        Option("score_min", float, 0.05, "Drop detections scoring below this (torchvision's "
+               "box_score_thresh).", min=0.0, max=1.0),
+        Option("proposals", int, 1000, "RPN proposals kept after NMS per image (the box head runs "
+               "on each).", min=1, max=10000),
+    )
+    train_options = (
+        Option("config", str, help="A config of `baseline configs` (the paper's Table I).", required=True),
+        Option("iterations", int, help="Override the config's (small runs).", min=1),
+        Option("image_size", int, help="Override the config's.", min=32, max=4096),
+        Option("batch_size", int, help="Override the config's.", min=1, max=512),
+        Option("checkpoint_every", int, help="Override the config's.", min=1),
+        Option("lr", float, help="Override the base learning rate (from-scratch short runs need more "
+               "than 0.001).", min=1e-9, max=10.0),
+        Option("warmup", int, help="Override: linear lr warm-up over the first N iterations "
+               "(default 0).", min=0),
+        Option("roi_samples", int, help="Override the ROI samples per image (128); a quarter are "
+               "positives, and the mask and keypoint heads run on those: the bulk of a CPU iteration.",
+               min=4, max=4096),
+        Option("device", str, "cpu", "cpu or cuda."),
+        Option("out", Path, help="Run folder (default: runs/<config>); a killed run resumes from its "
+               "last checkpoint."),
+    )
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
         require_torch()
-        if not options.get("checkpoint"):
-            raise GraspmeError("baseline run maskrcnn needs --checkpoint RUN/model_final.pt")
         from graspme_bench.baselines.maskrcnn.predict import predict
 
-        return predict(Path(options["checkpoint"]), Path(subset_dir), options.get("device") or "cpu",
-                       int(options.get("batch_size") or 2),
-                       max_detections=int(options.get("max_detections") or 100),
-                       score_min=float(options.get("score_min") if options.get("score_min") is not None
-                                       else 0.05),
-                       proposals=int(options.get("proposals") or 1000), progress=True)
+        return predict(options["checkpoint"], Path(subset_dir), options["device"], options["batch_size"],
+                       max_detections=options["max_detections"], score_min=options["score_min"],
+                       proposals=options["proposals"], progress=True)
+
+    def train(self, data: Path, options: dict, log: Callable[[str], None]) -> Path:
+        from graspme_bench.baselines.maskrcnn.config import get_config
+
+        cfg = get_config(options["config"]).with_overrides(
+            iterations=options["iterations"], image_size=options["image_size"],
+            batch_size=options["batch_size"], checkpoint_every=options["checkpoint_every"],
+            lr=options["lr"], warmup_iterations=options["warmup"],
+            box_batch_size_per_image=options["roi_samples"])
+        require_torch()
+        from graspme_bench.baselines.maskrcnn.train import train
+
+        return train(cfg, data, options["out"] or Path("runs") / cfg.name, device=options["device"], log=log)
 
 
 plugin = MaskRCNNBaseline()

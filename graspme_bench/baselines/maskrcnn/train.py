@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -19,9 +20,12 @@ import torch
 
 from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
 from graspme_bench.baselines.maskrcnn.model import build_model
+from graspme_bench.dataset.layout import ANNOTATIONS, is_subset, open_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.torch_data import GraspmeDataset
+
+_log = logging.getLogger(__name__)
 
 
 def _rng(seed: int, it: int) -> np.random.Generator:
@@ -64,18 +68,18 @@ def augment(images, targets, names, rng):
 
 
 def _train_dir(data: Path) -> Path:
-    data = Path(data)
-    return data if (data / "annotations.json").exists() else data / "train"
+    """A subset folder, or a dataset folder's train subset."""
+    return open_subset(data, None if is_subset(Path(data)) else "train")
 
 
 def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
-          log: Callable[[str], None] = print, stop_after: int | None = None,
+          log: Callable[[str], None] = _log.info, stop_after: int | None = None,
           history: list[float] | None = None) -> Path:
     """Train `cfg` on the train subset of dataset folder `data` into run folder `out`.
     Returns the path of model_final.pt (or of the last checkpoint when stopped early)."""
     sdir = _train_dir(data)
     ds = GraspmeDataset(sdir, class_agnostic=cfg.class_agnostic)
-    data_digest = hashlib.sha256((sdir / "annotations.json").read_bytes()).hexdigest()
+    data_digest = hashlib.sha256((sdir / ANNOTATIONS).read_bytes()).hexdigest()
     torch.manual_seed(cfg.seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
     model = build_model(cfg, num_classes=ds.num_classes, num_keypoints=ds.num_keypoints).to(device)
@@ -88,7 +92,7 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
     if last.exists():
         ck = torch.load(last, map_location=device, weights_only=True)
         if ck["config"] != cfg.to_dict() or ck["data_sha256"] != data_digest:
-            raise GraspmeError(f"{out} holds a run of another config or data; choose another --out")
+            raise GraspmeError(f"{out} holds a run of another config or data; choose another run folder")
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
@@ -108,7 +112,7 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
         loss = sum(losses.values())
         if not torch.isfinite(loss):
             raise GraspmeError(f"the loss diverged at iteration {it + 1} ({loss.item()}); "
-                               f"lower --lr or raise --warmup")
+                               f"lower the learning rate or lengthen the warm-up")
         opt.zero_grad()
         loss.backward()
         if cfg.clip_grad_norm > 0:

@@ -9,13 +9,13 @@ from collections.abc import Callable
 import numpy as np
 from PIL import Image
 
-from graspme_bench.draw import draw_manifold, grid, label
 from graspme_bench.objects.extent import size_range
 from graspme_bench.objects.instance import sample_instance
 from graspme_bench.sim.camera import hemisphere_camera, project
 from graspme_bench.sim.physics import Pose, Simulator
 from graspme_bench.sim.render import DEFAULT_LIGHT, render
 from graspme_bench.specs import ObjectDef
+from graspme_bench.viz.draw import draw_manifold, grid, label
 
 
 def instance_rng(name: str, seed: int, index: int) -> np.random.Generator:

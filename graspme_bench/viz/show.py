@@ -11,8 +11,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 from pycocotools import mask as mask_utils
 
-from graspme_bench.draw import draw_manifold, grid, label
+from graspme_bench.dataset.layout import ANNOTATIONS
 from graspme_bench.errors import GraspmeError
+from graspme_bench.viz.draw import draw_manifold, grid, label
 
 VIEWS = ("rgb", "depth", "segmentation")
 PALETTE = np.array([(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48),
@@ -98,7 +99,7 @@ def parse_images(spec: str) -> list[int]:
             else:
                 ids.append(int(part))
     except ValueError:
-        raise GraspmeError(f"--images {spec!r}: expected e.g. 17, 0-15 or 1,4,9") from None
+        raise GraspmeError(f"images {spec!r}: expected e.g. 17, 0-15 or 1,4,9") from None
     return ids
 
 
@@ -126,7 +127,7 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
     if view not in VIEWS:
         raise GraspmeError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
     try:
-        coco = json.loads((subset_dir / "annotations.json").read_bytes())
+        coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
     except OSError:
         raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
     images = {im["id"]: im for im in coco["images"]}

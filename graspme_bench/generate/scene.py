@@ -11,13 +11,14 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.annotate import annotate_object, instance_map
+from graspme_bench.dataset.layout import scene_files
 from graspme_bench.dataset.png import encode_png
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.sim.physics import Simulator
 from graspme_bench.sim.render import render
 from graspme_bench.sim.simulate import simulate_scene
 from graspme_bench.specs import ObjectDef, SplitSpec
-from graspme_bench.splits import scene_rng, seed_path
+from graspme_bench.specs.registry import scene_rng, seed_path
 
 DEPTH_SCALE_MM = 0.1  # a depth PNG value times this is millimetres along the optical axis
 MAX_OBJECTS = 99  # annotation id = image id * 100 + object index + 1
@@ -35,11 +36,6 @@ class Timings:
     def add(self, other: Timings) -> None:
         for k in ("physics", "render", "annotate", "encode", "write"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
-
-
-def scene_files(index: int) -> dict[str, str]:
-    name = f"{index:06d}.png"
-    return {"rgb": f"images/{name}", "depth": f"depth/{name}", "segmentation": f"segmentation/{name}"}
 
 
 def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: int, subset: str,

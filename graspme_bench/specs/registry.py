@@ -8,16 +8,20 @@ index])))``, so scenes can be made alone, in any order, by any worker.
 from __future__ import annotations
 
 import hashlib
+import json
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
 from graspme_bench.errors import DefinitionError, GraspmeError
 from graspme_bench.objects.catalog import default_catalog
 from graspme_bench.resources import data_dir
-from graspme_bench.specs import ObjectDef, SplitSpec, load_split_spec
+from graspme_bench.specs.objects import ObjectDef
+from graspme_bench.specs.split import SplitSpec, load_split_spec
 
 SPLITS = ("simple", "complex", "part", "unseen")
+OFFICIAL_SEED = 0  # the official benchmark is --seed 0
 
 
 def split_names() -> list[str]:
@@ -60,3 +64,13 @@ def seed_path(split: str, seed: int, subset: str, index: int) -> list[int]:
 
 def scene_rng(split: str, seed: int, subset: str, index: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed_path(split, seed, subset, index))))
+
+
+def lock_path(split: str) -> Path:
+    """splits/<split>.lock: the digests of the official data (generate/lock.py makes it)."""
+    return data_dir("splits") / f"{split}.lock"
+
+
+def read_lock(split: str) -> dict | None:
+    p = lock_path(split)
+    return json.loads(p.read_bytes()) if p.exists() else None

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,10 +17,20 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from graspme_bench.dataset.layout import (
+    ANNOTATIONS,
+    DATASET_FILE,
+    FILES,
+    MERGED,
+    OBJECTS_INDEX,
+    SCENES_INDEX,
+    annotation_digest,
+    damaged_files,
+    scene_digests,
+)
 from graspme_bench.errors import GraspmeError
-from graspme_bench.lock import FILES, OFFICIAL_SEED, annotation_digest, read_lock, scene_digests
-
-MERGED = ("annotations.json", "scenes.parquet", "objects.parquet")
+from graspme_bench.generate.worker import run_shard
+from graspme_bench.specs.registry import OFFICIAL_SEED, read_lock
 
 
 @dataclass
@@ -34,38 +43,16 @@ class VerifyReport:
         return not self.problems
 
 
-def _sha(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def damaged_files(subset_dir: Path, rows: list[dict]) -> list[tuple[int, Path, str]]:
-    """(scene index, file, "missing" | "changed") for every scene file the index lists that is
-    absent or whose SHA-256 is not the recorded one."""
-    out = []
-    for r in rows:
-        for k in FILES:
-            f = subset_dir / r[f"{k}_file"]
-            if not f.is_file():
-                out.append((r["index"], f, "missing"))
-            elif _sha(f) != r[f"{k}_sha256"]:
-                out.append((r["index"], f, "changed"))
-    return out
-
-
 def verify(root: Path, sample: int = 3, seed: int = 0,
            log: Callable[[str], None] = lambda m: None) -> VerifyReport:
     root = Path(root)
     rep = VerifyReport()
     try:
-        meta = json.loads((root / "dataset.json").read_bytes())
+        meta = json.loads((root / DATASET_FILE).read_bytes())
     except (OSError, ValueError):
         raise GraspmeError(f"{root} has no readable dataset.json: not a dataset made by generate") from None
     subsets = meta.get("subsets", {})
-    expected_top = {"dataset.json", *subsets}
+    expected_top = {DATASET_FILE, *subsets}
     for p in sorted(root.iterdir()):
         if p.name not in expected_top:
             rep.problems.append(f"extra file: {p}")
@@ -77,9 +64,9 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
             rep.problems.extend(f"missing file: {sdir / m}" for m in missing)
             continue
         try:
-            rows = pq.read_table(sdir / "scenes.parquet").to_pylist()
-            coco = json.loads((sdir / "annotations.json").read_bytes())
-            pq.read_table(sdir / "objects.parquet")
+            rows = pq.read_table(sdir / SCENES_INDEX).to_pylist()
+            coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+            pq.read_table(sdir / OBJECTS_INDEX)
         except Exception as e:  # a truncated or corrupted index file
             rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
             continue
@@ -99,7 +86,7 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
         for a in coco["annotations"]:
             per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
         if any(per_image.get(r["index"], 0) != r["num_annotations"] for r in rows):
-            rep.problems.append(f"{sdir / 'annotations.json'}: annotation counts disagree with the index")
+            rep.problems.append(f"{sdir / ANNOTATIONS}: annotation counts disagree with the index")
         rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
                          f"{'ok' if not bad else f'{bad} bad'}")
         digests[subset] = scene_digests(sdir, coco, rows)
@@ -164,8 +151,6 @@ def _check_reproducible(meta: dict, digests: dict, sample: int, seed: int, rep: 
                         log: Callable[[str], None]) -> None:
     if sample <= 0 or not digests:
         return
-    from graspme_bench.generate import run_shard
-
     rng = np.random.default_rng(seed)
     done = 0
     compare = ("rgb", "depth", "segmentation", "annotations")
