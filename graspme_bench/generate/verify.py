@@ -58,43 +58,49 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
             rep.problems.append(f"extra file: {p}")
     digests: dict[str, dict[int, dict]] = {}
     for subset, n in subsets.items():
-        sdir = root / subset
-        missing = [m for m in MERGED if not (sdir / m).is_file()]
-        if missing:
-            rep.problems.extend(f"missing file: {sdir / m}" for m in missing)
-            continue
-        try:
-            rows = pq.read_table(sdir / SCENES_INDEX).to_pylist()
-            coco = json.loads((sdir / ANNOTATIONS).read_bytes())
-            pq.read_table(sdir / OBJECTS_INDEX)
-        except Exception as e:  # a truncated or corrupted index file
-            rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
-            continue
-        listed = set(MERGED) | {r[f"{k}_file"] for r in rows for k in FILES}
-        damaged = damaged_files(sdir, rows)
-        bad = len(damaged)
-        for _, f, what in damaged:
-            rep.problems.append(f"missing file: {f}" if what == "missing" else
-                                f"changed file: {f} (SHA-256 differs from the index)")
-        for f in sorted(p for p in sdir.rglob("*") if p.is_file()):
-            if str(f.relative_to(sdir)) not in listed:
-                rep.problems.append(f"extra file: {f}")
-        ids = [im["id"] for im in coco["images"]]
-        if ids != list(range(n)) or [r["index"] for r in rows] != list(range(n)):
-            rep.problems.append(f"{sdir}: the index and annotations.json do not hold scenes 0..{n - 1}")
-        per_image = {}
-        for a in coco["annotations"]:
-            per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
-        if any(per_image.get(r["index"], 0) != r["num_annotations"] for r in rows):
-            rep.problems.append(f"{sdir / ANNOTATIONS}: annotation counts disagree with the index")
-        rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
-                         f"{'ok' if not bad else f'{bad} bad'}")
-        digests[subset] = scene_digests(sdir, coco, rows)
+        d = _check_subset(root / subset, subset, n, rep)
+        if d is not None:
+            digests[subset] = d
 
     _check_environment(meta, rep)
     _check_official(root, meta, digests, rep)
     _check_reproducible(meta, digests, sample, seed, rep, log)
     return rep
+
+
+def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | None:
+    """Integrity of one subset folder (its files against its index, the index against
+    annotations.json); its scene digests, or None when its index cannot be read."""
+    missing = [m for m in MERGED if not (sdir / m).is_file()]
+    if missing:
+        rep.problems.extend(f"missing file: {sdir / m}" for m in missing)
+        return None
+    try:
+        rows = pq.read_table(sdir / SCENES_INDEX).to_pylist()
+        coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+        pq.read_table(sdir / OBJECTS_INDEX)
+    except Exception as e:  # a truncated or corrupted index file
+        rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
+        return None
+    listed = set(MERGED) | {r[f"{k}_file"] for r in rows for k in FILES}
+    damaged = damaged_files(sdir, rows)
+    for _, f, what in damaged:
+        rep.problems.append(f"missing file: {f}" if what == "missing" else
+                            f"changed file: {f} (SHA-256 differs from the index)")
+    for f in sorted(p for p in sdir.rglob("*") if p.is_file()):
+        if str(f.relative_to(sdir)) not in listed:
+            rep.problems.append(f"extra file: {f}")
+    ids = [im["id"] for im in coco["images"]]
+    if ids != list(range(n)) or [r["index"] for r in rows] != list(range(n)):
+        rep.problems.append(f"{sdir}: the index and annotations.json do not hold scenes 0..{n - 1}")
+    per_image: dict[int, int] = {}
+    for a in coco["annotations"]:
+        per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
+    if any(per_image.get(r["index"], 0) != r["num_annotations"] for r in rows):
+        rep.problems.append(f"{sdir / ANNOTATIONS}: annotation counts disagree with the index")
+    rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
+                     f"{'ok' if not damaged else f'{len(damaged)} bad'}")
+    return scene_digests(sdir, coco, rows)
 
 
 def environment() -> dict:

@@ -126,48 +126,9 @@ def unwrap(value) -> tuple[list, dict]:
     return value["predictions"], meta
 
 
-def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
-                     num_keypoints: int) -> tuple[list[dict], list[str]]:
-    """Check every record against the ground truth's images, categories and K.
-    Returns the clean records (at most 100 per image) and warnings. The per-record checks are
-    plain Python; keypoints, boxes and masks are then checked in bulk (with a slow path that
-    only runs to name the first bad record)."""
-    clean: list[dict] = []
-    boxes: list[tuple[int, list]] = []  # (record index, bbox)
-    kps: list[tuple[int, list]] = []
-    rles: list[tuple[int, dict]] = []
-    for i, r in enumerate(raw):
-        if type(r) is not dict:
-            raise PredictionsError(f"prediction {i}: must be an object")
-        try:
-            image_id, category_id, score = r["image_id"], r["category_id"], r["score"]
-        except KeyError:
-            missing = next(k for k in ("image_id", "category_id", "score") if k not in r)
-            raise PredictionsError(f"prediction {i}: missing field {missing!r}") from None
-        if type(image_id) is not int:
-            raise PredictionsError(f"prediction {i}: image_id must be an integer")
-        if image_id not in images:
-            raise PredictionsError(f"prediction {i}: image_id {image_id} is not an image of this subset")
-        if type(category_id) is not int:
-            raise PredictionsError(f"prediction {i}: category_id must be an integer")
-        if category_id not in category_ids:
-            raise PredictionsError(f"prediction {i}: unknown category_id {category_id} (known: "
-                                   f"{', '.join(map(str, sorted(category_ids)))})")
-        if not _num(score):
-            raise PredictionsError(f"prediction {i}: score must be a finite number")
-        rec = {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
-        if "bbox" in r:
-            rec["bbox"] = r["bbox"]
-            boxes.append((i, r["bbox"]))
-        if "segmentation" in r:
-            rec["segmentation"] = _check_rle(r["segmentation"], images[image_id], f"prediction {i}")
-            rles.append((i, rec["segmentation"]))
-        if "keypoints" in r:
-            rec["keypoints"] = r["keypoints"]
-            kps.append((i, r["keypoints"]))
-        if len(rec) == 4:
-            raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
-        clean.append(rec)
+def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
+    """Boxes, keypoints and compressed RLE counts of all records at once (numpy, and the
+    vectorised RLE checker); the first bad record is named."""
     _check_numbers(boxes, 4, "bbox must be 4 finite numbers [x, y, w, h]", "bbox must be 4 finite numbers")
     if boxes:
         wh = np.asarray([b for _, b in boxes], dtype=np.float64)[:, 2:]
@@ -185,6 +146,56 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
         if len(bad):
             raise PredictionsError(f"prediction {compressed[bad[0]][0]}: segmentation: RLE counts "
                                    f"are malformed or do not cover the image")
+
+
+def _record_head(i: int, r, images: dict[int, dict], category_ids: set[int]) -> dict:
+    """Prediction i's image, category and score, checked: its clean record so far."""
+    if type(r) is not dict:
+        raise PredictionsError(f"prediction {i}: must be an object")
+    try:
+        image_id, category_id, score = r["image_id"], r["category_id"], r["score"]
+    except KeyError:
+        missing = next(k for k in ("image_id", "category_id", "score") if k not in r)
+        raise PredictionsError(f"prediction {i}: missing field {missing!r}") from None
+    if type(image_id) is not int:
+        raise PredictionsError(f"prediction {i}: image_id must be an integer")
+    if image_id not in images:
+        raise PredictionsError(f"prediction {i}: image_id {image_id} is not an image of this subset")
+    if type(category_id) is not int:
+        raise PredictionsError(f"prediction {i}: category_id must be an integer")
+    if category_id not in category_ids:
+        raise PredictionsError(f"prediction {i}: unknown category_id {category_id} (known: "
+                               f"{', '.join(map(str, sorted(category_ids)))})")
+    if not _num(score):
+        raise PredictionsError(f"prediction {i}: score must be a finite number")
+    return {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
+
+
+def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
+                     num_keypoints: int) -> tuple[list[dict], list[str]]:
+    """Check every record against the ground truth's images, categories and K.
+    Returns the clean records (at most 100 per image) and warnings. The per-record checks are
+    plain Python; keypoints, boxes and masks are then checked in bulk (with a slow path that
+    only runs to name the first bad record)."""
+    clean: list[dict] = []
+    boxes: list[tuple[int, list]] = []  # (record index, bbox)
+    kps: list[tuple[int, list]] = []
+    rles: list[tuple[int, dict]] = []
+    for i, r in enumerate(raw):
+        rec = _record_head(i, r, images, category_ids)
+        if "bbox" in r:
+            rec["bbox"] = r["bbox"]
+            boxes.append((i, r["bbox"]))
+        if "segmentation" in r:
+            rec["segmentation"] = _check_rle(r["segmentation"], images[rec["image_id"]], f"prediction {i}")
+            rles.append((i, rec["segmentation"]))
+        if "keypoints" in r:
+            rec["keypoints"] = r["keypoints"]
+            kps.append((i, r["keypoints"]))
+        if len(rec) == 4:
+            raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
+        clean.append(rec)
+    _check_bulk(boxes, kps, rles, num_keypoints)
     return _top_per_image(clean)
 
 
