@@ -303,7 +303,7 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
         _writable(json_out)
     report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
                         class_agnostic=class_agnostic, max_mb=max_size_mb,
-                        log=lambda m: click.echo(m, err=True))
+                        log=lambda m: click.echo(m, err=True), progress=True)
     click.echo(table(report, per_category))
     if json_out:
         write_bytes_atomic(json_out, dumps(report))

@@ -49,7 +49,7 @@ def official_data_here(split: str, subset: str, seed: int, root: Path = Path("da
 
 
 def resolve_ground_truth(data: Path | None, subset: str | None, split: str | None, seed: int | None,
-                         log: Callable[[str], None] = _log.info) -> GroundTruth:
+                         log: Callable[[str], None] = _log.info, progress: bool = False) -> GroundTruth:
     """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
     seed, generated into the cache the first time (the full subset: it is what is scored)."""
     if data is not None:
@@ -77,7 +77,8 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
             f"({plan(n, cores)}) into {out}; set GRASPME_CACHE to put the cache elsewhere, or score "
             f"with --data DIR/{subset} on data you generated")
         generate(Request(split=split, seed=seed or 0, subsets=(subset,), out=out,
-                         workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log)
+                         workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log,
+                 progress=progress)
     return load_ground_truth(sdir)
 
 
@@ -91,13 +92,15 @@ def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB
 
 def score_file(path: Path, *, data: Path | None = None, subset: str | None = None,
                split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
-               max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = _log.info) -> dict:
-    """The report for a predictions file (raises GraspmeError with a one-line message)."""
+               max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = _log.info,
+               progress: bool = False) -> dict:
+    """The report for a predictions file (raises GraspmeError with a one-line message); `progress`
+    shows a progress line if the official ground truth must be generated first."""
     path = Path(path)
     if not path.is_file():
         raise PredictionsError(f"no predictions file {path}")
     value, digest = read_json(path, max_mb)
-    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log)
+    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log, progress)
 
 
 def score_records(predictions: list | dict, *, data: Path | None = None, subset: str | None = None,
@@ -117,7 +120,7 @@ def score_records(predictions: list | dict, *, data: Path | None = None, subset:
 
 
 def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic: bool,
-                  log: Callable[[str], None]) -> dict:
+                  log: Callable[[str], None], progress: bool = False) -> dict:
     """Score parsed predictions (a list or the wrapper object) whose bytes had `digest`."""
     from graspme_bench.dataset.layout import is_subset
 
@@ -130,7 +133,7 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
     # a subset folder names its subset; the wrapper's is then checked against it (below)
     named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
     gt = resolve_ground_truth(data, named, split or meta.get("split"),
-                              seed if seed is not None else meta.get("seed"), log)
+                              seed if seed is not None else meta.get("seed"), log, progress)
     for key, have in (("split", gt.split), ("subset", gt.subset)):
         if meta.get(key) and have and meta[key] != have:
             raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
