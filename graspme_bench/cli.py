@@ -213,17 +213,17 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
 @cli.command()
 @click.option("--split", required=True, metavar="NAME",
               help="simple, complex, part or unseen (splits/NAME.toml).")
-@click.option("--seed", default=0, show_default=True, type=int,
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
               help="Seed of the split; the official benchmark is seed 0.")
 @click.option("--subset", "subsets", multiple=True, metavar="NAME",
               help="train, val or test; repeat for several. Default: every subset of the split.")
-@click.option("--scenes", type=int, default=None,
+@click.option("--scenes", type=click.IntRange(1), default=None,
               help="Make the first N scenes of each chosen subset (default: the official size).")
-@click.option("--workers", type=int, default=None,
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
               help="Worker processes (default: all cores). The bytes do not depend on it.")
 @click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder (default: data/<split>).")
-@click.option("--image-size", type=int, default=None,
+@click.option("--image-size", type=click.IntRange(32, 4096), default=None,
               help="Image side in pixels (default: the split's, 512). Not the official data if changed.")
 @click.option("--renderer", type=click.Choice(["tiny", "egl"]), default="tiny", show_default=True,
               help="tiny: pybullet's TinyRenderer (CPU, canonical, the official data). egl: pybullet's "

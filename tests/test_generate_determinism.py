@@ -99,12 +99,12 @@ def test_second_concurrent_run_is_refused(tmp_path):
 
 @pytest.mark.parametrize("args, message", [
     (["--split", "medium"], "unknown split 'medium'"),
-    (["--split", "part", "--seed", "-1"], "--seed must be >= 0"),
-    (["--split", "part", "--scenes", "0"], "--scenes must be >= 1"),
+    (["--split", "part", "--seed", "-1"], "'--seed': -1 is not in the range x>=0"),
+    (["--split", "part", "--scenes", "0"], "'--scenes': 0 is not in the range x>=1"),
     (["--split", "part", "--scenes", "many"], "'many' is not a valid integer"),
     (["--split", "unseen", "--subset", "train"], "has no subset 'train'"),
     (["--split", "part", "--scenes", "40001"], "more than the"),
-    (["--split", "part", "--workers", "0"], "--workers must be >= 1"),
+    (["--split", "part", "--workers", "0"], "'--workers': 0 is not in the range 1<=x<=512"),
 ])
 def test_bad_arguments_give_one_line(args, message, tmp_path):
     r = subprocess.run([sys.executable, "-m", "graspme_bench", "generate", *args, "--out",
