@@ -1,4 +1,4 @@
-"""`graspme-bench generate`: a split's scenes, in shards, on a process pool, resumable.
+"""`graspme-bench generate`: a split's scenes, in shards, on worker processes (executors.py), resumable.
 
 Layout and guarantees (docs/FORMAT.md):
 - every file is written to a temporary name and renamed, so a final name holds a whole file;
