@@ -10,7 +10,13 @@ from pathlib import Path
 import click
 
 from graspme_bench import __version__
-from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE, open_dataset, open_subset
+from graspme_bench.dataset.layout import (
+    ANNOTATIONS,
+    DATASET_FILE,
+    annotations_sha256,
+    open_dataset,
+    open_subset,
+)
 from graspme_bench.errors import GraspmeError
 
 INTERRUPTED = "interrupted; nothing half-written is left: run the same command again to resume"
@@ -294,8 +300,7 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
     PREDS is a COCO results list [{image_id, category_id, score, bbox?, segmentation?, keypoints?}]
     or an object {"split", "subset", "seed", "predictions": [...]}.
     """
-    from graspme_bench.dataset.writer import dumps
-    from graspme_bench.io import write_bytes_atomic
+    from graspme_bench.io import dumps, write_bytes_atomic
     from graspme_bench.score.api import score_file
     from graspme_bench.score.report import table
 
@@ -744,7 +749,6 @@ def leaderboard_remake_baselines(data, root) -> None:
 def leaderboard_record_official(data, root) -> None:
     """Record the annotations digests of an official dataset folder DATA (seed 0, 512 px),
     after verifying it against the lock, in leaderboard/official.json."""
-    import hashlib
     import json
 
     from graspme_bench import leaderboard as lb
@@ -763,7 +767,7 @@ def leaderboard_record_official(data, root) -> None:
         spec_n = get_split(meta["split"]).subset_size(subset)
         if n != spec_n:
             raise GraspmeError(f"{data}/{subset} has {n} of its {spec_n} scenes; generate all of them")
-        digest = hashlib.sha256((data / subset / ANNOTATIONS).read_bytes()).hexdigest()
+        digest = annotations_sha256(data / subset)
         table[f"{meta['split']}/{subset}"] = digest
         click.echo(f"{meta['split']}/{subset}: {digest}")
     write_json_atomic(root / "official.json", dict(sorted(table.items())))

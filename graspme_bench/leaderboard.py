@@ -22,7 +22,7 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw
 
-from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
@@ -166,7 +166,7 @@ def find_subset(data: Path, split: str, subset: str) -> Path | None:
 def baseline_predictions(baseline: str, options: dict, subset_dir: Path) -> bytes:
     """The predictions file `graspme-bench baseline run` writes, as bytes."""
     from graspme_bench.baselines import registry
-    from graspme_bench.dataset.writer import dumps
+    from graspme_bench.io import dumps
 
     return dumps(registry.run(baseline, subset_dir, dict(options)))
 
@@ -188,7 +188,7 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
     if not isinstance(r, dict) or not isinstance(r.get("baseline"), str) or \
             not isinstance(r.get("options", {}), dict):
         return ["reproduce must be {\"baseline\": NAME, \"options\": {...}}"]
-    digest = hashlib.sha256((subset_dir / ANNOTATIONS).read_bytes()).hexdigest()
+    digest = annotations_sha256(subset_dir)
     if digest != entry["dataset_sha256"]:
         return [f"{subset_dir} is not the ground truth the entry was scored on"]
     data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)

@@ -77,6 +77,12 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+def annotations_sha256(subset_dir: Path) -> str:
+    """SHA-256 of a subset's annotations.json: the ground truth's identity in reports, entries
+    and leaderboard/official.json."""
+    return file_sha256(Path(subset_dir) / ANNOTATIONS)
+
+
 def damaged_files(subset_dir: Path, rows: list[dict]) -> list[tuple[int, Path, str]]:
     """(scene index, file, "missing" | "changed") for every scene file the index lists that is
     absent or whose SHA-256 is not the recorded one."""

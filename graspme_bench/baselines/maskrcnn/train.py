@@ -20,7 +20,7 @@ import torch
 
 from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
 from graspme_bench.baselines.maskrcnn.model import build_model
-from graspme_bench.dataset.layout import ANNOTATIONS, is_subset, open_subset
+from graspme_bench.dataset.layout import annotations_sha256, is_subset, open_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.torch_data import GraspmeDataset
@@ -79,7 +79,7 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
     Returns the path of model_final.pt (or of the last checkpoint when stopped early)."""
     sdir = _train_dir(data)
     ds = GraspmeDataset(sdir, class_agnostic=cfg.class_agnostic)
-    data_digest = hashlib.sha256((sdir / ANNOTATIONS).read_bytes()).hexdigest()
+    data_digest = annotations_sha256(sdir)
     torch.manual_seed(cfg.seed)
     torch.use_deterministic_algorithms(True, warn_only=True)
     model = build_model(cfg, num_classes=ds.num_classes, num_keypoints=ds.num_keypoints).to(device)
