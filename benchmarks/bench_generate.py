@@ -5,7 +5,9 @@
 1. `--scenes` scenes of Part/test at 512 x 512 with one worker, through the real driver
    (worker pool, shards, files, merge): time per scene split into pybullet physics, our scene
    sampling and mesh building, rendering, annotation, encoding and writing;
-   `overhead_ratio` = whole pipeline time / (pybullet physics + rendering) of the same scenes.
+   `overhead_ratio` = whole pipeline time / (pybullet physics + rendering) of the same scenes;
+   `render_share` = rendering time / whole pipeline time (how close generation runs to the
+   renderer's pace).
 2. The same scenes with 2 worker processes: `speedup_2_workers` = time(1) / time(2).
 3. `--rss-scenes` scenes (at `--rss-size` px, to keep it short) with one worker: every worker
    process's resident memory after its first shard and at its last (workers are recycled);
@@ -15,6 +17,7 @@
    throughput of the local pool at 2 workers; `scaling_per_core` = speedup_2_workers / 2; and
    `full_benchmark_hours`: 128,000 scenes at the 2-worker rate.
 The last line is one JSON object with the figures. Targets: overhead_ratio <= 1.15,
+render_share >= 0.60,
 speedup_2_workers >= 1.8 on 2 cores, rss_growth_mb < 50, ray_over_local >= 0.9,
 scaling_per_core >= 0.9.
 """
@@ -84,7 +87,9 @@ def main() -> None:
               f" encode {ms(t.encode):.1f}, write {ms(t.write):.1f}, process start + driver + merge "
               f"{ms(wall1 - t.physics - t.render - t.annotate - t.encode - t.write):.1f}")
         overhead = wall1 / (bullet + t.render)
-        print(f"  overhead_ratio (whole / (physics + render)) = {overhead:.3f}")
+        render_share = t.render / wall1
+        print(f"  overhead_ratio (whole / (physics + render)) = {overhead:.3f}, "
+              f"render_share (render / whole) = {render_share:.3f}")
 
         wall2, _, _ = timed_run(tmp / "w2", n, 2, args.size, args.split)
         speedup = wall1 / wall2
@@ -102,7 +107,9 @@ def main() -> None:
               f"{peak:.0f} MB, largest growth within a worker {growth:.1f} MB")
     print(json.dumps({
         "scenes_per_s": round(n / wall1, 3), "speedup_2_workers": round(speedup, 3),
-        "overhead_ratio": round(overhead, 3), "rss_growth_mb": round(growth, 1),
+        "overhead_ratio": round(overhead, 3), "render_share": round(render_share, 3),
+        "physics_ms": round(ms(bullet), 1), "render_ms": round(ms(t.render), 1),
+        "rss_growth_mb": round(growth, 1),
         "rss_peak_mb": round(peak, 1), "rss_scenes": args.rss_scenes, "image_size": args.size,
         "scenes": n, "cpus": os.cpu_count(), "scaling_per_core": round(speedup / 2, 3),
         "full_benchmark_hours": round(128000 / (n / wall2) / 3600, 2), **extra,

@@ -118,3 +118,35 @@ def test_add_refuses_a_predictions_file(board, tmp_path):
     p.write_text(json.dumps([{"image_id": 0, "category_id": 1, "score": 1.0, "bbox": [0, 0, 1, 1]}]))
     r = CliRunner().invoke(cli, ["leaderboard", "add", str(p), "--method", "M", "--root", str(root)])
     assert r.exit_code == 2 and "not a score report" in r.output and "Traceback" not in r.output
+
+
+def test_record_official_takes_only_complete_verified_official_data(board, part_root, tmp_path,
+                                                                    monkeypatch):
+    """record-official refuses data that is not the official make (here 128 px) and official
+    data that lacks scenes, in one line each, leaving official.json as it was; given a complete
+    verified subset it records the SHA-256 of its annotations.json and keeps the other rows."""
+    from graspme_bench.generate import Request, generate
+    from graspme_bench.specs.split import SplitSpec
+
+    root, _ = board
+    before = (root / "official.json").read_bytes()
+    runner = CliRunner()
+    r = runner.invoke(cli, ["leaderboard", "record-official", str(part_root), "--root", str(root)])
+    assert r.exit_code == 2 and "not verified official data" in r.output
+    assert len(r.output.strip().splitlines()) == 1 and (root / "official.json").read_bytes() == before
+
+    data = tmp_path / "unseen"  # the first 2 official test scenes: 512 px, seed 0, as the lock has
+    generate(Request(split="unseen", seed=0, subsets=("test",), scenes=2, workers=1, out=data),
+             progress=False, log=lambda m: None)
+    r = runner.invoke(cli, ["leaderboard", "record-official", str(data), "--root", str(root)])
+    assert r.exit_code == 2 and "has 2 of its" in r.output, r.output
+    assert (root / "official.json").read_bytes() == before
+
+    real = SplitSpec.subset_size
+    monkeypatch.setattr(SplitSpec, "subset_size",
+                        lambda self, s: 2 if self.name == "unseen" else real(self, s))
+    r = runner.invoke(cli, ["leaderboard", "record-official", str(data), "--root", str(root)])
+    assert r.exit_code == 0, r.output
+    table = json.loads((root / "official.json").read_text())
+    digest = hashlib.sha256((data / "test" / "annotations.json").read_bytes()).hexdigest()
+    assert table == {**json.loads(before), "unseen/test": digest}

@@ -220,10 +220,19 @@ def volume_and_centroid(vertices: np.ndarray, faces: np.ndarray) -> tuple[float,
 
 
 def closest_points(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """For each point [N, 3], the closest point on the triangle mesh (Ericson, RTCD 5.1.5)."""
+    """For each point [N, 3], the closest point on the triangle mesh (Ericson, RTCD 5.1.5).
+
+    Only triangles whose bounding box lies within some point's nearest-vertex distance can
+    hold a closest point, so only those are solved; they keep their order, so a tie resolves
+    as it would over all triangles and the result is the same."""
     p = np.asarray(points, dtype=np.float64)[:, None, :]  # [N, 1, 3] against [1, F, 3]
-    a, b, c = (vertices[faces[:, i]][None] for i in range(3))
-    q = _closest_on_triangles(p, a, b, c)  # [N, F, 3]
+    tri = vertices[faces]  # [F, 3 corners, 3]
+    lo, hi = tri.min(axis=1)[None], tri.max(axis=1)[None]
+    bound = ((vertices[None] - p) ** 2).sum(axis=2).min(axis=1)  # [N]
+    gap = ((np.maximum(lo - p, 0.0) + np.maximum(p - hi, 0.0)) ** 2).sum(axis=2)  # [N, F]
+    near = np.flatnonzero((gap <= bound[:, None] * (1 + 1e-9) + 1e-18).any(axis=0))
+    a, b, c = (tri[near, i][None] for i in range(3))
+    q = _closest_on_triangles(p, a, b, c)  # [N, F', 3]
     best = np.argmin(((q - p) ** 2).sum(axis=2), axis=1)
     return q[np.arange(len(p)), best]
 

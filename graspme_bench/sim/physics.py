@@ -32,6 +32,11 @@ LINEAR_DAMPING = 0.05
 ANGULAR_DAMPING = 0.3
 
 
+def _rows(fmt: str, a: np.ndarray) -> str:
+    """One line of `fmt` per row of `a`, in one formatting call (a mesh has hundreds of rows)."""
+    return (fmt * len(a)) % tuple(np.asarray(a).ravel().tolist())
+
+
 @dataclass(frozen=True)
 class Pose:
     """The object frame in the world: position (m) and quaternion (x, y, z, w)."""
@@ -172,25 +177,25 @@ class Simulator:
     def _collision_file(self, inst: ObjectInstance) -> Path:
         path = self.mesh_dir / f"{inst.digest()[:24]}.obj"
         if not path.exists():
-            lines, base = [], 1
+            parts, base = [], 1
             for i, piece in enumerate(inst.pieces):
-                lines.append(f"o piece{i}")
-                lines.extend(f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in piece)
+                n = len(piece)
                 # pybullet builds each convex hull from the vertices its faces use: a fan over all.
-                lines.extend(f"f {base} {base + j} {base + j + 1}" for j in range(1, len(piece) - 1))
-                base += len(piece)
+                j = base + np.arange(1, n - 1)
+                fan = np.column_stack([np.full(n - 2, base), j, j + 1])
+                parts.append(f"o piece{i}\n" + _rows("v %.9f %.9f %.9f\n", piece)
+                             + _rows("f %d %d %d\n", fan))
+                base += n
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text("\n".join(lines) + "\n")
+            tmp.write_text("".join(parts))
             os.replace(tmp, path)
         return path
 
     def _visual_file(self, inst: ObjectInstance) -> Path:
         path = self.mesh_dir / f"{inst.digest()[:24]}-visual.obj"
         if not path.exists():
-            lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in inst.vertices]
-            lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in inst.faces]
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text("\n".join(lines) + "\n")
+            tmp.write_text(_rows("v %.9f %.9f %.9f\n", inst.vertices) + _rows("f %d %d %d\n", inst.faces + 1))
             os.replace(tmp, path)
         return path
 
