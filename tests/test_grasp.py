@@ -218,6 +218,49 @@ def test_the_closing_point_is_centred_on_the_part_under_it():
     assert np.array_equal(centre_on_part(cam, depth, beside, 0.085).position, beside.position)
 
 
+def test_fingers_come_down_in_the_free_space_beside_a_neighbour():
+    """A box lies where the right finger of a grasp centred on a lying cylinder would come
+    down: that grasp collides in the simulation. From the depth image alone, free_fingers moves
+    the grasp along the closing line, away from the box, by about the overlap, and the moved
+    grasp comes down clear and holds; with the box away the pose is left as it is."""
+    from graspme_bench.grasp.geometry import centre_on_part, free_fingers
+    from graspme_bench.grasp.gripper import DEFAULT
+    from graspme_bench.sim.physics import Simulator
+    from graspme_bench.sim.render import render
+
+    cyl = _lying_cylinder(0.2, 0.05)
+    box = build_instance(default_catalog()["cuboid"], {"length": 0.1, "width": 0.04, "height": 0.04})
+    near = 0.047  # the box's face towards the cylinder; the right finger spans x 42.5-52.5 mm
+    # 4 cm high (under the palm), its length along y
+    beside = SceneObject(2, box, Pose((near + 0.02, 0.0, 0.02), (0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5))))
+    view = hemisphere_camera(0.0, 80.0, 0.6, (0.0, 0.0, 0.0), 42.0, 256, 0.05, 3.0)
+    cam = Camera(view.intrinsics(), view.world_to_camera())
+    across = frame(DOWN, np.array([1.0, 0.0, 0.0]))
+
+    def depth_of(objects):
+        with Simulator() as sim:
+            sim.add_table(0.8, 0.8, 0.05, (0.5, 0.5, 0.5, 1.0))
+            for o in objects:
+                sim.add_object(o.instance, o.pose, (0.8, 0.2, 0.2, 1.0))
+            return render(sim, view).depth
+
+    crowded = depth_of([cyl, beside])
+    centred = centre_on_part(cam, crowded, GraspPose(np.array([0.0, 0.0, 0.02]), across), 0.085)
+    moved = free_fingers(cam, crowded, centred, DEFAULT)
+    shift = moved.position - centred.position
+    overlap = centred.position[0] + 0.0425 + 0.01 - near
+    assert np.allclose(shift[1:], 0) and -overlap - 0.012 < shift[0] < -overlap
+    with GraspScene(0.8, [cyl, beside]) as scene:
+        assert scene.trial(1, centred).collided
+        out = scene.trial(1, moved)
+    assert not out.collided and out.held
+    alone = free_fingers(cam, depth_of([cyl]), centred, DEFAULT)
+    assert alone is centred
+    # stood on end (10 cm high), the box is under the palm wherever the fingers could go: kept
+    tall = SceneObject(2, box, Pose((near + 0.02, 0.0, 0.05), (0.0, np.sqrt(0.5), 0.0, np.sqrt(0.5))))
+    assert free_fingers(cam, depth_of([cyl, tall]), centred, DEFAULT) is centred
+
+
 def test_only_points_in_the_image_are_sampled():
     from graspme_bench.grasp.geometry import sample_in_image
 

@@ -28,7 +28,9 @@ from graspme_bench.dataset.layout import MERGED
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.geometry import (
     APPROACHES,
+    FREE_MARGIN,
     INWARD,
+    MAX_SHIFT,
     TABLE_CLEARANCE,
     Camera,
     depth_at,
@@ -43,7 +45,8 @@ from graspme_bench.score.manifold import match
 
 _log = logging.getLogger(__name__)
 
-REPORT_VERSION = "1.1"  # 1.1: top-down by default, in-image points, centred closing
+# 1.1: top-down by default, in-image points, centred closing; 1.2: fingers put down in free space
+REPORT_VERSION = "1.2"
 METHODS = ("predictions", "ground_truth", "random")
 
 
@@ -99,7 +102,6 @@ def _image_trials(job: tuple) -> list[dict]:
     far = float(image["far"])
     cam = Camera(np.asarray(image["K"], float), np.asarray(image["world_to_camera"], float))
     opening = DEFAULT.opening
-    corners = DEFAULT.corners()
     trials = []
     with GraspScene(table_size, objects) as scene:
         for t in tgts:
@@ -121,8 +123,7 @@ def _image_trials(job: tuple) -> list[dict]:
                         trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
                                        "no_surface": True})
                         continue
-                    g = grasp_pose(cam, uv, d, float(zi), approach, corners=corners,
-                                   depth_image=depth_m, opening=opening)
+                    g = grasp_pose(cam, uv, d, float(zi), approach, gripper=DEFAULT, depth_image=depth_m)
                     tips = cam.project(np.stack([g.position - g.closing * opening / 2,
                                                  g.position + g.closing * opening / 2]))
                     rec["fingers_uv"] = np.round(tips, 2).tolist()
@@ -204,6 +205,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
                          "matched": sum(len(v) for v in tg.values())},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
                      "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
+                     "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT,
                      "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
         "methods": {m: v for m, v in summarize(trials, gt.categories).items() if m in methods},
         "trials": trials,

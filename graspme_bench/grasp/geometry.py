@@ -20,6 +20,7 @@ import numpy as np
 from trimesh.transformations import quaternion_from_matrix
 
 from graspme_bench.errors import OptionError
+from graspme_bench.grasp.gripper import DEFAULT, GripperSpec
 from graspme_bench.sim.camera import project
 
 INWARD = 0.01  # m past the visible surface, along the view ray
@@ -178,15 +179,19 @@ def clear_of_table(pose: GraspPose, corners: np.ndarray, clearance: float = TABL
 
 def grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: float,
                approach: str = "camera", inward: float = INWARD,
-               corners: np.ndarray | None = None, depth_image: np.ndarray | None = None,
-               opening: float = 0.085) -> GraspPose:
-    """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2]
-    (centred on the part under it when the `depth_image` (m) is given; kept clear of the table
-    when the gripper's `corners` are given)."""
+               gripper: GripperSpec | None = None, depth_image: np.ndarray | None = None) -> GraspPose:
+    """The gripper pose for a grasp at pixel uv [2] across a manifold of image direction [2].
+    With the `depth_image` (m): centred on the part under it; with the `gripper` too: kept clear
+    of the table and, approaching from above, its fingers put down where the depth image shows
+    free space."""
     pose = _grasp_pose(cam, uv, direction, depth_m, approach, inward)
+    opening = (gripper or DEFAULT).opening
     if depth_image is not None:
         pose = centre_on_part(cam, depth_image, pose, opening)
-    return pose if corners is None else clear_of_table(pose, corners)
+    if gripper is None:
+        return pose
+    pose = clear_of_table(pose, gripper.corners())
+    return pose if depth_image is None else free_fingers(cam, depth_image, pose, gripper)
 
 
 CENTRE_STEP = 0.002  # m between the points probed along the closing line
@@ -243,3 +248,50 @@ def _grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: flo
             along = np.array([1.0, 0.0, 0.0])
         return GraspPose(point, frame(down, np.cross(down, along)))
     raise OptionError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")
+
+
+FREE_MARGIN = 0.003  # m around a finger's footprint (outward and along the jaw) that must be free
+MAX_SHIFT = 0.03  # m the fingers may move along the closing line to come down in free space
+
+
+def free_fingers(cam: Camera, depth_image: np.ndarray, pose: GraspPose, gripper: GripperSpec) -> GraspPose:
+    """Approaching from above, move the closing point along the closing line by the least amount
+    (in CENTRE_STEP steps, at most MAX_SHIFT) that puts both open fingers' footprints where the
+    depth image shows no surface above the fingertips, and the palm's none above its underside: a
+    robot lowers its fingers into the free space it sees beside the part, not onto a neighbour or
+    the part's own rim. The depth image and
+    camera only, the same for every method. Unchanged when already free, when no free place is
+    that near, or when the approach is not straight down."""
+    if pose.approach[2] > -0.99:
+        return pose
+    half, t, w = gripper.opening / 2, gripper.finger_thickness, gripper.finger_width
+    reach = half + t + FREE_MARGIN + MAX_SHIFT
+    x_axis, y_axis = pose.closing, pose.rotation[:, 1]
+    # The image window that can show anything over the fingers' possible footprints.
+    box = np.array([pose.position + a * x_axis + b * y_axis + np.array([0.0, 0.0, z])
+                    for a in (-reach, reach) for b in (-w, w) for z in (-0.02, 0.3)])
+    uv = cam.project(box)
+    h, wd = depth_image.shape
+    u0, v0 = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [wd - 1, h - 1])
+    u1, v1 = np.clip(np.ceil(uv.max(axis=0)).astype(int), 0, [wd - 1, h - 1])
+    vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+    pix = np.column_stack([uu.ravel() + 0.5, vv.ravel() + 0.5])
+    d = cam.lift(pix, depth_image[vv.ravel(), uu.ravel()]) - pose.position
+    x, y, below = d @ x_axis, d @ y_axis, d @ pose.approach
+    # what stands above the fingertips in the fingers' band along the jaw, and above the palm's
+    # underside in the palm's band
+    px, py, _ = gripper.palm_size
+    by_finger = np.sort(x[(np.abs(y) <= w / 2 + FREE_MARGIN) & (below < gripper.tip_beyond)])
+    by_palm = np.sort(x[(np.abs(y) <= py / 2 + FREE_MARGIN)
+                        & (below < gripper.tip_beyond - gripper.finger_length)])
+
+    def hits(seen: np.ndarray, lo: float, hi: float) -> bool:
+        return bool(np.searchsorted(seen, hi, "right") > np.searchsorted(seen, lo, "left"))
+
+    steps = np.arange(0.0, MAX_SHIFT + 1e-9, CENTRE_STEP)
+    for o in (v for k in steps for v in ((k,) if k == 0 else (k, -k))):
+        if (not hits(by_finger, o - half - t - FREE_MARGIN, o - half)
+                and not hits(by_finger, o + half, o + half + t + FREE_MARGIN)
+                and not hits(by_palm, o - px / 2 - FREE_MARGIN, o + px / 2 + FREE_MARGIN)):
+            return pose if o == 0 else GraspPose(pose.position + o * x_axis, pose.rotation)
+    return pose
