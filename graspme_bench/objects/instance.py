@@ -91,7 +91,9 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
 
     raw = np.array([[evaluate(e, values) for e in kp.at] for kp in defn.keypoints])
     inside = np.array([kp.inside for kp in defn.keypoints])
-    snapped = meshes.closest_points(raw, verts, faces)
+    snapped = raw.copy()  # interior keypoints stay where they are defined
+    if (~inside).any():
+        snapped[~inside] = meshes.closest_points(raw[~inside], verts, faces)
     dist = np.linalg.norm(snapped - raw, axis=1)
     far = np.flatnonzero(~inside & (dist > MAX_SNAP_M))
     if len(far):
