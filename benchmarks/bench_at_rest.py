@@ -26,7 +26,7 @@ def _contact(sim: Simulator, body: int, others: list[int]) -> dict:
         pts = pb.getClosestPoints(body, other, distance=0.05, physicsClientId=sim.client)
         for p in pts:
             gap, depth = min(gap, max(p[8], 0.0)), max(depth, -p[8])
-    return {"gap_mm": 1000 * gap, "overlap_mm": 1000 * depth}
+    return {"gap_mm": 1000 * min(gap, 0.05), "overlap_mm": 1000 * depth}  # 50 mm: nothing near
 
 
 def moved(subset_dir: str, scenes: int, seconds: float = 1.0) -> list[dict]:

@@ -5,7 +5,8 @@ Conventions (docs/GRASPING.md): a grasp point is the visible surface point under
 moved INWARD (1 cm) further along the view ray, since the closing point lies inside the object,
 then centred on the part under it along the closing line (from the depth image alone, which
 every method sees), then backed off along the approach if the open gripper would reach below
-the table top.
+the table top, then (approaching from above) moved along the closing line to where the depth
+image shows room for the fingers and the palm.
 The fingers close across the manifold: the closing direction is perpendicular to the manifold's
 local image direction, the jaw axis parallel to it. Approach `camera`: along the view ray
 (the gripper comes from the camera's side); `top`: straight down, the closing direction
