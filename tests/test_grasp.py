@@ -134,7 +134,8 @@ def test_ground_truth_manifolds_hold_far_more_often_than_random_points(report):
     assert gt["trials"] == rnd["trials"] >= 60
     assert gt["success"] >= 0.5 and gt["success"] - rnd["success"] >= 0.3, (gt, rnd)
     assert gt["ci95"][0] > rnd["ci95"][1]  # the intervals do not overlap
-    assert report["ground_truth"]["matched"] == report["ground_truth"]["objects"]  # oracle: all
+    g = report["ground_truth"]  # the oracle matches every object; none here is out of view
+    assert g["matched"] + g["out_of_view"] == g["objects"] and g["out_of_view"] == 0
 
 
 def test_the_same_seed_gives_the_same_report_whatever_the_workers(report, simple_ds, oracle_preds):
@@ -271,3 +272,74 @@ def test_only_points_in_the_image_are_sampled():
     assert np.allclose(d, [1, 0])
     uv, _ = sample_in_image(line - [200, 0], "line", 5, rng, 64, 64)
     assert len(uv) == 0  # wholly outside: nothing to try
+
+
+def test_in_view_is_whether_any_part_of_the_manifold_is_in_the_image():
+    from graspme_bench.grasp.geometry import in_view
+
+    assert in_view([[10.0, 10.0], [20.0, 30.0]], "line", 64, 64)
+    assert in_view([[-10.0, 32.0], [80.0, 32.0]], "line", 64, 64)  # both ends out, crosses it
+    assert not in_view([[-10.0, -5.0], [80.0, -1.0]], "line", 64, 64)  # passes above it
+    assert not in_view([[70.0, 10.0], [90.0, 50.0], [100.0, 5.0]], "line", 64, 64)
+    around = [[-10.0, -10.0], [100.0, -10.0], [100.0, 100.0], [-10.0, 100.0]]
+    assert in_view(around, "surface", 64, 64)  # the image lies inside the polygon
+    assert not in_view(around[:3], "line", 64, 64)  # open: two sides that pass by it
+    assert not in_view([[-10.0, -10.0], [100.0, -10.0], [100.0, -50.0]], "surface", 64, 64)
+
+
+def test_a_point_with_only_table_under_it_is_a_failed_grasp(simple_ds, tmp_path):
+    """A manifold put on the table beside an object (all its keypoints on one pixel that the
+    segmentation shows as table, not background) gives failed grasps that are not simulated,
+    while the same object's true manifold is tried in the simulation."""
+    from PIL import Image
+
+    from graspme_bench.baselines.oracle import plugin
+
+    preds = [p for p in plugin.predict(simple_ds, {}) if p["image_id"] == 0]
+    ann = json.loads((simple_ds / "annotations.json").read_text())
+    image = next(i for i in ann["images"] if i["id"] == 0)
+    seg = np.asarray(Image.open(simple_ds / image["segmentation_file"]))
+    depth = np.asarray(Image.open(simple_ds / image["depth_file"]), dtype=np.float64) * image["depth_scale"] / 1000
+    table = (seg == 0) & (depth < image["far"] * 0.999)
+    p = preds[0]
+    x, y, w, h = p["bbox"]
+    rows, cols = np.nonzero(table)
+    near = np.abs(cols + 0.5 - (x + w + 6)) + np.abs(rows + 0.5 - (y + h / 2))  # just right of the box
+    r, c = rows[np.argmin(near)], cols[np.argmin(near)]
+    k = len(p["keypoints"]) // 3
+    p["keypoints"] = [float(c) + 0.5, float(r) + 0.5, 2.0] * k
+    path = tmp_path / "beside.json"
+    path.write_text(json.dumps(preds))
+    rep = grasp_eval(path, simple_ds, grasps_per_object=3, scenes=1, log=lambda m: None)
+    target = next(a["id"] for a in ann["annotations"] if a["image_id"] == 0 and a["bbox"] == p["bbox"])
+    mine = [t for t in rep["trials"] if t["annotation_id"] == target]
+    beside = [t for t in mine if t["method"] == "predictions"]
+    truth = [t for t in mine if t["method"] == "ground_truth"]
+    assert len(beside) == 3 and all(t["no_surface"] and not t["held"] for t in beside)
+    assert len(truth) == 3 and not any(t.get("no_surface") for t in truth)
+
+
+def test_objects_whose_true_manifold_is_out_of_view_are_left_out(simple_ds, tmp_path):
+    """An object whose true keypoints all lie off the image is not graded for any method; the
+    report counts it."""
+    from graspme_bench.baselines.oracle import plugin
+    from graspme_bench.grasp.evaluate import targets
+    from graspme_bench.score.api import load_predictions
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(simple_ds)
+    path = tmp_path / "oracle.json"
+    path.write_text(json.dumps([p for p in plugin.predict(simple_ds, {}) if p["image_id"] == 0]))
+    preds = load_predictions(path, gt).records
+    before, out = targets(gt, preds, 0, False)
+    assert out == 0
+    a = next(a for a in gt.coco["annotations"] if a["image_id"] == 0)
+    kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
+    saved = a["keypoints"]
+    try:
+        a["keypoints"] = np.column_stack([kp[:, 0] - 10_000, kp[:, 1], kp[:, 2]]).reshape(-1).tolist()
+        after, out = targets(gt, preds, 0, False)
+    finally:
+        a["keypoints"] = saved
+    assert out == 1 and sum(map(len, after.values())) == sum(map(len, before.values())) - 1
+    assert a["id"] not in {t.annotation_id for v in after.values() for t in v}

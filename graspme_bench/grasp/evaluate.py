@@ -31,10 +31,12 @@ from graspme_bench.grasp.geometry import (
     FREE_MARGIN,
     INWARD,
     MAX_SHIFT,
+    MIN_HEIGHT,
     TABLE_CLEARANCE,
     Camera,
     depth_at,
     grasp_pose,
+    in_view,
     sample_in_image,
 )
 from graspme_bench.grasp.gripper import DEFAULT
@@ -45,8 +47,9 @@ from graspme_bench.score.manifold import match
 
 _log = logging.getLogger(__name__)
 
-# 1.1: top-down by default, in-image points, centred closing; 1.2: fingers put down in free space
-REPORT_VERSION = "1.2"
+# 1.1: top-down by default, in-image points, centred closing; 1.2: fingers put down in free space;
+# 1.3: a point with only table under its pixel fails, objects with the true manifold out of view left out
+REPORT_VERSION = "1.3"
 METHODS = ("predictions", "ground_truth", "random")
 
 
@@ -76,22 +79,29 @@ def _rng(*key: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(list(key))))
 
 
-def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> dict[int, list[Target]]:
-    """Per image id, the matched objects with their predicted, true and random manifolds."""
+def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> tuple[dict[int, list[Target]], int]:
+    """Per image id, the matched objects with their predicted, true and random manifolds; and
+    how many matched objects were left out because their true manifold lies wholly outside the
+    image (no method can be asked to grasp what the camera does not show)."""
     out: dict[int, list[Target]] = {}
+    out_of_view = 0
     for pair in match(gt, records, class_agnostic):
         if "keypoints" not in pair.pred:
             continue
         a, cat = pair.gt, gt.categories[pair.category_id]
         kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
         k = int((kg[:, 2] > 0).sum())
+        image = gt.images[a["image_id"]]
+        if not in_view(kg[:k, :2], cat.get("manifold", "line"), image["width"], image["height"]):
+            out_of_view += 1
+            continue
         rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)
         pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
                "ground_truth": kg[:k, :2], "random": rand}
         out.setdefault(a["image_id"], []).append(Target(
             a["id"], a["segmentation_id"], a["category_id"], cat.get("manifold", "line"),
             {m: np.round(p, 4).tolist() for m, p in pts.items()}))
-    return out
+    return out, out_of_view
 
 
 def _image_trials(job: tuple) -> list[dict]:
@@ -117,9 +127,11 @@ def _image_trials(job: tuple) -> list[dict]:
                     trials.append({**base, "uv": None, "held": False, "collided": False, "rise": 0.0,
                                    "no_surface": True})
                 z = depth_at(depth_m, uvs)
-                for uv, d, zi in zip(uvs, dirs, z, strict=True):
+                top = cam.lift(uvs, z)[:, 2] if len(uvs) else np.zeros(0)
+                for uv, d, zi, hi in zip(uvs, dirs, z, top, strict=True):
                     rec = {**base, "uv": [round(float(v), 2) for v in uv]}
-                    if zi >= far * 0.999:  # nothing under the pixel to grasp
+                    # nothing under the pixel (the far plane) or only the table: nothing to grasp
+                    if zi >= far * 0.999 or hi <= MIN_HEIGHT:
                         trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
                                        "no_surface": True})
                         continue
@@ -170,7 +182,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         log(f"warning: {w}")
     image_ids = sorted(gt.images)[:scenes] if scenes else sorted(gt.images)
     chosen = set(image_ids)
-    tg = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
+    tg, out_of_view = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
     if not tg:
         log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
             ">= 0.5): nothing to grasp")
@@ -202,7 +214,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         "predictions": {"file": Path(preds_path).name, "sha256": preds.sha256},
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                          "images": len(image_ids), "objects": n_gt,
-                         "matched": sum(len(v) for v in tg.values())},
+                         "matched": sum(len(v) for v in tg.values()), "out_of_view": out_of_view},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
                      "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
                      "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT,

@@ -98,6 +98,36 @@ def sample_in_image(points: np.ndarray, manifold: str, n: int, rng: np.random.Ge
     return got_p[:n], got_d[:n]
 
 
+def _segment_meets_box(a: np.ndarray, b: np.ndarray, width: float, height: float) -> bool:
+    """Does the segment a-b [2] meet the rectangle [0, width] x [0, height]? (Liang-Barsky)"""
+    t0, t1, d = 0.0, 1.0, b - a
+    for p, q in ((-d[0], a[0]), (d[0], width - a[0]), (-d[1], a[1]), (d[1], height - a[1])):
+        if abs(p) < 1e-12:
+            if q < 0:
+                return False
+        elif p < 0:
+            t0 = max(t0, q / p)
+        else:
+            t1 = min(t1, q / p)
+    return t0 <= t1
+
+
+def in_view(points: np.ndarray, manifold: str, width: int, height: int) -> bool:
+    """Does any part of the manifold (a polyline, or a closed polygon for `surface`) lie inside
+    the image? A manifold wholly outside it shows the camera nothing to grasp."""
+    pts = np.asarray(points, float).reshape(-1, 2)
+    if len(pts) == 0:
+        return False
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] <= width) & (pts[:, 1] >= 0) & (pts[:, 1] <= height)
+    if inside.any():
+        return True
+    closed = manifold == "surface" and len(pts) >= 3
+    ring = np.concatenate([pts, pts[:1]]) if closed else pts
+    if any(_segment_meets_box(a, b, width, height) for a, b in zip(ring[:-1], ring[1:], strict=True)):
+        return True
+    return bool(closed and _inside(pts, np.array([[width / 2, height / 2]]))[0])  # the image inside it
+
+
 @dataclass(frozen=True)
 class Camera:
     K: np.ndarray  # [3, 3]
