@@ -33,6 +33,21 @@ def _shards(out: Path) -> int:
     return len(list((out / "test" / ".shards").glob("shard-*.json")))
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_finished_run_leaves_nothing_in_the_temporary_folder(tmp_path, workers):
+    """Every pybullet client keeps its collision meshes in a folder of its own; a pool's worker
+    leaves by os._exit (past atexit), and each used to leave its empty folder behind: one per
+    worker per run, thousands in /tmp after a while."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    argv = [sys.executable, "-m", "graspme_bench", "generate", "--split", "simple", "--subset", "val",
+            "--scenes", "3", "--image-size", "32", "--quiet", "--workers", str(workers),
+            "--out", str(tmp_path / "out")]
+    subprocess.run(argv, check=True, capture_output=True, env={**os.environ, "TMPDIR": str(tmp)})
+    assert (tmp_path / "out" / "val" / "annotations.json").is_file()
+    assert sorted(p.name for p in tmp.iterdir()) == []
+
+
 # kill points: (workers, shard records written before the kill; -1: during start-up)
 KILLS = [(1, -1), (1, 0), (1, 1), (1, 3), (1, 5), (2, -1), (2, 0), (2, 2), (2, 4), (2, 6)]
 

@@ -4,8 +4,10 @@ one way to be made, wherever and whenever it is."""
 
 from __future__ import annotations
 
+import atexit
 import os
 import time
+from multiprocessing.util import Finalize
 from pathlib import Path
 
 from graspme_bench.errors import GraspmeError
@@ -16,6 +18,7 @@ _WORKER: dict = {}
 
 
 def _simulator(renderer: str = "tiny"):
+    from graspme_bench.sim.bullet import quiet
     from graspme_bench.sim.physics import Simulator
 
     # One client per renderer and process, kept: pybullet's EGL plugin crashes when it is loaded
@@ -23,16 +26,15 @@ def _simulator(renderer: str = "tiny"):
     key = f"sim-{renderer}"
     if key not in _WORKER:
         _WORKER[key] = sim = Simulator(renderer=renderer)
-        if renderer == "egl":  # the plugin prints when it is unloaded: close it quietly at exit
-            import atexit
 
-            from graspme_bench.sim.bullet import quiet
+        def close_quietly():  # the EGL plugin prints when it is unloaded
+            with quiet():
+                sim.close()
 
-            def close_quietly():
-                with quiet():
-                    sim.close()
-
-            atexit.register(close_quietly)
+        # Closed at exit, which also removes its mesh folder: atexit in the main process, and
+        # multiprocessing's finalizers in a pool's worker (which leaves by os._exit, past atexit).
+        atexit.register(close_quietly)
+        Finalize(sim, close_quietly, exitpriority=10)
     return _WORKER[key]
 
 
