@@ -299,7 +299,8 @@ def test_a_point_with_only_table_under_it_is_a_failed_grasp(simple_ds, tmp_path)
     ann = json.loads((simple_ds / "annotations.json").read_text())
     image = next(i for i in ann["images"] if i["id"] == 0)
     seg = np.asarray(Image.open(simple_ds / image["segmentation_file"]))
-    depth = np.asarray(Image.open(simple_ds / image["depth_file"]), dtype=np.float64) * image["depth_scale"] / 1000
+    depth_png = np.asarray(Image.open(simple_ds / image["depth_file"]), dtype=np.float64)
+    depth = depth_png * image["depth_scale"] / 1000
     table = (seg == 0) & (depth < image["far"] * 0.999)
     p = preds[0]
     x, y, w, h = p["bbox"]

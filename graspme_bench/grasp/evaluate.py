@@ -217,7 +217,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
                          "matched": sum(len(v) for v in tg.values()), "out_of_view": out_of_view},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
                      "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
-                     "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT,
+                     "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT, "min_part_height_m": MIN_HEIGHT,
                      "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
         "methods": {m: v for m, v in summarize(trials, gt.categories).items() if m in methods},
         "trials": trials,
