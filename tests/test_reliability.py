@@ -3,9 +3,11 @@ damaged files; every time the folder ends byte-identical to an uninterrupted run
 gets one clear line and nothing half-written."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,19 +35,23 @@ def _shards(out: Path) -> int:
     return len(list((out / "test" / ".shards").glob("shard-*.json")))
 
 
-@pytest.mark.parametrize("workers", [1, 2])
-def test_a_finished_run_leaves_nothing_in_the_temporary_folder(tmp_path, workers):
-    """Every pybullet client keeps its collision meshes in a folder of its own; a pool's worker
-    leaves by os._exit (past atexit), and each used to leave its empty folder behind: one per
-    worker per run, thousands in /tmp after a while."""
-    tmp = tmp_path / "tmp"
-    tmp.mkdir()
-    argv = [sys.executable, "-m", "graspme_bench", "generate", "--split", "simple", "--subset", "val",
-            "--scenes", "3", "--image-size", "32", "--quiet", "--workers", str(workers),
-            "--out", str(tmp_path / "out")]
-    subprocess.run(argv, check=True, capture_output=True, env={**os.environ, "TMPDIR": str(tmp)})
-    assert (tmp_path / "out" / "val" / "annotations.json").is_file()
-    assert sorted(p.name for p in tmp.iterdir()) == []
+@pytest.mark.parametrize("workers, executor", [(1, "local"), (2, "local"), (2, "ray")])
+def test_a_finished_run_leaves_nothing_in_the_temporary_folder(tmp_path, workers, executor):
+    """Each pybullet client used to keep its collision meshes in a temporary folder of its own,
+    and a worker that leaves by os._exit (a pool's) or is stopped (Ray's) left it behind: one per
+    worker per run, thousands in /tmp after a while. (Ray's own session folder is Ray's.)"""
+    # short: Ray puts its sockets under TMPDIR, and a socket's path has at most 107 bytes
+    tmp = Path(tempfile.mkdtemp(prefix="gt-", dir="/tmp"))
+    try:
+        argv = [sys.executable, "-m", "graspme_bench", "generate", "--split", "simple", "--subset", "val",
+                "--scenes", "3", "--image-size", "32", "--quiet", "--workers", str(workers),
+                "--executor", executor, "--out", str(tmp_path / "out")]
+        r = subprocess.run(argv, capture_output=True, text=True, env={**os.environ, "TMPDIR": str(tmp)})
+        assert r.returncode == 0, r.stderr
+        assert (tmp_path / "out" / "val" / "annotations.json").is_file()
+        assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("graspme")) == []
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 # kill points: (workers, shard records written before the kill; -1: during start-up)

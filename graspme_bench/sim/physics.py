@@ -65,8 +65,10 @@ class Simulator:
         self.renderer = renderer
         if renderer == "egl":
             self._load_egl()
-        self._tmp = None if mesh_dir else tempfile.TemporaryDirectory(prefix="graspme-meshes-")
-        self.mesh_dir = Path(mesh_dir or self._tmp.name)
+        # Collision meshes pass through files pybullet reads once and that are removed at once;
+        # only EGL's visual meshes stay on disk, in a folder made when the first is written.
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        self._mesh_dir = Path(mesh_dir) if mesh_dir else None
         self._com: dict[int, np.ndarray] = {}
         # Seconds spent inside pybullet's physics (reset, bodies, stepping until rest): the
         # benchmark compares the whole pipeline against this plus the rendering time.
@@ -174,8 +176,21 @@ class Simulator:
         self._com[body] = com
         return body
 
+    @property
+    def mesh_dir(self) -> Path:
+        if self._mesh_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="graspme-meshes-")
+            self._mesh_dir = Path(self._tmp.name)
+        return self._mesh_dir
+
     def _collision_file(self, inst: ObjectInstance) -> Path:
-        path = self.mesh_dir / f"{inst.digest()[:24]}.obj"
+        # Named by the mesh's digest: pybullet caches files it has read by name, so a name must
+        # never come back with other contents. Without a mesh folder, in the temporary folder
+        # with this process's id (no folder to leave behind; no other process removes it first).
+        if self._mesh_dir is None:
+            path = Path(tempfile.gettempdir()) / f"graspme-{inst.digest()[:24]}-{os.getpid()}.obj"
+        else:
+            path = self._mesh_dir / f"{inst.digest()[:24]}.obj"
         if not path.exists():
             parts, base = [], 1
             for i, piece in enumerate(inst.pieces):
