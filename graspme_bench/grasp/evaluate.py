@@ -208,6 +208,8 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     tried = sum(1 for t in trials if not t.get("no_surface"))
     log(f"{len(trials)} grasps ({tried} simulated) on {len(jobs)} images in {seconds:.1f} s: "
         f"{seconds / max(tried, 1) * workers:.3f} s per simulated grasp and worker")
+    if out_of_view:
+        log(f"{out_of_view} matched objects left out: their true manifold lies wholly outside the image")
     n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)
     return {
         "grasp_eval_version": REPORT_VERSION,
