@@ -4,7 +4,6 @@ one way to be made, wherever and whenever it is."""
 
 from __future__ import annotations
 
-import atexit
 import os
 import time
 from multiprocessing.util import Finalize
@@ -31,9 +30,8 @@ def _simulator(renderer: str = "tiny"):
             with quiet():
                 sim.close()
 
-        # Closed at exit, which also removes its mesh folder: atexit in the main process, and
-        # multiprocessing's finalizers in a pool's worker (which leaves by os._exit, past atexit).
-        atexit.register(close_quietly)
+        # Closed at exit, which also removes its mesh folder: multiprocessing's finalizers run
+        # at the main process's exit (atexit) and in a pool's worker, which leaves by os._exit.
         Finalize(sim, close_quietly, exitpriority=10)
     return _WORKER[key]
 

@@ -88,18 +88,18 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> tuple[d
     for pair in match(gt, records, class_agnostic):
         if "keypoints" not in pair.pred:
             continue
-        a, cat = pair.gt, gt.categories[pair.category_id]
+        a, manifold = pair.gt, gt.categories[pair.category_id].get("manifold", "line")
         kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
         k = int((kg[:, 2] > 0).sum())
         image = gt.images[a["image_id"]]
-        if not in_view(kg[:k, :2], cat.get("manifold", "line"), image["width"], image["height"]):
+        if not in_view(kg[:k, :2], manifold, image["width"], image["height"]):
             out_of_view += 1
             continue
         rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)
         pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
                "ground_truth": kg[:k, :2], "random": rand}
         out.setdefault(a["image_id"], []).append(Target(
-            a["id"], a["segmentation_id"], a["category_id"], cat.get("manifold", "line"),
+            a["id"], a["segmentation_id"], a["category_id"], manifold,
             {m: np.round(p, 4).tolist() for m, p in pts.items()}))
     return out, out_of_view
 
