@@ -13,6 +13,7 @@ from PIL import Image
 
 from graspme_bench.cli import cli
 from graspme_bench.export.detectron2 import register_graspme
+from graspme_bench.specs.registry import get_split
 
 
 def ultralytics_checks(lines: list[str], nc: int, k: int | None) -> None:
@@ -165,7 +166,8 @@ def test_parquet_export_declares_hugging_face_features_and_a_card(tmp_path, part
     assert [f["name"] for f in header["dataset_info"]["features"]] == list(feats)
     g = header["graspme_bench"]
     assert g["split"] == "part" and g["seed"] == 0 and g["num_keypoints"] == 10 and g["oks_sigma"] == 0.05
-    assert g["benchmark_version"] == "1.1" and g["keypoints"]["banana"] == coco["categories"][0]["keypoints"]
+    assert g["benchmark_version"] == get_split("part").benchmark_version
+    assert g["keypoints"]["banana"] == coco["categories"][0]["keypoints"]
     assert "hager2021graspme" in text
 
 

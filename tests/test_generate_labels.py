@@ -173,7 +173,7 @@ def _ray_sees(sim, eye, x, body, forward, inside=0.0):
 def test_visibility_agrees_with_ray_casts(which, request):
     """Independent of the render: cast rays from the camera to each in-frame keypoint through
     the rebuilt scene's collision geometry. Where the answer is the same for the keypoint and
-    for points one pixel beside it (not a silhouette case, which the labels may decide
+    for the centres of its pixel and the 8 around it (not a silhouette case, which the labels may decide
     either way), v = 2 must mean the keypoint is the first thing the ray meets."""
     ds = request.getfixturevalue(which)
     coco, cats, images = _annotated(ds)
@@ -194,8 +194,12 @@ def test_visibility_agrees_with_ray_casts(which, request):
                     if not (0 <= u < im["width"] and 0 <= v < im["height"]):
                         continue
                     px = (T[:3, :3] @ x + T[:3, 3])[2] / f  # one pixel at the keypoint's depth
-                    answers = {_ray_sees(sim, eye, x + o * px, body, T[2, :3], di)
-                               for o in (0 * right, right, -right, down, -down)}
+                    # The keypoint itself and the centres of its pixel and of the 8 around it:
+                    # the samples the label's rule may look at (annotate.keypoint_visibility).
+                    offsets = [(0.0, 0.0)] + [(np.floor(u) + 0.5 + du - u, np.floor(v) + 0.5 + dv - v)
+                                              for du in (-1, 0, 1) for dv in (-1, 0, 1)]
+                    answers = {_ray_sees(sim, eye, x + (ou * right + ov * down) * px, body, T[2, :3], di)
+                               for ou, ov in offsets}
                     if len(answers) > 1:
                         ambiguous += 1
                         continue

@@ -22,14 +22,26 @@ from graspme_bench.sim.bullet import pb, quiet
 
 TIME_STEP = 1.0 / 240.0
 GRAVITY = -9.81
+SOLVER_ITERATIONS = 50
 OBJECT_FRICTION = 0.7
 TABLE_FRICTION = 0.8
 # A little rolling and spinning friction so cylinders and apples come to rest on a table.
 ROLLING_FRICTION = 0.002
 SPINNING_FRICTION = 0.002
+# At rest: every body stays this close to where it was when the calm began, for this long
+# (speeds averaged over the window, so the solver's jitter does not hide a slow creep or tilt).
+REST_STEPS = 24  # 0.1 s
+CHECK_EVERY = 6
 # Air and contact losses pybullet does not model; damps the rocking of light, curved objects.
 LINEAR_DAMPING = 0.05
 ANGULAR_DAMPING = 0.3
+
+
+def _moved(a: tuple, b: tuple) -> tuple[float, float]:
+    """How far a body went between two (position, quaternion) states: metres and radians."""
+    d = float(np.linalg.norm(np.subtract(b[0], a[0])))
+    dot = min(1.0, abs(float(np.dot(a[1], b[1]))))
+    return d, 2.0 * float(np.arccos(dot))
 
 
 def _rows(fmt: str, a: np.ndarray) -> str:
@@ -70,6 +82,7 @@ class Simulator:
         self._tmp: tempfile.TemporaryDirectory | None = None
         self._mesh_dir = Path(mesh_dir) if mesh_dir else None
         self._com: dict[int, np.ndarray] = {}
+        self._mass: dict[int, float] = {}
         # Seconds spent inside pybullet's physics (reset, bodies, stepping until rest): the
         # benchmark compares the whole pipeline against this plus the rendering time.
         self.bullet_seconds = 0.0
@@ -117,10 +130,10 @@ class Simulator:
         c = self.client
         with self._timed():
             pb.resetSimulation(physicsClientId=c)
-            pb.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=50,
+            pb.setPhysicsEngineParameter(fixedTimeStep=TIME_STEP, numSolverIterations=SOLVER_ITERATIONS,
                                          deterministicOverlappingPairs=1, physicsClientId=c)
             pb.setGravity(0, 0, GRAVITY, physicsClientId=c)
-        self._com = {}
+        self._com, self._mass = {}, {}
 
     # -- bodies -----------------------------------------------------------------------------
 
@@ -173,7 +186,7 @@ class Simulator:
                           rollingFriction=ROLLING_FRICTION, spinningFriction=SPINNING_FRICTION,
                           linearDamping=LINEAR_DAMPING, angularDamping=ANGULAR_DAMPING,
                           physicsClientId=c)
-        self._com[body] = com
+        self._com[body], self._mass[body] = com, inst.mass
         return body
 
     @property
@@ -223,6 +236,46 @@ class Simulator:
         origin = np.asarray(pos) - rot @ self._com[body]
         return Pose(tuple(origin.tolist()), tuple(orn))
 
+    def place(self, body: int, pose: Pose) -> None:
+        """Put a body's object frame at `pose`, at rest."""
+        rot = np.array(pb.getMatrixFromQuaternion(pose.orientation)).reshape(3, 3)
+        com = np.asarray(pose.position) + rot @ self._com[body]
+        with self._timed():
+            pb.resetBasePositionAndOrientation(body, com.tolist(), list(pose.orientation),
+                                               physicsClientId=self.client)
+            pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def clearance(self, body: int, others: list[int], reach: float = 0.05) -> float:
+        """The gap (m) between `body` and the nearest of `others` as the contact solver sees it
+        (collision margins included); negative when they overlap; `reach` when none is nearer."""
+        with self._timed():
+            gap = reach
+            for other in others:
+                for p in pb.getClosestPoints(body, other, distance=reach, physicsClientId=self.client):
+                    gap = min(gap, p[8])
+            return gap
+
+    def below(self, x: float, y: float, top: float = 2.0) -> int:
+        """The body the vertical line through (x, y) meets first coming down from `top`
+        (-1 for none)."""
+        with self._timed():
+            return int(pb.rayTest([x, y, top], [x, y, -1.0], physicsClientId=self.client)[0][0])
+
+    @contextmanager
+    def held_still(self, bodies: list[int]):
+        """Within the block the bodies are static (mass 0); after it they have their masses back."""
+        c = self.client
+        with self._timed():
+            inertia = [pb.getDynamicsInfo(b, -1, physicsClientId=c)[2] for b in bodies]
+            for b in bodies:
+                pb.changeDynamics(b, -1, mass=0.0, physicsClientId=c)
+        try:
+            yield
+        finally:
+            with self._timed():
+                for b, i in zip(bodies, inertia, strict=True):
+                    pb.changeDynamics(b, -1, mass=self._mass[b], localInertiaDiagonal=i, physicsClientId=c)
+
     def velocity(self, body: int) -> tuple[float, float]:
         lin, ang = pb.getBaseVelocity(body, physicsClientId=self.client)
         return float(np.linalg.norm(lin)), float(np.linalg.norm(ang))
@@ -245,6 +298,45 @@ class Simulator:
             moving = any(v > lin_thr or w > ang_thr for v, w in map(self.velocity, bodies))
             calm = 0 if moving else calm + check_every
             if calm >= calm_steps:
+                return True, step
+        return False, max_steps
+
+    def settle_still(self, bodies: list[int], max_steps: int, lin_thr: float, ang_thr: float,
+                     rest_steps: int = REST_STEPS, check_every: int = CHECK_EVERY) -> tuple[bool, int]:
+        """Step until every body has stayed, for `rest_steps` steps, within lin_thr * t metres and
+        ang_thr * t radians of its pose when that calm began (t = rest_steps * TIME_STEP: the
+        thresholds are average speeds, m/s and rad/s), or `max_steps` pass.
+        Returns (settled, steps taken)."""
+        with self._timed():
+            return self._still(bodies, max_steps, lin_thr, ang_thr, rest_steps, check_every)
+
+    def stays(self, bodies: list[int], steps: int, max_m: float, max_rad: float,
+              check_every: int = CHECK_EVERY) -> bool:
+        """Step `steps` steps; whether every body stayed within `max_m` metres and `max_rad`
+        radians of where it started all along."""
+        c = self.client
+        where = lambda: [pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in bodies]  # noqa: E731
+        with self._timed():
+            start = where()
+            for _ in range(check_every, steps + 1, check_every):
+                self.step(check_every)
+                if any(d > max_m or r > max_rad for d, r in map(_moved, start, where())):
+                    return False
+            return True
+
+    def _still(self, bodies, max_steps, lin_thr, ang_thr, rest_steps, check_every):
+        window = rest_steps * TIME_STEP
+        max_d, max_a = lin_thr * window, ang_thr * window
+        c = self.client
+        where = lambda: [pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in bodies]  # noqa: E731
+        anchor, since = where(), 0
+        for step in range(check_every, max_steps + 1, check_every):
+            self.step(check_every)
+            now = where()
+            moved = [_moved(a, b) for a, b in zip(anchor, now, strict=True)]
+            if any(d > max_d or r > max_a for d, r in moved):
+                anchor, since = now, step
+            elif step - since >= rest_steps:
                 return True, step
         return False, max_steps
 

@@ -23,8 +23,10 @@ class PlacedObject:
     type: str
     params: dict[str, float]
     rgba: tuple[float, float, float, float]
-    position: tuple[float, float, float]  # drop position of the object frame (m)
-    orientation: tuple[float, float, float, float]  # quaternion x, y, z, w
+    # Where it is put down (m): its centre of mass over (x, y), falling z onto what is under it.
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]  # quaternion x, y, z, w, before it is tipped
+    # onto the face it rests on
 
 
 @dataclass(frozen=True)
@@ -56,7 +58,7 @@ def random_quaternion(rng: np.random.Generator) -> tuple[float, float, float, fl
 
 def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
                  rng: np.random.Generator) -> tuple[ScenePlan, list[ObjectInstance]]:
-    """Draw one scene: table, camera on the hemisphere, one light, and the objects to drop.
+    """Draw one scene: table, camera on the hemisphere, one light, and the objects to put down.
     Also returns the objects' built instances (a function of the plan), so they are built once."""
     table_size = _u(rng, spec.table_size)
     table_rgba = _color(rng, (0.0, 0.5), (0.35, 0.9))
@@ -77,28 +79,15 @@ def sample_scene(spec: SceneSpec, objects: list[ObjectDef], image_size: int,
 
     lo, hi = spec.objects_per_scene
     n = int(rng.integers(lo, hi + 1))
-    placed, spheres, instances = [], [], []
+    placed, instances = [], []
+    half = spec.drop_area / 2
     for _ in range(n):
         defn = objects[int(rng.integers(len(objects)))]
         params = sample_params(defn, rng)
         rgba = _color(rng, (0.3, 1.0), (0.3, 1.0))
-        half = spec.drop_area / 2
         x, y = _u(rng, (-half, half)), _u(rng, (-half, half))
-        z = _u(rng, spec.drop_height)
-        # Raise the object until its bounding sphere clears those dropped before it, so no two
-        # start inside each other (which would make pybullet push them apart violently).
-        inst = build_instance(defn, params)
-        instances.append(inst)
-        radius = float(np.linalg.norm(inst.vertices, axis=1).max())
-        for _ in range(len(spheres) + 1):  # raising past one sphere may meet another
-            z0 = z
-            for (px, py, pz), pr in spheres:
-                gap = (radius + pr + spec.drop_spacing) ** 2 - (x - px) ** 2 - (y - py) ** 2
-                if gap > 0 and (z - pz) ** 2 < gap:
-                    z = pz + math.sqrt(gap)
-            if z == z0:
-                break
-        spheres.append(((x, y, z), radius))
-        placed.append(PlacedObject(defn.name, params, rgba, (x, y, z), random_quaternion(rng)))
+        fall = _u(rng, spec.drop_height)
+        instances.append(build_instance(defn, params))
+        placed.append(PlacedObject(defn.name, params, rgba, (x, y, fall), random_quaternion(rng)))
     plan = ScenePlan(table_size, spec.table_thickness, table_rgba, camera, light, tuple(placed))
     return plan, instances
