@@ -56,7 +56,7 @@ def validate(req: Request) -> None:
 
 # Planning figures measured here (docs/BENCHMARKS.md): files per 512 px scene, scenes a second a core.
 BYTES_PER_SCENE_512 = 76_000
-SCENES_PER_SECOND_PER_CORE = 4.2
+SCENES_PER_SECOND_PER_CORE = 7.5
 
 
 def plan(scenes: int, workers: int, image_size: int = 512) -> str:
