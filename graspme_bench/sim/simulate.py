@@ -93,7 +93,7 @@ def _slide_aside(sim: Simulator, body: int, pose: Pose, others: list[int], spaci
     norm = float(np.linalg.norm(away))
     away = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
     start, hi = pose, 0.0
-    while sim.clearance(body, others, reach=2 * spacing) < spacing:
+    while sim.clearance(body, others, reach=2 * spacing) < spacing and hi < 1.0:
         hi += SLIDE_STEP_M
         sim.place(body, _moved(start, *(hi * away)))
     lo = max(hi - SLIDE_STEP_M, 0.0)
@@ -145,7 +145,7 @@ def _stack(sim: Simulator, spec: SceneSpec, body: int, pose: Pose, x: float, y: 
     _lift(sim, body, pose, bodies, height)
     with sim.held_still(bodies):
         settled, _ = sim.settle_still([body], STACK_STEPS, spec.settle_linear_velocity,
-                                spec.settle_angular_velocity)
+                                      spec.settle_angular_velocity)
     if not settled:
         sim.place(body, pose)
     return settled
@@ -169,10 +169,11 @@ def simulate_scene(sim: Simulator, spec: SceneSpec, objects: list[ObjectDef], im
 
 # The benchmark's at rest: rebuilt from its recorded poses and stepped 1 s, no object moves more
 # than 1 mm or turns more than 1 degree (tests/test_at_rest.py). A rebuilt scene first sinks or
-# rocks into its fresh contacts (no warm start) by a fraction of that; the proof allows half.
+# rocks into its fresh contacts (no warm start: a cylinder on its side about 0.5 degrees), then
+# stays. The proof: (steps, fraction of that tolerance). Objects alone on the table: 0.1 s shows
+# one that starts to roll. A stacked object can slide off its support at about a degree a
+# second, which needs a longer window and a tighter bound to show.
 AT_REST_M, AT_REST_RAD = 0.001, math.radians(1.0)
-# The proof: (steps, fraction of that tolerance). 0.2 s shows a cylinder starting to roll; a
-# stacked object can slide off its support at a degree a second, which takes 0.5 s to show.
 PROOF_ALONE = (24, 0.75)
 PROOF_STACKED = (72, 0.3)
 
@@ -182,8 +183,9 @@ def _come_to_rest(sim: Simulator, spec: SceneSpec, plan: ScenePlan, instances: l
     """Settle the scene and prove its rest: built from its poses alone it must stay within the
     proof's tolerance for the proof's window. Objects put down on the table: the scene as it
     stands is such a build, so the first window is the proof; if it fails, the scene settles,
-    is built again and proved again, until the step cap. With objects dropped onto others: it
-    settles, is built again, and has one stricter proof (a pile can creep for seconds).
+    is built again and proved again, until the step cap. With objects dropped onto others (the
+    objects under them held still while they landed): it is built afresh from its poses and has
+    one stricter proof (a pile can creep for seconds); failing it, the caller slides them aside.
     Returns (settled, steps, bodies, poses); the poses are ones a rebuilt scene keeps."""
     lin, ang = spec.settle_linear_velocity, spec.settle_angular_velocity
     window, tolerance = PROOF_STACKED if stacked else PROOF_ALONE
