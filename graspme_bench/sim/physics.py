@@ -314,25 +314,25 @@ class Simulator:
               check_every: int = CHECK_EVERY) -> bool:
         """Step `steps` steps; whether every body stayed within `max_m` metres and `max_rad`
         radians of where it started all along."""
-        c = self.client
-        where = lambda: [pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in bodies]  # noqa: E731
         with self._timed():
-            start = where()
+            start = self._states(bodies)
             for _ in range(check_every, steps + 1, check_every):
                 self.step(check_every)
-                if any(d > max_m or r > max_rad for d, r in map(_moved, start, where())):
+                if any(d > max_m or r > max_rad for d, r in map(_moved, start, self._states(bodies))):
                     return False
             return True
+
+    def _states(self, bodies: list[int]) -> list[tuple]:
+        """pybullet's (centre-of-mass position, orientation) of each body."""
+        return [pb.getBasePositionAndOrientation(b, physicsClientId=self.client) for b in bodies]
 
     def _still(self, bodies, max_steps, lin_thr, ang_thr, rest_steps, check_every):
         window = rest_steps * TIME_STEP
         max_d, max_a = lin_thr * window, ang_thr * window
-        c = self.client
-        where = lambda: [pb.getBasePositionAndOrientation(b, physicsClientId=c) for b in bodies]  # noqa: E731
-        anchor, since = where(), 0
+        anchor, since = self._states(bodies), 0
         for step in range(check_every, max_steps + 1, check_every):
             self.step(check_every)
-            now = where()
+            now = self._states(bodies)
             moved = [_moved(a, b) for a, b in zip(anchor, now, strict=True)]
             if any(d > max_d or r > max_a for d, r in moved):
                 anchor, since = now, step

@@ -62,14 +62,14 @@ STACK_STEPS = 60
 def _resting_pose(inst: ObjectInstance, x: float, y: float, orientation: tuple) -> Pose:
     """The object tipped onto its resting face, its centre of mass over (x, y), its lowest
     point at z = 0."""
-    rot = resting_rotation(np.concatenate(inst.pieces), inst.inertial_origin,
-                           Pose((0.0, 0.0, 0.0), orientation).matrix()[:3, :3])
+    points = np.concatenate(inst.pieces)
+    rot = resting_rotation(points, inst.inertial_origin, Pose((0.0, 0.0, 0.0), orientation).matrix()[:3, :3])
     origin = np.array([x, y, 0.0]) - rot @ inst.inertial_origin
-    origin[2] -= float((np.concatenate(inst.pieces) @ rot.T)[:, 2].min())
+    origin[2] -= float((points @ rot.T)[:, 2].min())
     return Pose(tuple(origin.tolist()), quaternion(rot))
 
 
-def _moved(pose: Pose, dx: float = 0.0, dy: float = 0.0, dz: float = 0.0) -> Pose:
+def _shifted(pose: Pose, dx: float = 0.0, dy: float = 0.0, dz: float = 0.0) -> Pose:
     x, y, z = pose.position
     return Pose((x + dx, y + dy, z + dz), pose.orientation)
 
@@ -80,7 +80,7 @@ def _lift(sim: Simulator, body: int, pose: Pose, under: list[int], height: float
         gap = sim.clearance(body, under, reach=LIFT_REACH_M)
         if abs(gap - height) < 1e-4:
             break
-        pose = _moved(pose, dz=height - gap)
+        pose = _shifted(pose, dz=height - gap)
         sim.place(body, pose)
     return pose
 
@@ -95,32 +95,32 @@ def _slide_aside(sim: Simulator, body: int, pose: Pose, others: list[int], spaci
     start, hi = pose, 0.0
     while sim.clearance(body, others, reach=2 * spacing) < spacing and hi < 1.0:
         hi += SLIDE_STEP_M
-        sim.place(body, _moved(start, *(hi * away)))
+        sim.place(body, _shifted(start, *(hi * away)))
     lo = max(hi - SLIDE_STEP_M, 0.0)
     for _ in range(SLIDE_HALVINGS if hi > 0 else 0):
         mid = 0.5 * (lo + hi)
-        sim.place(body, _moved(start, *(mid * away)))
+        sim.place(body, _shifted(start, *(mid * away)))
         if sim.clearance(body, others, reach=2 * spacing) < spacing:
             lo = mid
         else:
             hi = mid
-    pose = _moved(start, *(hi * away))
+    pose = _shifted(start, *(hi * away))
     sim.place(body, pose)
     return pose
 
 
 def put_down(sim: Simulator, spec: SceneSpec, plan: ScenePlan, instances: list[ObjectInstance],
-             stack: bool = True) -> tuple[list[int], int]:
+             resting: list[Pose], stack: bool = True) -> tuple[list[int], int]:
     """Reset the simulator, add the table and put the objects down one by one (module
-    docstring; `stack` False: none is dropped onto another, all are slid aside). Returns the
-    bodies and how many objects were dropped onto others."""
+    docstring; `resting`: each object's pose tipped onto its resting face; `stack` False: none
+    is dropped onto another, all are slid aside). Returns the bodies and how many objects were
+    dropped onto others."""
     sim.reset()
     table = sim.add_table(plan.table_size, plan.table_size, plan.table_thickness, plan.table_rgba)
     bodies: list[int] = []
     stacked = 0
-    for o, inst in zip(plan.objects, instances, strict=True):
+    for o, inst, pose in zip(plan.objects, instances, resting, strict=True):
         x, y, height = o.position
-        pose = _resting_pose(inst, x, y, o.orientation)
         body = sim.add_object(inst, pose, o.rgba)
         pose = _lift(sim, body, pose, [table], 0.0)
         if bodies and sim.clearance(body, bodies, reach=2 * spec.drop_spacing) < spec.drop_spacing:
@@ -137,7 +137,7 @@ def _stack(sim: Simulator, spec: SceneSpec, body: int, pose: Pose, x: float, y: 
     """Drop the body onto the object under its centre of mass, if there is one, and let it come
     to rest there with the objects under it held still. False (the body back at `pose`) when
     nothing is under it or it does not come to rest on them within STACK_STEPS."""
-    sim.place(body, _moved(pose, dx=10.0))  # out of the way of its own ray
+    sim.place(body, _shifted(pose, dx=10.0))  # out of the way of its own ray
     hit = sim.below(x, y)
     sim.place(body, pose)
     if hit not in bodies:
@@ -155,10 +155,12 @@ def simulate_scene(sim: Simulator, spec: SceneSpec, objects: list[ObjectDef], im
                    rng: np.random.Generator) -> SimulatedScene:
     for attempt in range(1, spec.max_redraws + 1):
         plan, instances = sample_scene(spec, objects, image_size, rng)
-        bodies, stacked = put_down(sim, spec, plan, instances)
+        resting = [_resting_pose(inst, o.position[0], o.position[1], o.orientation)
+                   for o, inst in zip(plan.objects, instances, strict=True)]
+        bodies, stacked = put_down(sim, spec, plan, instances, resting)
         settled, steps, bodies, poses = _come_to_rest(sim, spec, plan, instances, bodies, stacked > 0)
         if stacked and not settled:  # the pile does not hold: slide those objects aside instead
-            bodies, _ = put_down(sim, spec, plan, instances, stack=False)
+            bodies, _ = put_down(sim, spec, plan, instances, resting, stack=False)
             settled, more, bodies, poses = _come_to_rest(sim, spec, plan, instances, bodies, False)
             steps += more
         half = plan.table_size / 2 - 0.005
