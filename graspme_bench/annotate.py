@@ -97,10 +97,11 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
     """The COCO annotation of one object, or None when no pixel of it is visible.
     keypoint_depths [k]: how far inside the object each keypoint lies (m; None: on the surface)."""
     mask = instances == instance_id
-    area = int(mask.sum())
+    area = int(np.count_nonzero(mask))
     if area == 0:
         return None
-    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    # pycocotools wants column-major uint8: a view when `instances` is column-major already
+    rle = mask_utils.encode(np.asfortranarray(mask).view(np.uint8))
     bbox = [_r(v) for v in mask_utils.toBbox(rle)]
 
     world_kp = pose.apply(keypoints)

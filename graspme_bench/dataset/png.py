@@ -26,15 +26,18 @@ def encode_png(image: np.ndarray) -> bytes:
     a = np.asarray(image)
     h, w = a.shape[:2]
     if a.dtype == np.uint16 and a.ndim == 2:
-        bit_depth, color_type, raw = 16, 0, a.astype(">u2")
+        bit_depth, color_type, sample = 16, 0, np.dtype(">u2")
     elif a.dtype == np.uint8 and a.ndim == 2:
-        bit_depth, color_type, raw = 8, 0, a
+        bit_depth, color_type, sample = 8, 0, np.dtype(np.uint8)
     elif a.dtype == np.uint8 and a.ndim == 3 and a.shape[2] == 3:
-        bit_depth, color_type, raw = 8, 2, a
+        bit_depth, color_type, sample = 8, 2, np.dtype(np.uint8)
     else:
         raise ValueError(f"cannot encode an array of shape {a.shape} and type {a.dtype}")
-    rows = np.ascontiguousarray(raw).view(np.uint8).reshape(h, -1)
-    scanlines = np.concatenate([np.zeros((h, 1), np.uint8), rows], axis=1)  # filter 0 per row
+    # Each scanline: a filter byte (0: none), then the row's samples, big-endian; written in
+    # one pass into one buffer.
+    row_bytes = a[0].size * sample.itemsize
+    scanlines = np.zeros((h, 1 + row_bytes), np.uint8)
+    scanlines[:, 1:].view(sample).reshape(a.shape)[...] = a
     header = struct.pack(">IIBBBBB", w, h, bit_depth, color_type, 0, 0, 0)
     return (_SIGNATURE + _chunk(b"IHDR", header)
             + _chunk(b"IDAT", zlib.compress(scanlines.tobytes(), LEVEL)) + _chunk(b"IEND", b""))

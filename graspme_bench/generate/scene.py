@@ -55,6 +55,7 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
 
     K, T = cam.intrinsics(sim.renderer), cam.world_to_camera()
     inst = instance_map(frame.segmentation, scene.bodies)
+    inst_cols = np.asfortranarray(inst)  # once: each object's mask is then RLE-encoded as a view
     cat_id = {name: i for i, name in enumerate(spec.objects, start=1)}
     defs = {d.name: d for d in objects}
     anns, object_rows = [], []
@@ -62,7 +63,7 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
         ann = annotate_object(
             defn=defs[obj.type], category_id=cat_id[obj.type], instance_id=k + 1,
             ann_id=index * (MAX_OBJECTS + 1) + k + 1, image_id=index, vertices=oi.vertices,
-            keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst,
+            keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst_cols,
             depth=frame.depth, num_keypoints=spec.num_keypoints, keypoint_depths=oi.keypoint_depths)
         if ann is not None:
             anns.append(ann)
@@ -70,11 +71,13 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
             "scene_index": index, "object_index": k, "instance_id": k + 1, "type": obj.type,
             "category_id": cat_id[obj.type], "params": json.dumps(obj.params),
             "rgba": list(obj.rgba), "position": list(pose.position),
-            "orientation": list(pose.orientation), "visible_pixels": int((inst == k + 1).sum()),
+            "orientation": list(pose.orientation), "visible_pixels": ann["area"] if ann else 0,
             "annotation_id": ann["id"] if ann else -1})
     t3 = time.perf_counter()
 
-    depth_units = np.clip(np.rint(frame.depth * 1000.0 / DEPTH_SCALE_MM), 0, 65535).astype(np.uint16)
+    mm = frame.depth * 1000.0  # then, in place: / DEPTH_SCALE_MM, rounded, clipped to uint16
+    depth_units = np.clip(np.rint(np.divide(mm, DEPTH_SCALE_MM, out=mm), out=mm), 0, 65535, out=mm
+                          ).astype(np.uint16)
     blobs = {"rgb": encode_png(frame.rgb), "depth": encode_png(depth_units),
              "segmentation": encode_png(inst)}
     t4 = time.perf_counter()
