@@ -128,8 +128,12 @@ def _depth_inside(points: np.ndarray, solids: list[tuple[np.ndarray, np.ndarray]
     inside that one are not the object's surface); 0 where no part contains it."""
     out = np.zeros(len(points))
     for v, f in solids:
-        within = meshes.winding_numbers(points, v, f) > 0.5
-        if within.any():
+        # a part's winding number is 0 outside its bounding box: only the points in it count
+        box = np.flatnonzero(((points >= v.min(axis=0)) & (points <= v.max(axis=0))).all(axis=1))
+        if not len(box):
+            continue
+        within = box[meshes.winding_numbers(points[box], v, f) > 0.5]
+        if len(within):
             d = np.linalg.norm(meshes.closest_points(points[within], v, f) - points[within], axis=1)
             out[within] = np.maximum(out[within], d)
     return out

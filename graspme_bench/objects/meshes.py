@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -28,6 +29,15 @@ class PartMesh:
     def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> PartMesh:
         f = lambda v: v @ rotation.T + translation  # noqa: E731
         return PartMesh(f(self.vertices), self.faces, tuple(f(p) for p in self.pieces))
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.cross of [..., 3] vectors, the same products and differences without its axis
+    bookkeeping (which costs more than the arithmetic on the small arrays here)."""
+    a, b = np.asarray(a), np.asarray(b)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def rotation_rpy(rpy_deg: tuple[float, float, float]) -> np.ndarray:
@@ -55,30 +65,51 @@ def revolve(profile: list[tuple[float, float]], segments: int) -> tuple[np.ndarr
     (r, 0, z) between two profile points lies exactly on the faceted surface.
     Returns vertices, faces and the index ring of every profile point.
     """
+    cos, sin = _angles(segments)
+    n, rings, faces, ring_of, pole_of = _revolve_topology(tuple(r <= 0.0 for r, _ in profile), segments)
+    prof = np.array(profile, dtype=np.float64).reshape(-1, 2)
+    v = np.zeros((n, 3))
+    rows = np.array([rings[i] for i in ring_of], dtype=np.int64).reshape(-1, segments)
+    r, z = prof[list(ring_of), 0][:, None], prof[list(ring_of), 1][:, None]
+    v[rows, 0], v[rows, 1], v[rows, 2] = r * cos, r * sin, z
+    v[[rings[i][0] for i in pole_of], 2] = prof[list(pole_of), 1]
+    return v, faces, list(rings)
+
+
+@lru_cache(maxsize=64)
+def _angles(segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """cos and sin of `segments` angles evenly round from 0 (kept: every part reuses them)."""
     theta = np.arange(segments) * (2.0 * math.pi / segments)
-    cos, sin = np.cos(theta), np.sin(theta)
-    verts: list[np.ndarray] = []
+    return _frozen(np.cos(theta)), _frozen(np.sin(theta))
+
+
+@lru_cache(maxsize=256)
+def _revolve_topology(poles: tuple[bool, ...], segments: int):
+    """What a revolved profile's mesh is made of besides its coordinates, a function of which
+    profile points are poles: vertex count, each point's index ring, the faces, and which
+    points are rings and which poles."""
     rings: list[np.ndarray] = []
     n = 0
-    for r, z in profile:
-        if r <= 0.0:
-            verts.append(np.array([[0.0, 0.0, z]]))
-            rings.append(np.full(segments, n))
-            n += 1
-        else:
-            verts.append(np.stack([r * cos, r * sin, np.full(segments, z)], axis=1))
-            rings.append(np.arange(n, n + segments))
-            n += segments
+    for pole in poles:
+        rings.append(np.full(segments, n) if pole else np.arange(n, n + segments))
+        n += 1 if pole else segments
     faces = []
     j = np.arange(segments)
     k = (j + 1) % segments
-    for a, b in zip(rings[:-1], rings[1:], strict=True):
-        a_pole, b_pole = a[0] == a[-1], b[0] == b[-1]
+    for a, b, a_pole, b_pole in zip(rings[:-1], rings[1:], poles[:-1], poles[1:], strict=True):
         if not a_pole:
             faces.append(np.stack([a[j], a[k], b[j]], axis=1))
         if not b_pole:
             faces.append(np.stack([a[k], b[k], b[j]], axis=1))
-    return np.concatenate(verts), np.concatenate(faces).astype(np.int64), rings
+    ring_of = tuple(i for i, p in enumerate(poles) if not p)
+    pole_of = tuple(i for i, p in enumerate(poles) if p)
+    return (n, tuple(_frozen(r) for r in rings), _frozen(np.concatenate(faces).astype(np.int64)),
+            ring_of, pole_of)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False  # shared from a cache: nobody may change it
+    return a
 
 
 def _closed_profile(profile: list[tuple[float, float]]) -> list[tuple[float, float]]:
@@ -163,10 +194,10 @@ def cup(radius: float, height: float, wall: float, bottom: float, segments: int 
     pieces = [np.concatenate([v[rings[1]], v[rings[1]] * [1, 1, 0] + [0, 0, bottom]])]
     outer_top, inner_top, inner_bot = rings[2], rings[3], rings[4]
     outer_bot = v[rings[1]] * [1, 1, 0] + [0, 0, bottom]
-    for j in range(segments):
-        k = (j + 1) % segments
-        pieces.append(np.stack([v[outer_top[j]], v[outer_top[k]], v[inner_top[j]], v[inner_top[k]],
-                                v[inner_bot[j]], v[inner_bot[k]], outer_bot[j], outer_bot[k]]))
+    k = (np.arange(segments) + 1) % segments  # sector j runs from angle j to angle k
+    sectors = np.stack([v[outer_top], v[outer_top[k]], v[inner_top], v[inner_top[k]],
+                        v[inner_bot], v[inner_bot[k]], outer_bot, outer_bot[k]], axis=1)
+    pieces.extend(sectors)
     return PartMesh(v, f, tuple(pieces))
 
 
@@ -184,13 +215,24 @@ def arc_tube(bend_radius: float, angle_from: float, angle_to: float, radii: list
     t = np.arange(stations) / segments
     a = np.radians(angle_from + span * t)
     rr = np.interp(t, np.linspace(0.0, 1.0, len(radii)), np.asarray(radii, dtype=np.float64))
-    phi = np.arange(sides) * (2.0 * math.pi / sides)
+    cos_phi, sin_phi = _angles(sides)
     n = np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1)  # [S, 3] radial
     ey = np.array([0.0, 1.0, 0.0])
     centre = bend_radius * n
-    ring = (centre[:, None, :] + rr[:, None, None] * (np.cos(phi)[None, :, None] * n[:, None, :]
-            + np.sin(phi)[None, :, None] * ey[None, None, :]))  # [S, sides, 3]
+    ring = (centre[:, None, :] + rr[:, None, None] * (cos_phi[None, :, None] * n[:, None, :]
+            + sin_phi[None, :, None] * ey[None, None, :]))  # [S, sides, 3]
     v = ring.reshape(-1, 3)
+    faces = _tube_faces(segments, sides, closed)
+    if not closed:
+        v = np.concatenate([v, centre[:1], centre[-1:]])
+    pieces = tuple(np.concatenate([ring[s], ring[(s + 1) % stations]]) for s in range(segments))
+    return PartMesh(v, faces, pieces)
+
+
+@lru_cache(maxsize=64)
+def _tube_faces(segments: int, sides: int, closed: bool) -> np.ndarray:
+    """The faces of an arc_tube: quads between consecutive rings, fans closing an open one."""
+    stations = segments if closed else segments + 1
     idx = np.arange(stations * sides).reshape(stations, sides)
     j = np.arange(sides)
     k = (j + 1) % sides
@@ -200,18 +242,16 @@ def arc_tube(bend_radius: float, angle_from: float, angle_to: float, radii: list
         faces.append(np.stack([idx[s, j], idx[s, k], idx[s1, j]], axis=1))
         faces.append(np.stack([idx[s, k], idx[s1, k], idx[s1, j]], axis=1))
     if not closed:
-        c0, c1 = len(v), len(v) + 1
-        v = np.concatenate([v, centre[:1], centre[-1:]])
+        c0, c1 = stations * sides, stations * sides + 1
         faces.append(np.stack([np.full(sides, c0), idx[0, k], idx[0, j]], axis=1))
         faces.append(np.stack([np.full(sides, c1), idx[-1, j], idx[-1, k]], axis=1))
-    pieces = tuple(np.concatenate([ring[s], ring[(s + 1) % stations]]) for s in range(segments))
-    return PartMesh(v, np.concatenate(faces).astype(np.int64), pieces)
+    return _frozen(np.concatenate(faces).astype(np.int64))
 
 
 def volume_and_centroid(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, np.ndarray]:
     """Signed volume (m^3; positive for an outward-wound closed mesh) and its centroid."""
     a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    vol6 = np.einsum("ij,ij->i", a, np.cross(b, c))
+    vol6 = np.einsum("ij,ij->i", a, cross(b, c))
     vol = vol6.sum() / 6.0
     if abs(vol) < 1e-15:
         return 0.0, vertices.mean(axis=0)
@@ -245,7 +285,7 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray)
     a, b, c = (vertices[faces[:, i]][None] - p for i in range(3))  # [N, F, 3]
     la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
     dot = lambda x, y: (x * y).sum(-1)  # noqa: E731
-    det = dot(a, np.cross(b, c))
+    det = dot(a, cross(b, c))
     div = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
     return (2 * np.arctan2(det, div)).sum(axis=1) / (4 * np.pi)
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from graspme_bench.objects.meshes import cross
+
 DOWN = np.array([0.0, 0.0, -1.0])
 
 
@@ -57,7 +59,7 @@ class Facets:
         p = self.points[idx]
         p0 = p[0]
         p1 = p[int(np.argmax(((p - p0) ** 2).sum(axis=1)))]
-        n = np.cross(p1 - p0, p - p0)
+        n = cross(p1 - p0, p - p0)
         n = n[int(np.argmax((n ** 2).sum(axis=1)))]
         n = n / np.linalg.norm(n)
         return n if n @ self.normals[f] > 0 else -n
@@ -77,7 +79,7 @@ class Facets:
         c = self.centroids[f]
         sel = np.flatnonzero(self.edge_facet == f)
         a, b = self.edge_a[sel], self.edge_b[sel]
-        out = np.cross(b - a, n)  # in the plane, perpendicular to the edge ...
+        out = cross(b - a, n)  # in the plane, perpendicular to the edge ...
         out *= np.sign(np.einsum("ij,ij->i", out, a - c))[:, None]  # ... pointing out of f
         going = out @ (p - c)
         leaving = going > 1e-12
@@ -103,12 +105,12 @@ def resting_facet(facets: Facets, com: np.ndarray, down: np.ndarray) -> int:
 
 def _turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The smallest rotation (matrix) that takes unit vector u onto unit vector v."""
-    w, c = np.cross(u, v), float(u @ v)
+    w, c = cross(u, v), float(u @ v)
     s = float(np.linalg.norm(w))
     if s < 1e-12:
         if c > 0:
             return np.eye(3)
-        axis = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        axis = cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
         axis /= np.linalg.norm(axis)
         return 2.0 * np.outer(axis, axis) - np.eye(3)
     k = w / s
