@@ -71,7 +71,8 @@ class Camera:
     def depth_to_metric(self, buffer: np.ndarray) -> np.ndarray:
         """pybullet's non-linear depth buffer to z along the optical axis (metres)."""
         n, f = self.near, self.far
-        return (f * n / (f - (f - n) * buffer)).astype(np.float64)
+        z = (f - n) * buffer  # f n / (f - (f - n) buffer), the rest in place
+        return np.divide(f * n, np.subtract(f, z, out=z), out=z).astype(np.float64, copy=False)
 
 
 def hemisphere_camera(azimuth_deg: float, elevation_deg: float, distance: float,

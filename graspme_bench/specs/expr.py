@@ -64,42 +64,68 @@ def evaluate(expr: str | float | int, params: Mapping[str, float]) -> float:
         return float(expr)
     if not isinstance(expr, str):
         raise ExpressionError(f"expected a number or an expression string, got {type(expr).__name__}")
-    value = _eval(_parse(expr).body, params, expr)
+    value = _compiled(expr)(params)
     if not math.isfinite(value):
         raise ExpressionError(f"{expr!r} is not finite")
     return float(value)
 
 
-def _eval(node: ast.AST, params: Mapping[str, float], src: str) -> float:
+@lru_cache(maxsize=4096)
+def _compiled(expr: str):
+    """The expression as a function of the parameters, made once: a tree of closures that do
+    the same arithmetic in the same order as walking the syntax tree would (so the same
+    values), and raise the same errors at the same points."""
+    return _compile(_parse(expr).body, expr)
+
+
+def _compile(node: ast.AST, src: str):
     if isinstance(node, ast.Constant) and isinstance(node.value, int | float) and not isinstance(
         node.value, bool
     ):
-        return float(node.value)
+        value = float(node.value)
+        return lambda params: value
     if isinstance(node, ast.Name):
-        if node.id in params:
-            return float(params[node.id])
-        if node.id in _CONSTS:
-            return _CONSTS[node.id]
-        raise ExpressionError(f"unknown name {node.id!r} in {src!r}")
+        name = node.id
+
+        def name_value(params):
+            if name in params:
+                return float(params[name])
+            if name in _CONSTS:
+                return _CONSTS[name]
+            raise ExpressionError(f"unknown name {name!r} in {src!r}")
+        return name_value
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
-        v = _eval(node.operand, params, src)
-        return -v if isinstance(node.op, ast.USub) else v
+        operand = _compile(node.operand, src)
+        if isinstance(node.op, ast.USub):
+            return lambda params: -operand(params)
+        return operand
     if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-        a, b = _eval(node.left, params, src), _eval(node.right, params, src)
-        try:
-            return _BINOPS[type(node.op)](a, b)
-        except (ZeroDivisionError, OverflowError) as e:
-            raise ExpressionError(f"{src!r}: {e}") from e
+        op, left, right = _BINOPS[type(node.op)], _compile(node.left, src), _compile(node.right, src)
+
+        def binary(params):
+            a, b = left(params), right(params)
+            try:
+                return op(a, b)
+            except (ZeroDivisionError, OverflowError) as e:
+                raise ExpressionError(f"{src!r}: {e}") from e
+        return binary
     if (
         isinstance(node, ast.Call)
         and isinstance(node.func, ast.Name)
         and node.func.id in _FUNCS
         and not node.keywords
     ):
-        args = [_eval(a, params, src) for a in node.args]
-        try:
-            return float(_FUNCS[node.func.id](*args))
-        except (TypeError, ValueError) as e:
-            raise ExpressionError(f"{src!r}: {e}") from e
-    raise ExpressionError(f"{src!r}: only numbers, parameter names, + - * / ** and "
-                          f"{', '.join(sorted(_FUNCS))} are allowed")
+        fn, args = _FUNCS[node.func.id], [_compile(a, src) for a in node.args]
+
+        def call(params):
+            values = [a(params) for a in args]
+            try:
+                return float(fn(*values))
+            except (TypeError, ValueError) as e:
+                raise ExpressionError(f"{src!r}: {e}") from e
+        return call
+
+    def not_allowed(params):
+        raise ExpressionError(f"{src!r}: only numbers, parameter names, + - * / ** and "
+                              f"{', '.join(sorted(_FUNCS))} are allowed")
+    return not_allowed
