@@ -12,6 +12,7 @@ import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,15 @@ def _moved(a: tuple, b: tuple) -> tuple[float, float]:
     d = float(np.linalg.norm(np.subtract(b[0], a[0])))
     dot = min(1.0, abs(float(np.dot(a[1], b[1]))))
     return d, 2.0 * float(np.arccos(dot))
+
+
+@lru_cache(maxsize=1024)
+def _fan(n: int) -> str:
+    """OBJ faces fanning over the n vertices just written (indices counted back from the last,
+    so the text depends on n alone). pybullet builds a convex hull from the vertices its faces
+    use, in the order they use them: the fan from the first vertex uses them all."""
+    j = np.arange(1, n - 1) - n
+    return _rows("f %d %d %d\n", np.column_stack([np.full(n - 2, -n), j, j + 1]))
 
 
 def _rows(fmt: str, a: np.ndarray) -> str:
@@ -205,15 +215,8 @@ class Simulator:
         else:
             path = self._mesh_dir / f"{inst.digest()[:24]}.obj"
         if not path.exists():
-            parts, base = [], 1
-            for i, piece in enumerate(inst.pieces):
-                n = len(piece)
-                # pybullet builds each convex hull from the vertices its faces use: a fan over all.
-                j = base + np.arange(1, n - 1)
-                fan = np.column_stack([np.full(n - 2, base), j, j + 1])
-                parts.append(f"o piece{i}\n" + _rows("v %.9f %.9f %.9f\n", piece)
-                             + _rows("f %d %d %d\n", fan))
-                base += n
+            parts = [f"o piece{i}\n" + _rows("v %.9f %.9f %.9f\n", piece) + _fan(len(piece))
+                     for i, piece in enumerate(inst.pieces)]
             tmp = path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text("".join(parts))
             os.replace(tmp, path)
