@@ -79,52 +79,66 @@ def _compiled(expr: str):
 
 
 def _compile(node: ast.AST, src: str):
+    return _leaf(node, src) or _operation(node, src) or _call(node, src) or _not_allowed(src)
+
+
+def _leaf(node: ast.AST, src: str):
+    """A number or a name, else None."""
     if isinstance(node, ast.Constant) and isinstance(node.value, int | float) and not isinstance(
         node.value, bool
     ):
         value = float(node.value)
         return lambda params: value
-    if isinstance(node, ast.Name):
-        name = node.id
+    if not isinstance(node, ast.Name):
+        return None
+    name = node.id
 
-        def name_value(params):
-            if name in params:
-                return float(params[name])
-            if name in _CONSTS:
-                return _CONSTS[name]
-            raise ExpressionError(f"unknown name {name!r} in {src!r}")
-        return name_value
+    def name_value(params):
+        if name in params:
+            return float(params[name])
+        if name in _CONSTS:
+            return _CONSTS[name]
+        raise ExpressionError(f"unknown name {name!r} in {src!r}")
+    return name_value
+
+
+def _operation(node: ast.AST, src: str):
+    """A sign or an arithmetic operation, else None."""
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
         operand = _compile(node.operand, src)
         if isinstance(node.op, ast.USub):
             return lambda params: -operand(params)
         return operand
-    if isinstance(node, ast.BinOp) and type(node.op) in _BINOPS:
-        op, left, right = _BINOPS[type(node.op)], _compile(node.left, src), _compile(node.right, src)
+    if not (isinstance(node, ast.BinOp) and type(node.op) in _BINOPS):
+        return None
+    op, left, right = _BINOPS[type(node.op)], _compile(node.left, src), _compile(node.right, src)
 
-        def binary(params):
-            a, b = left(params), right(params)
-            try:
-                return op(a, b)
-            except (ZeroDivisionError, OverflowError) as e:
-                raise ExpressionError(f"{src!r}: {e}") from e
-        return binary
-    if (
-        isinstance(node, ast.Call)
-        and isinstance(node.func, ast.Name)
-        and node.func.id in _FUNCS
-        and not node.keywords
-    ):
-        fn, args = _FUNCS[node.func.id], [_compile(a, src) for a in node.args]
+    def binary(params):
+        a, b = left(params), right(params)
+        try:
+            return op(a, b)
+        except (ZeroDivisionError, OverflowError) as e:
+            raise ExpressionError(f"{src!r}: {e}") from e
+    return binary
 
-        def call(params):
-            values = [a(params) for a in args]
-            try:
-                return float(fn(*values))
-            except (TypeError, ValueError) as e:
-                raise ExpressionError(f"{src!r}: {e}") from e
-        return call
 
+def _call(node: ast.AST, src: str):
+    """A call of one of the allowed functions, else None."""
+    if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+            and node.func.id in _FUNCS and not node.keywords):
+        return None
+    fn, args = _FUNCS[node.func.id], [_compile(a, src) for a in node.args]
+
+    def call(params):
+        values = [a(params) for a in args]
+        try:
+            return float(fn(*values))
+        except (TypeError, ValueError) as e:
+            raise ExpressionError(f"{src!r}: {e}") from e
+    return call
+
+
+def _not_allowed(src: str):
     def not_allowed(params):
         raise ExpressionError(f"{src!r}: only numbers, parameter names, + - * / ** and "
                               f"{', '.join(sorted(_FUNCS))} are allowed")
