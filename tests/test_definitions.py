@@ -101,6 +101,19 @@ def test_expression_arithmetic():
     assert evaluate("-length/2", {"length": 0.3}) == pytest.approx(-0.15)
 
 
+def test_expressions_are_made_once_and_read_the_parameters_each_time():
+    assert evaluate("a*2 + sqrt(a)", {"a": 4.0}) == 10.0
+    assert evaluate("a*2 + sqrt(a)", {"a": 9.0}) == 21.0  # the same expression, new values
+    assert evaluate("pi", {}) == pytest.approx(3.14159265) and evaluate("pi", {"pi": 3.0}) == 3.0
+    assert evaluate("+a - -a", {"a": 1.5}) == 3.0
+    with pytest.raises(ExpressionError, match="unknown name 'b'"):
+        evaluate("a + b", {"a": 1.0})
+    with pytest.raises(ExpressionError, match="float division by zero"):
+        evaluate("a / (a - a)", {"a": 1.0})
+    with pytest.raises(ExpressionError, match="not finite"):
+        evaluate("a ** 0.5 * 1e308 * 10", {"a": 4.0})
+
+
 def test_split_specs_load_and_malformed_is_refused(tmp_path):
     for p in sorted(data_dir("splits").glob("*.toml")):
         load_split_spec(p)
