@@ -6,9 +6,10 @@ point. One that would meet an object put down before it is dropped from its drop
 that object when its centre of mass is over it (the objects under it held still while it
 lands), else slid aside until it clears them. The physics then runs until the scene is at rest
 and proved so: built from its poses alone (no velocities, no contact history, as grasp-eval and
-anyone reading the index builds it), no object may move more than the proof's tolerance in
-0.2 s. A scene of objects put down on the table is such a build already; one with a drop is
-settled first and then built again.
+anyone reading the index builds it), no object may move more than the proof's tolerance within
+the proof's window (0.1 s for objects alone on the table, 0.3 s with piles: _come_to_rest). A
+scene of objects put down on the table is such a build already; one with a drop is settled
+first and then built again.
 
 A scene fails when an object leaves the table or the objects do not settle within the step
 cap. It is then drawn again from the same generator (its stream simply continues), so the
@@ -115,8 +116,7 @@ def put_down(sim: Simulator, spec: SceneSpec, plan: ScenePlan, instances: list[O
     docstring; `resting`: each object's pose tipped onto its resting face; `stack` False: none
     is dropped onto another, all are slid aside). Returns the bodies and how many objects were
     dropped onto others."""
-    sim.reset()
-    table = sim.add_table(plan.table_size, plan.table_size, plan.table_thickness, plan.table_rgba)
+    table = _bare_table(sim, plan)
     bodies: list[int] = []
     stacked = 0
     for o, inst, pose in zip(plan.objects, instances, resting, strict=True):
@@ -215,7 +215,12 @@ def _come_to_rest(sim: Simulator, spec: SceneSpec, plan: ScenePlan, instances: l
 def _rebuild(sim: Simulator, plan: ScenePlan, instances: list[ObjectInstance],
              poses: list[Pose]) -> list[int]:
     """The scene built afresh from the objects' poses alone."""
-    sim.reset()
-    sim.add_table(plan.table_size, plan.table_size, plan.table_thickness, plan.table_rgba)
+    _bare_table(sim, plan)
     return [sim.add_object(inst, pose, o.rgba)
             for o, inst, pose in zip(plan.objects, instances, poses, strict=True)]
+
+
+def _bare_table(sim: Simulator, plan: ScenePlan) -> int:
+    """The simulator reset to the plan's table alone; the table's body."""
+    sim.reset()
+    return sim.add_table(plan.table_size, plan.table_size, plan.table_thickness, plan.table_rgba)
