@@ -43,6 +43,8 @@ CASES = [
     ("empty file", lambda g: "", "is empty"),
     ("top level", lambda g: '"hello"', "top level must be"),
     ("wrapper field", lambda g: json.dumps({"predictions": [], "model": "x"}), "unknown field 'model'"),
+    ("ground-truth file", lambda g: json.dumps({"images": [], "annotations": [g], "categories": []}),
+     "this is a COCO ground-truth file"),
     ("wrapper split", lambda g: json.dumps({"predictions": [], "split": "medium", "subset": "test"}),
      "unknown split 'medium'"),
     ("wrapper subset", lambda g: json.dumps({"predictions": [], "split": "part", "subset": "val"}),
