@@ -107,11 +107,11 @@ def unwrap(value) -> tuple[list, dict]:
     if not isinstance(value, dict):
         raise PredictionsError("top level must be a list of predictions or an object with "
                                "\"predictions\"")
-    unknown = set(value) - WRAPPER_KEYS
-    if {"images", "annotations", "categories"} <= set(value):
+    if value.keys() >= {"images", "annotations", "categories"}:
         raise PredictionsError("this is a COCO ground-truth file (images, annotations, "
                                "categories), not predictions: score takes a COCO results list "
                                "[{image_id, category_id, score, ...}] or {\"predictions\": [...]}")
+    unknown = set(value) - WRAPPER_KEYS
     if unknown:
         raise PredictionsError(f"top level: unknown field {sorted(unknown)[0]!r} (allowed: "
                                f"{', '.join(sorted(WRAPPER_KEYS))})")
