@@ -1,12 +1,12 @@
 """From a rendered scene to COCO labels: visible masks, boxes, keypoints and their visibility.
 
-Visibility (COCO's convention, docs/FORMAT.md): v = 2 when the keypoint projects inside the
-image and the render shows its own object there, its visible surface in front of the keypoint
-by no more than the keypoint's depth inside its object (0 for a surface keypoint) plus
-`DEPTH_TOLERANCE_M` (a pixel of tolerance at silhouettes, see keypoint_visibility); v = 1 when
-it exists but is hidden (by another object, or by more of its own body than its own part) or
-out of frame; v = 0 for padding. All of it is decided from the depth and segmentation of one
-render.
+Visibility (COCO's convention, docs/FORMAT.md): v = 1 when the keypoint is hidden by another
+object, by another part of its own object (a mug's handle in front of its body; a surface
+keypoint behind its own body), or lies out of frame; else v = 2; v = 0 for padding. Its own
+object is asked along the ray through the keypoint (own_view: an interior keypoint is seen
+through the part it lies in), other objects from the segmentation and depth of the render
+(keypoint_visibility, a pixel of tolerance at silhouettes). A reversible type's keypoints
+are listed in an order read off the image (reads_backwards).
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ import math
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from graspme_bench import exact
+from graspme_bench.objects import meshes
 from graspme_bench.sim.camera import project
 from graspme_bench.sim.physics import Pose
 from graspme_bench.specs import ObjectDef
@@ -33,24 +35,27 @@ def instance_map(segmentation: np.ndarray, bodies: list[int]) -> np.ndarray:
 
 
 def keypoint_visibility(uv: np.ndarray, z: np.ndarray, instance_id: int, instances: np.ndarray,
-                        depth: np.ndarray, inside: np.ndarray | None = None) -> np.ndarray:
-    """Flags (1 or 2) for keypoints at pixel coordinates uv [k, 2] and camera depth z [k] (m),
-    `inside` [k] metres within their object (None: all on the surface).
+                        depth: np.ndarray, entry_z: np.ndarray | None = None,
+                        blocked: np.ndarray | None = None) -> np.ndarray:
+    """Flags (1 or 2) for keypoints at pixel coordinates uv [k, 2] and camera depth z [k] (m).
+    `entry_z` [k]: the depth where the ray to each keypoint enters its own object (None: at the
+    keypoint, as for a surface keypoint); `blocked` [k]: its own object hides it (own_view).
 
-    Visible: its own pixel shows its object, the surface there at most `inside` + tolerance in
-    front of the keypoint and at most the tolerance behind it. A pixel of tolerance at
-    silhouettes: when its own pixel shows something *behind* that (the keypoint sits on the rim
-    of its object's mask), one of the 8 neighbours showing its object so suffices. When its
-    pixel shows anything further *in front* of it, it is hidden.
+    Visible: not blocked, and its own pixel shows its object, the surface there between the
+    entry depth (less the tolerance) and the keypoint (plus the tolerance). A pixel of tolerance
+    at silhouettes: when its own pixel shows something *behind* that (the keypoint sits on the
+    rim of its object's mask), one of the 8 neighbours showing its object so suffices. When its
+    pixel shows anything further *in front*, it is hidden.
     """
     h, w = instances.shape
     flags = np.ones(len(uv), dtype=np.int64)
-    inside = np.zeros(len(uv)) if inside is None else np.asarray(inside, dtype=np.float64)
-    for i, ((u, v), zi, di) in enumerate(zip(uv, z, inside, strict=True)):
-        if not (zi > 0 and 0 <= u < w and 0 <= v < h):
+    entry_z = np.asarray(z, dtype=np.float64) if entry_z is None else np.asarray(entry_z, dtype=np.float64)
+    blocked = np.zeros(len(uv), dtype=bool) if blocked is None else np.asarray(blocked, dtype=bool)
+    for i, ((u, v), zi, ei) in enumerate(zip(uv, z, entry_z, strict=True)):
+        if blocked[i] or not (zi > 0 and 0 <= u < w and 0 <= v < h):
             continue
         px, py = int(math.floor(u)), int(math.floor(v))
-        lo, hi = zi - di - DEPTH_TOLERANCE_M, zi + DEPTH_TOLERANCE_M  # the surface's allowed depths
+        lo, hi = ei - DEPTH_TOLERANCE_M, zi + DEPTH_TOLERANCE_M  # the surface's allowed depths
         d = depth[py, px]
         if lo <= d <= hi:
             flags[i] = 2 if instances[py, px] == instance_id else 1
@@ -63,6 +68,71 @@ def keypoint_visibility(uv: np.ndarray, z: np.ndarray, instance_id: int, instanc
         if (own & near).any():
             flags[i] = 2
     return flags
+
+
+def _crossings(origin: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Where the segment origin + s d (s in (0, 1]) crosses triangles tri [F, 3, 3]: the sorted
+    s of each crossing (Moller and Trumbore's ray-triangle test)."""
+    v0 = tri[:, 0]
+    e1, e2 = tri[:, 1] - v0, tri[:, 2] - v0
+    p = exact.cross(d[None, :], e2)
+    det = exact.dot(e1, p)
+    ok = np.abs(det) > 1e-18
+    inv = 1.0 / np.where(ok, det, 1.0)
+    o = origin[None, :] - v0
+    a = exact.dot(o, p) * inv
+    q = exact.cross(o, e1)
+    b = exact.dot(d[None, :], q) * inv
+    s = exact.dot(e2, q) * inv
+    hit = ok & (a >= 0) & (b >= 0) & (a + b <= 1) & (s > 0) & (s <= 1)
+    return np.sort(s[hit])
+
+
+def own_view(eye: np.ndarray, points: np.ndarray, inside: np.ndarray, vertices: np.ndarray,
+             faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """How the rays from the camera centre `eye` to an object's keypoints [k, 3] (world) meet
+    the object itself (its mesh `vertices` [V, 3] in the world, `faces`): for each, whether its
+    own object hides it, and the fraction of the ray at which it enters the object.
+
+    A surface keypoint is hidden by its object when the ray crosses the object's surface before
+    it (by more than the tolerance): it lies behind its own body. An interior keypoint
+    (`inside` [k] > 0) is seen through its own part: the ray must enter the object once and not
+    leave it again before the keypoint (each stretch between crossings inside the object, by its
+    winding number); a ray that leaves and enters again (a mug's handle in front of its body)
+    is hidden. Only the object's own mesh is asked: other objects in front show in the render.
+    """
+    tri = vertices[faces]
+    blocked = np.zeros(len(points), dtype=bool)
+    entry = np.ones(len(points))
+    for i, (x, di) in enumerate(zip(points, inside, strict=True)):
+        d = x - eye
+        length = float(exact.norm(d))
+        s = _crossings(eye, d, tri)
+        s = s[s < 1.0 - DEPTH_TOLERANCE_M / length]
+        if len(s):  # crossings a micrometre apart are one (an edge shared by two triangles)
+            s = s[np.concatenate([[True], np.diff(s) * length > 1e-6])]
+        if not len(s):
+            continue
+        if di <= 0:
+            blocked[i] = True
+            continue
+        entry[i] = s[0]
+        ends = np.concatenate([s[1:], [1.0]])
+        mids = eye[None, :] + ((s + ends) / 2)[:, None] * d[None, :]
+        blocked[i] = not bool((meshes.winding_numbers(mids, vertices, faces) > 0.5).all())
+    return blocked, entry
+
+
+def reads_backwards(uv: np.ndarray, vis: np.ndarray) -> bool:
+    """Whether a reversible type's keypoints [k, 2] (flags [k]) are listed from the end the
+    image puts second: the order must be one a model can read off the image, since the two
+    ends look alike. The first keypoint is the visible end when only one end is (the paper's
+    symmetric swap), else the end further left in the image (smaller x as stored, then smaller y).
+    """
+    first, last = vis[0] == 2, vis[-1] == 2
+    if first != last:
+        return last
+    return (_r(uv[-1, 0]), _r(uv[-1, 1])) < (_r(uv[0, 0]), _r(uv[0, 1]))
 
 
 def skeleton(k: int, manifold: str) -> list[list[int]]:
@@ -90,7 +160,7 @@ def _r(x: float) -> float:
 
 
 def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_id: int,
-                    image_id: int, vertices: np.ndarray, keypoints: np.ndarray, pose: Pose,
+                    image_id: int, vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray, pose: Pose,
                     K: np.ndarray, world_to_camera: np.ndarray, instances: np.ndarray,
                     depth: np.ndarray, num_keypoints: int,
                     keypoint_depths: np.ndarray | None = None) -> dict | None:
@@ -106,10 +176,15 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
 
     world_kp = pose.apply(keypoints)
     uv, z = project(world_kp, K, world_to_camera)
-    vis = keypoint_visibility(uv, z, instance_id, instances, depth, keypoint_depths)
-    if defn.set == "simple" and len(vis) >= 2 and vis[0] != 2 and vis[1] == 2:
-        # symmetric swap: kp1 is visible whenever any keypoint is (the paper's rule)
-        uv, world_kp, vis = uv[[1, 0]], world_kp[[1, 0]], vis[[1, 0]]
+    world_v = pose.apply(vertices)
+    inside = np.zeros(len(uv)) if keypoint_depths is None else np.asarray(keypoint_depths, dtype=np.float64)
+    rot, shift = world_to_camera[:3, :3], world_to_camera[:3, 3]
+    eye = -exact.matmul(rot.T, shift)  # the camera centre in the world
+    blocked, entry = own_view(eye, world_kp, inside, world_v, faces)
+    vis = keypoint_visibility(uv, z, instance_id, instances, depth, z * entry, blocked)
+    if defn.symmetry == "reversible" and len(vis) >= 2 and reads_backwards(uv, vis):
+        back = np.arange(len(vis))[::-1]
+        uv, world_kp, vis = uv[back], world_kp[back], vis[back]
     origin = np.asarray(pose.position)[None, :]
     pad = num_keypoints - len(vis)
     o_uv, _ = project(origin, K, world_to_camera)
@@ -120,7 +195,7 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
         kps += [_r(o_uv[0, 0]), _r(o_uv[0, 1]), 0]
     kp3d = np.concatenate([world_kp, np.repeat(origin, pad, axis=0)]).reshape(-1)
 
-    vuv, vz = project(pose.apply(vertices), K, world_to_camera)
+    vuv, vz = project(world_v, K, world_to_camera)
     front = vuv[vz > 0]
     amodal = None
     if len(front):

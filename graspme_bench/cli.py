@@ -16,6 +16,7 @@ from graspme_bench.dataset.layout import (
     annotations_sha256,
     open_dataset,
     open_subset,
+    scene_index,
 )
 from graspme_bench.errors import GraspmeError
 
@@ -505,10 +506,11 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
 
 @cli.command()
 @click.argument("subset_dir", type=click.Path(file_okay=False, path_type=Path))
-@click.option("--image", "image", type=int, default=None, help="One image id.")
-@click.option("--images", "images", default=None, help="Several: 0-15, or 1,4,9.")
+@click.option("--image", "image", type=int, default=None,
+              help="One scene, by its index in the subset (its file number, not its COCO image id).")
+@click.option("--images", "images", default=None, help="Several scene indices: 0-15, or 1,4,9.")
 @click.option("--random", "random_n", type=click.IntRange(1, 64), default=None,
-              help="N images chosen at random (with --seed).")
+              help="N scenes chosen at random (with --seed).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of --random.")
 @click.option("--preds", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A predictions file to show beside the ground truth.")
@@ -550,7 +552,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
 
         trials = [t for t in read_report(grasps)["trials"] if t["method"] == grasp_method]
         if all(x is None for x in (image, images, random_n)):
-            images = ",".join(map(str, sorted({t["image_id"] for t in trials})[:4])) or None
+            images = ",".join(map(str, sorted({scene_index(t["image_id"]) for t in trials})[:4])) or None
             if images is None:
                 raise GraspmeError(f"{grasps} has no {grasp_method} grasps to draw")
     if sum(x is not None for x in (image, images, random_n)) != 1:

@@ -30,10 +30,10 @@ def test_round_trip_in_python(tmp_path):
 
 def test_bad_records_in_memory_are_refused_like_a_file(part_ds):
     with pytest.raises(gb.PredictionsError, match="prediction 0: missing field 'score'"):
-        gb.score_predictions([{"image_id": 0, "category_id": 1}], data=part_ds)
+        gb.score_predictions([{"image_id": 2000000, "category_id": 1}], data=part_ds)
     with pytest.raises(gb.GraspmeError, match="not plain JSON"):
-        gb.score_predictions([{"image_id": 0, "category_id": 1, "score": float("nan"), "bbox": [0, 0, 1, 1]}],
-                 data=part_ds)
+        gb.score_predictions([{"image_id": 2000000, "category_id": 1, "score": float("nan"),
+                               "bbox": [0, 0, 1, 1]}], data=part_ds)
 
 
 def test_every_public_name_resolves_and_import_stays_light():

@@ -11,6 +11,7 @@ import pytest
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 
+from graspme_bench.dataset.layout import scene_index
 from graspme_bench.objects.catalog import default_catalog
 from graspme_bench.objects.instance import build_instance
 from graspme_bench.sim.physics import Pose, Simulator
@@ -62,7 +63,7 @@ def test_masks_boxes_areas_match_segmentation_png(which, request):
         assert seg.shape == (im["height"], im["width"])
         anns = [a for a in coco["annotations"] if a["image_id"] == im["id"]]
         ids = {a["segmentation_id"] for a in anns}
-        for o in (o for o in objs if o["scene_index"] == im["id"]):
+        for o in (o for o in objs if o["scene_index"] == scene_index(im["id"])):
             assert o["visible_pixels"] == int((seg == o["instance_id"]).sum())
             assert (o["annotation_id"] >= 0) == (o["visible_pixels"] > 0)
         assert ids == set(np.unique(seg)) - {0}  # no visible object lacks an annotation
@@ -131,11 +132,35 @@ def test_padding_keypoints_at_the_object_origin(part_ds):
         assert np.abs(X[k:] - origin).max() < 1e-6
 
 
-def test_symmetric_swap_on_simple_objects(simple_ds):
-    coco, _, _ = _annotated(simple_ds)
-    flags = [tuple(a["keypoints"][2::3]) for a in coco["annotations"]]
-    assert all(not (v1 != 2 and v2 == 2) for v1, v2 in flags)
-    assert any(v1 == 2 and v2 == 1 for v1, v2 in flags)  # the case the swap produces occurs
+def test_every_reversible_type_is_ordered_from_the_image(simple_ds, part_ds, unseen_ds):
+    """Per reversible type: the first keypoint is the visible end when only one end is (the
+    paper's symmetric swap), else the end further left (then higher) in the image; the 3-D
+    keypoints, projected with the image's camera, follow the same order."""
+    seen: dict[str, set] = {}
+    for ds in (simple_ds, part_ds, unseen_ds):
+        coco, cats, images = _annotated(ds)
+        for a in coco["annotations"]:
+            c = cats[a["category_id"]]
+            if c["symmetry"] != "reversible":
+                continue
+            k = c["num_object_keypoints"]
+            kp = np.array(a["keypoints"]).reshape(-1, 3)[:k]
+            (u0, w0, v0), (u1, w1, v1) = kp[0], kp[-1]
+            if (v0 == 2) != (v1 == 2):
+                assert v0 == 2, (c["name"], a["id"])
+                seen.setdefault(c["name"], set()).add("swap")
+            else:
+                assert (u0, w0) <= (u1, w1), (c["name"], a["id"])
+                seen.setdefault(c["name"], set()).add("left")
+            im = images[a["image_id"]]
+            X = np.array(a["keypoints_3d"]).reshape(-1, 3)[[0, k - 1]]
+            cam = X @ np.array(im["world_to_camera"])[:3, :3].T + np.array(im["world_to_camera"])[:3, 3]
+            uv = cam @ np.array(im["K"]).T
+            uv = uv[:, :2] / uv[:, 2:]
+            assert np.abs(uv - kp[[0, -1], :2]).max() < 1e-3
+    assert set(seen) == {"cuboid", "cylinder", "capsule", "can", "apple"}, seen
+    assert sum("left" in cases for cases in seen.values()) >= 3, seen  # both cases occur
+    assert sum("swap" in cases for cases in seen.values()) >= 3, seen
 
 
 def _rebuild(sim, ds, scene_index):
@@ -181,7 +206,7 @@ def test_visibility_agrees_with_ray_casts(which, request):
     agree = total = ambiguous = 0
     with Simulator() as sim:
         for im in coco["images"]:
-            scene, objs, bodies, _ = _rebuild(sim, ds, im["id"])
+            scene, objs, bodies, _ = _rebuild(sim, ds, scene_index(im["id"]))
             eye = np.array(scene["camera_eye"])
             T, f = np.array(im["world_to_camera"]), np.array(im["K"])[0, 0]
             right, down = T[0, :3], T[1, :3]

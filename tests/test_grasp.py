@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from graspme_bench.dataset.layout import image_id, scene_index
 from graspme_bench.grasp.evaluate import grasp_eval, wilson
 from graspme_bench.grasp.geometry import Camera, GraspPose, frame, grasp_pose, sample_line, sample_surface
 from graspme_bench.grasp.trial import GraspScene, SceneObject
@@ -13,6 +14,8 @@ from graspme_bench.objects.catalog import default_catalog
 from graspme_bench.objects.instance import build_instance
 from graspme_bench.sim.camera import hemisphere_camera
 from graspme_bench.sim.physics import Pose
+
+FIRST = image_id("test", 0)  # the fixtures' first scene (a test subset)
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -144,7 +147,7 @@ def test_the_same_seed_gives_the_same_report_whatever_the_workers(report, simple
     assert json.dumps(again) == json.dumps(report)
     other = grasp_eval(oracle_preds, simple_ds, grasps_per_object=3, seed=1, approach="top",
                        scenes=3, log=lambda m: None)
-    mine = [t["uv"] for t in report["trials"] if t["image_id"] < 3]
+    mine = [t["uv"] for t in report["trials"] if scene_index(t["image_id"]) < 3]
     assert [t["uv"] for t in other["trials"]] != mine
 
 
@@ -187,7 +190,7 @@ def test_poses_are_backed_off_until_the_open_gripper_clears_the_table():
 
 def test_predictions_that_match_nothing_give_an_empty_report_and_a_warning(simple_ds, tmp_path):
     preds = tmp_path / "far.json"
-    preds.write_text(json.dumps([{"image_id": 0, "category_id": 1, "score": 0.9, "bbox": [0, 0, 3, 3],
+    preds.write_text(json.dumps([{"image_id": FIRST, "category_id": 1, "score": 0.9, "bbox": [0, 0, 3, 3],
                                   "keypoints": [1, 1, 1, 2, 2, 1]}]))
     said = []
     r = grasp_eval(preds, simple_ds, grasps_per_object=1, log=said.append)
@@ -295,9 +298,9 @@ def test_a_point_with_only_table_under_it_is_a_failed_grasp(simple_ds, tmp_path)
 
     from graspme_bench.baselines.oracle import plugin
 
-    preds = [p for p in plugin.predict(simple_ds, {}) if p["image_id"] == 0]
+    preds = [p for p in plugin.predict(simple_ds, {}) if p["image_id"] == FIRST]
     ann = json.loads((simple_ds / "annotations.json").read_text())
-    image = next(i for i in ann["images"] if i["id"] == 0)
+    image = next(i for i in ann["images"] if i["id"] == FIRST)
     seg = np.asarray(Image.open(simple_ds / image["segmentation_file"]))
     depth_png = np.asarray(Image.open(simple_ds / image["depth_file"]), dtype=np.float64)
     depth = depth_png * image["depth_scale"] / 1000
@@ -312,7 +315,7 @@ def test_a_point_with_only_table_under_it_is_a_failed_grasp(simple_ds, tmp_path)
     path = tmp_path / "beside.json"
     path.write_text(json.dumps(preds))
     rep = grasp_eval(path, simple_ds, grasps_per_object=3, scenes=1, log=lambda m: None)
-    target = next(a["id"] for a in ann["annotations"] if a["image_id"] == 0 and a["bbox"] == p["bbox"])
+    target = next(a["id"] for a in ann["annotations"] if a["image_id"] == FIRST and a["bbox"] == p["bbox"])
     mine = [t for t in rep["trials"] if t["annotation_id"] == target]
     beside = [t for t in mine if t["method"] == "predictions"]
     truth = [t for t in mine if t["method"] == "ground_truth"]
@@ -330,11 +333,11 @@ def test_objects_whose_true_manifold_is_out_of_view_are_left_out(simple_ds, tmp_
 
     gt = load_ground_truth(simple_ds)
     path = tmp_path / "oracle.json"
-    path.write_text(json.dumps([p for p in plugin.predict(simple_ds, {}) if p["image_id"] == 0]))
+    path.write_text(json.dumps([p for p in plugin.predict(simple_ds, {}) if p["image_id"] == FIRST]))
     preds = load_predictions(path, gt).records
     before, out = targets(gt, preds, 0, False)
     assert out == 0
-    a = next(a for a in gt.coco["annotations"] if a["image_id"] == 0)
+    a = next(a for a in gt.coco["annotations"] if a["image_id"] == FIRST)
     kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
     saved = a["keypoints"]
     try:

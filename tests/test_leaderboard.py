@@ -115,7 +115,7 @@ def test_rescore_remakes_and_rescores_reproducible_entries(board, part_root):
 def test_add_refuses_a_predictions_file(board, tmp_path):
     root, _ = board
     p = tmp_path / "preds.json"
-    p.write_text(json.dumps([{"image_id": 0, "category_id": 1, "score": 1.0, "bbox": [0, 0, 1, 1]}]))
+    p.write_text(json.dumps([{"image_id": 2000000, "category_id": 1, "score": 1.0, "bbox": [0, 0, 1, 1]}]))
     r = CliRunner().invoke(cli, ["leaderboard", "add", str(p), "--method", "M", "--root", str(root)])
     assert r.exit_code == 2 and "not a score report" in r.output and "Traceback" not in r.output
 

@@ -1,16 +1,17 @@
 """The official bytes are guarded: fresh generation matches the committed lock, and verify
 catches changed, missing, extra and corrupted files."""
 
+import json
 import shutil
 
 import pytest
 from click.testing import CliRunner
 
 from graspme_bench.cli import cli
-from graspme_bench.dataset.layout import FILES, annotation_digest
-from graspme_bench.generate import Request, generate, run_shard
+from graspme_bench.generate import Request, generate
 from graspme_bench.generate.verify import verify
 from graspme_bench.specs.registry import SPLITS, get_split, read_lock
+from tests.lock_regen import lock_mismatches, regenerate
 
 
 @pytest.mark.parametrize("split", SPLITS)
@@ -23,16 +24,27 @@ def test_fresh_generation_matches_the_lock(split):
     assert lock["split_spec_sha256"] == get_split(split).digest, \
         "the spec changed: re-lock and bump the version"
     spec = get_split(split)
+    assert lock["benchmark_version"] == spec.benchmark_version
     assert sorted(lock["subsets"]) == sorted(name for name, _ in spec.subsets)
+    picks = {}
     for n, (subset, size) in enumerate(spec.subsets):
         entries = {e["index"]: e for e in lock["subsets"][subset]}
         assert {size // 2, size - 1} <= set(entries), "the lock covers the middle and the end"
-        picks = [entries[(3 * n + 1) % lock["scenes_per_subset"]], entries[size - 1 if n % 2 else size // 2]]
-        records, _ = run_shard(split, 0, subset, [e["index"] for e in picks], None, lock["image_size"])
-        for e, rec in zip(picks, records, strict=True):
-            for k in FILES:
-                assert rec["scene"][f"{k}_sha256"] == e[k], (split, subset, e["index"], k)
-            assert annotation_digest(rec["image"], rec["annotations"]) == e["annotations"]
+        picks[subset] = [(3 * n + 1) % lock["scenes_per_subset"], size - 1 if n % 2 else size // 2]
+    bad = lock_mismatches(split, regenerate(split, picks))
+    assert not bad, "\n".join(bad)
+
+
+def test_a_lock_mismatch_names_scene_file_field_and_environment():
+    """The failure message of the lock tests, on a record altered as another machine would."""
+    rec = regenerate("simple", {"test": [0]})[0]
+    assert lock_mismatches("simple", [rec]) == []
+    image = {**rec["image"], "world_to_camera": [row[:] for row in rec["image"]["world_to_camera"]]}
+    image["world_to_camera"][1][0] += 1e-9
+    bad = lock_mismatches("simple", [{**rec, "image": image}])
+    assert bad[0].startswith("simple/test scene 000000 annotations: image.world_to_camera[1][0] is ")
+    assert repr(rec["image"]["world_to_camera"][1][0]) in bad[0]
+    assert bad[-1].startswith("environment: ")
 
 
 @pytest.fixture()
@@ -88,3 +100,24 @@ def test_verify_applies_the_lock_to_official_data(tmp_path):
     rep = verify(out, sample=1)
     assert rep.ok, rep.problems
     assert any("2 scenes compared with splits/unseen.lock" in line for line in rep.lines)
+
+
+def test_verify_names_the_field_that_differs_from_the_lock(tmp_path):
+    """A value changed in annotations.json as another machine's last digit would change it:
+    verify names the scene, the file and the first differing field with both values."""
+    out = tmp_path / "official"
+    generate(Request(split="unseen", seed=0, subsets=("val",), scenes=2, workers=1, out=out),
+             progress=False, log=lambda m: None)
+    f = out / "val" / "annotations.json"
+    coco = json.loads(f.read_text())
+    before = coco["annotations"][0]["keypoints"][0]
+    coco["annotations"][0]["keypoints"][0] = before + 0.0001
+    f.write_text(json.dumps(coco))
+    rep = verify(out, sample=2)
+    msg = [p for p in rep.problems if "official lock" in p]
+    assert len(msg) == 1, rep.problems
+    scene = coco["annotations"][0]["image_id"]
+    assert f"scene {scene:06d} annotations: annotations[0].keypoints[0] is {before!r} in the lock, " \
+           f"{before + 0.0001!r} here" in msg[0]
+    assert any(line.startswith("official data: the lock was made with") for line in rep.lines)
+    assert any("not reproducible here" in p and "annotations[0].keypoints[0]" in p for p in rep.problems)

@@ -40,6 +40,23 @@ FILES = ("rgb", "depth", "segmentation")  # a scene's PNGs, as the index names t
 FOLDERS = {"rgb": "images", "depth": "depth", "segmentation": "segmentation"}
 
 
+# Image ids are unique across the subsets of a split (benchmark 1.3): scene i of a subset is
+# image SUBSET_ID_OFFSET[subset] + i, so predictions made on val and scored against test fail
+# as images of another subset instead of scoring 0 in silence. Files keep the scene index.
+IDS_PER_SUBSET = 1_000_000
+SUBSET_ID_OFFSET = {"train": 0, "val": IDS_PER_SUBSET, "test": 2 * IDS_PER_SUBSET}
+
+
+def image_id(subset: str, index: int) -> int:
+    """The COCO image id of scene `index` of `subset`."""
+    return SUBSET_ID_OFFSET[subset] + int(index)
+
+
+def scene_index(image_id: int) -> int:
+    """The scene index (file number) of an image id."""
+    return int(image_id) % IDS_PER_SUBSET
+
+
 def scene_files(index: int) -> dict[str, str]:
     """The PNG paths of scene `index`, relative to its subset folder."""
     return {k: f"{FOLDERS[k]}/{index:06d}.png" for k in FILES}
@@ -50,9 +67,44 @@ def annotation_digest(image: dict, annotations: list[dict]) -> str:
     return hashlib.sha256(dumps({"image": image, "annotations": annotations})).hexdigest()
 
 
+def annotation_fields(image: dict, annotations: list[dict]) -> dict:
+    """A scene's COCO entries as a lock keeps them, to name what differs: every field as it is,
+    except each mask's RLE counts, kept as their SHA-256 (the mask PNG's digest covers them)."""
+    def short(a: dict) -> dict:
+        seg = a.get("segmentation")
+        if isinstance(seg, dict) and isinstance(seg.get("counts"), str):
+            digest = hashlib.sha256(seg["counts"].encode()).hexdigest()
+            a = {**a, "segmentation": {**seg, "counts": f"sha256:{digest}"}}
+        return a
+    return {"image": image, "annotations": [short(a) for a in annotations]}
+
+
+def first_difference(a, b, path: str = "") -> tuple[str, object, object] | None:
+    """The first place two JSON values differ, in key order of `a`: (path, value in a, value in b),
+    e.g. ("annotations[2].keypoints[4]", 101.5, 101.4999); None when they are equal."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            if k not in a or k not in b:
+                return (f"{path}.{k}".lstrip("."), a.get(k, "<absent>"), b.get(k, "<absent>"))
+            if (d := first_difference(a[k], b[k], f"{path}.{k}")) is not None:
+                return d
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        for i, (x, y) in enumerate(zip(a, b, strict=False)):
+            if (d := first_difference(x, y, f"{path}[{i}]")) is not None:
+                return d
+        if len(a) != len(b):
+            return (f"{path} length".lstrip("."), len(a), len(b))
+        return None
+    if a != b or type(a) is not type(b):
+        return (path.lstrip("."), a, b)
+    return None
+
+
 def scene_digests(subset_dir: Path, coco: dict | None = None,
                   rows: list[dict] | None = None) -> dict[int, dict[str, str]]:
-    """Per scene index: the SHA-256 of its three PNGs (from the index) and of its COCO entries.
+    """Per scene index (not image id): the SHA-256 of its three PNGs (from the index) and of
+    its COCO entries.
     `coco` and `rows` (annotations.json, scenes.parquet) are read unless given."""
     import pyarrow.parquet as pq
 
@@ -64,8 +116,8 @@ def scene_digests(subset_dir: Path, coco: dict | None = None,
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)
     rows = {r["index"]: r for r in rows}
-    return {im["id"]: {**{k: rows[im["id"]][f"{k}_sha256"] for k in FILES},
-                       "annotations": annotation_digest(im, by_image.get(im["id"], []))}
+    return {scene_index(im["id"]): {**{k: rows[scene_index(im["id"])][f"{k}_sha256"] for k in FILES},
+                                    "annotations": annotation_digest(im, by_image.get(im["id"], []))}
             for im in coco["images"]}
 
 

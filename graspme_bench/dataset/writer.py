@@ -13,7 +13,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX
+from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX, scene_index
 from graspme_bench.io import dumps, write_bytes_atomic
 
 _F = pa.float64()
@@ -69,5 +69,9 @@ def read_subset_records(subset_dir: Path) -> list[dict]:
     for o in objects:
         by_scene.setdefault(o["scene_index"], []).append(o)
     rows = {s["index"]: s for s in scenes}
-    return [{"index": im["id"], "image": im, "annotations": by_image.get(im["id"], []),
-             "scene": rows[im["id"]], "objects": by_scene.get(im["id"], [])} for im in coco["images"]]
+    out = []
+    for im in coco["images"]:
+        i = scene_index(im["id"])
+        out.append({"index": i, "image": im, "annotations": by_image.get(im["id"], []),
+                    "scene": rows[i], "objects": by_scene.get(i, [])})
+    return out

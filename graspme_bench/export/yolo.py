@@ -147,7 +147,7 @@ def _export(data: Path, out: Path, line, task: str) -> Path:
         for a in coco["annotations"]:  # once: the export is linear in the number of scenes
             by_image.setdefault(a["image_id"], []).append(a)
         for im in coco["images"]:
-            stem = Path(im["file_name"]).stem
+            stem = f"{im['id']:07d}"  # named by COCO image id: int(stem) is the image_id to score
             _link_or_copy(data / subset / im["file_name"], out / "images" / subset / f"{stem}.png")
             lines = [line(a, im["width"], im["height"]) for a in by_image.get(im["id"], [])]
             write_bytes_atomic(out / "labels" / subset / f"{stem}.txt",

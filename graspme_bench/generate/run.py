@@ -18,7 +18,6 @@ import os
 import shutil
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from importlib.metadata import version
 from pathlib import Path
 
 from graspme_bench import __version__
@@ -39,7 +38,7 @@ from graspme_bench.errors import GraspmeError
 from graspme_bench.generate.executors import run_shards
 from graspme_bench.generate.request import SHARD_SIZE, Request, validate
 from graspme_bench.generate.scene import DEPTH_SCALE_MM, Timings
-from graspme_bench.generate.worker import _simulator
+from graspme_bench.generate.worker import _simulator, environment
 from graspme_bench.io import dumps, write_bytes_atomic
 from graspme_bench.progress import Progress
 from graspme_bench.specs.registry import get_split, split_objects
@@ -59,8 +58,7 @@ def dataset_identity(req: Request) -> dict:
         "object_defs_sha256": {d.name: d.digest for d in split_objects(spec)},
         "num_keypoints": spec.num_keypoints, "oks_sigma": spec.oks_sigma,
         "depth_scale_mm": DEPTH_SCALE_MM, "package_version": __version__,
-        "pybullet_version": version("pybullet"), "numpy_version": version("numpy"),
-        "zlib_version": __import__("zlib").ZLIB_RUNTIME_VERSION,
+        **{k: v for k, v in environment().items() if k.endswith("_version")},
     }
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.annotate import annotate_object, instance_map
-from graspme_bench.dataset.layout import scene_files
+from graspme_bench.dataset.layout import image_id, scene_files
 from graspme_bench.dataset.png import encode_png
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.sim.physics import Simulator
@@ -21,7 +21,23 @@ from graspme_bench.specs import ObjectDef, SplitSpec
 from graspme_bench.specs.registry import scene_rng, seed_path
 
 DEPTH_SCALE_MM = 0.1  # a depth PNG value times this is millimetres along the optical axis
-MAX_OBJECTS = 99  # annotation id = image id * 100 + object index + 1
+MAX_OBJECTS = 99  # annotation id = image id * 100 + object index + 1 (< 2^31: int32 readers)
+# Floats in annotations.json and scenes.parquet that come out of geometry (camera matrices,
+# poses, light directions) are stored to 1e-9 (metres, pixels, unitless), keypoint and box
+# pixels to 1e-4 (annotate.COORD_DECIMALS): a last-bit difference of a C library on another CPU
+# (1e-16 relative) would flip a stored digit about once in 1e7 values (docs/FORMAT.md, "Floats").
+GEOMETRY_DECIMALS = 9
+
+
+def fixed(x):
+    """x with every float rounded to GEOMETRY_DECIMALS (lists, tuples and arrays become lists)."""
+    if isinstance(x, np.ndarray):
+        x = x.tolist()
+    if isinstance(x, (list, tuple)):
+        return [fixed(v) for v in x]
+    if isinstance(x, float):
+        return round(x, GEOMETRY_DECIMALS) + 0.0  # + 0.0: no negative zero
+    return x
 
 
 @dataclass
@@ -57,21 +73,22 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
     inst = instance_map(frame.segmentation, scene.bodies)
     inst_cols = np.asfortranarray(inst)  # once: each object's mask is then RLE-encoded as a view
     cat_id = {name: i for i, name in enumerate(spec.objects, start=1)}
+    img_id = image_id(subset, index)
     defs = {d.name: d for d in objects}
     anns, object_rows = [], []
     for k, (obj, oi, pose) in enumerate(zip(scene.plan.objects, scene.instances, scene.poses, strict=True)):
         ann = annotate_object(
             defn=defs[obj.type], category_id=cat_id[obj.type], instance_id=k + 1,
-            ann_id=index * (MAX_OBJECTS + 1) + k + 1, image_id=index, vertices=oi.vertices,
-            keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst_cols,
+            ann_id=img_id * (MAX_OBJECTS + 1) + k + 1, image_id=img_id, vertices=oi.vertices,
+            faces=oi.faces, keypoints=oi.keypoints, pose=pose, K=K, world_to_camera=T, instances=inst_cols,
             depth=frame.depth, num_keypoints=spec.num_keypoints, keypoint_depths=oi.keypoint_depths)
         if ann is not None:
             anns.append(ann)
         object_rows.append({
             "scene_index": index, "object_index": k, "instance_id": k + 1, "type": obj.type,
             "category_id": cat_id[obj.type], "params": json.dumps(obj.params),
-            "rgba": list(obj.rgba), "position": list(pose.position),
-            "orientation": list(pose.orientation), "visible_pixels": ann["area"] if ann else 0,
+            "rgba": list(obj.rgba), "position": fixed(pose.position),
+            "orientation": fixed(pose.orientation), "visible_pixels": ann["area"] if ann else 0,
             "annotation_id": ann["id"] if ann else -1})
     t3 = time.perf_counter()
 
@@ -93,17 +110,17 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
 
     light = scene.plan.light
     image = {
-        "id": index, "file_name": names["rgb"], "width": image_size, "height": image_size,
+        "id": img_id, "file_name": names["rgb"], "width": image_size, "height": image_size,
         "depth_file": names["depth"], "segmentation_file": names["segmentation"],
-        "depth_scale": DEPTH_SCALE_MM, "K": K.tolist(), "world_to_camera": T.tolist(),
+        "depth_scale": DEPTH_SCALE_MM, "K": fixed(K), "world_to_camera": fixed(T),
         "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg,
     }
     scene_row = {
-        "index": index, "image_id": index, "seed_path": seed_path(spec.name, seed, subset, index),
+        "index": index, "image_id": img_id, "seed_path": seed_path(spec.name, seed, subset, index),
         "attempts": scene.attempts, "settle_steps": scene.settle_steps,
-        "K": K.reshape(-1).tolist(), "world_to_camera": T.reshape(-1).tolist(),
-        "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg, "camera_eye": list(cam.eye),
-        "camera_target": list(cam.target), "light_direction": list(light.direction),
+        "K": fixed(K.reshape(-1)), "world_to_camera": fixed(T.reshape(-1)),
+        "near": cam.near, "far": cam.far, "fov_y": cam.fov_deg, "camera_eye": fixed(cam.eye),
+        "camera_target": fixed(cam.target), "light_direction": fixed(light.direction),
         "light_color": list(light.color), "light_distance": light.distance,
         "light_ambient": light.ambient, "light_diffuse": light.diffuse,
         "light_specular": light.specular, "shadows": light.shadows,

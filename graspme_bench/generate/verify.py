@@ -25,11 +25,15 @@ from graspme_bench.dataset.layout import (
     OBJECTS_INDEX,
     SCENES_INDEX,
     annotation_digest,
+    annotation_fields,
     damaged_files,
+    first_difference,
+    image_id,
     scene_digests,
+    scene_index,
 )
 from graspme_bench.errors import GraspmeError
-from graspme_bench.generate.worker import run_shard
+from graspme_bench.generate.worker import environment, run_shard
 from graspme_bench.specs.registry import OFFICIAL_SEED, read_lock
 
 
@@ -64,7 +68,7 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
 
     _check_environment(meta, rep)
     _check_official(root, meta, digests, rep)
-    _check_reproducible(meta, digests, sample, seed, rep, log)
+    _check_reproducible(root, meta, digests, sample, seed, rep, log)
     return rep
 
 
@@ -91,8 +95,9 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
         if str(f.relative_to(sdir)) not in listed:
             rep.problems.append(f"extra file: {f}")
     ids = [im["id"] for im in coco["images"]]
-    if ids != list(range(n)) or [r["index"] for r in rows] != list(range(n)):
-        rep.problems.append(f"{sdir}: the index and annotations.json do not hold scenes 0..{n - 1}")
+    if ids != [image_id(subset, i) for i in range(n)] or [r["index"] for r in rows] != list(range(n)):
+        rep.problems.append(f"{sdir}: the index and annotations.json do not hold scenes 0..{n - 1} "
+                            f"(image ids {image_id(subset, 0)}..{image_id(subset, n - 1)})")
     per_image: dict[int, int] = {}
     for a in coco["annotations"]:
         per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
@@ -101,16 +106,6 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
     rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
                      f"{'ok' if not damaged else f'{len(damaged)} bad'}")
     return scene_digests(sdir, coco, rows)
-
-
-def environment() -> dict:
-    """What the bytes depend on, here (docs/RELIABILITY.md)."""
-    import platform
-    import zlib
-    from importlib.metadata import version
-
-    return {"pybullet_version": version("pybullet"), "numpy_version": version("numpy"),
-            "zlib_version": zlib.ZLIB_RUNTIME_VERSION, "machine": platform.machine()}
 
 
 def _check_environment(meta: dict, rep: VerifyReport) -> None:
@@ -149,15 +144,40 @@ def _check_official(root: Path, meta: dict, digests: dict, rep: VerifyReport) ->
             for k in (*FILES, "annotations"):
                 if have[e["index"]][k] != e[k]:
                     what = f"{root / subset} scene {e['index']:06d} {k}"
+                    if k == "annotations" and "coco" in e:
+                        what += _named_difference(json.loads(e["coco"]), "the lock", *_scene_coco(
+                            root / subset, e["index"]), "here")
                     rep.problems.append(f"differs from the official lock: {what}")
     rep.lines.append(f"official data: {compared} scenes compared with splits/{split}.lock")
+    if any("official lock" in p for p in rep.problems):
+        env, here = lock.get("environment", {}), environment()
+        same = [k for k in env if env[k] == here.get(k)]
+        other = [f"{k} {env[k]} in the lock, {here.get(k)} here" for k in env if env[k] != here.get(k)]
+        rep.lines.append("official data: the lock was made with " +
+                         ("; ".join(other) + (f" (same {', '.join(same)})" if same else "")
+                          if other else "the same libraries and CPU as here"))
 
 
-def _check_reproducible(meta: dict, digests: dict, sample: int, seed: int, rep: VerifyReport,
+def _scene_coco(sdir: Path, index: int) -> tuple[dict, list[dict]]:
+    """Scene `index`'s image entry and annotations, as its subset's annotations.json has them."""
+    coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+    image = next(im for im in coco["images"] if scene_index(im["id"]) == index)
+    return image, [a for a in coco["annotations"] if a["image_id"] == image["id"]]
+
+
+def _named_difference(want: dict, want_name: str, image: dict, anns: list[dict], have_name: str) -> str:
+    """': field F is X in <want_name>, Y <have_name>' for the first field where a scene's COCO
+    entries differ from `want` (annotation_fields form)."""
+    d = first_difference(want, annotation_fields(image, anns))
+    return "" if d is None else f": {d[0]} is {d[1]!r} in {want_name}, {d[2]!r} {have_name}"
+
+
+def _check_reproducible(root: Path, meta: dict, digests: dict, sample: int, seed: int, rep: VerifyReport,
                         log: Callable[[str], None]) -> None:
     if sample <= 0 or not digests:
         return
     rng = np.random.default_rng(seed)
+    roots = {subset: root / subset for subset in digests}
     done = 0
     compare = ("rgb", "depth", "segmentation", "annotations")
     if meta.get("renderer") == "egl":  # OpenGL's colour output is not bit-stable between renders
@@ -176,7 +196,12 @@ def _check_reproducible(meta: dict, digests: dict, sample: int, seed: int, rep: 
                      "annotations": annotation_digest(rec["image"], rec["annotations"])}
             for k, v in fresh.items():
                 if k in compare and have[i][k] != v:
-                    rep.problems.append(f"not reproducible here: {subset} scene {i:06d} {k}")
+                    what = f"{subset} scene {i:06d} {k}"
+                    if k == "annotations":
+                        image, anns = _scene_coco(roots[subset], i)
+                        what += _named_difference(annotation_fields(image, anns), "the data",
+                                                  rec["image"], rec["annotations"], "regenerated here")
+                    rep.problems.append(f"not reproducible here: {what}")
             done += 1
         log(f"regenerated {len(picks)} scenes of {subset}")
     rep.lines.append(f"reproducibility: {done} sampled scenes regenerated, "

@@ -16,6 +16,24 @@ from graspme_bench.specs.registry import get_split, split_objects
 _WORKER: dict = {}
 
 
+def environment() -> dict:
+    """What the bytes could depend on, here (docs/RELIABILITY.md): the libraries whose code makes
+    them, and the CPU (the byte path is made not to depend on it: docs/FORMAT.md, "Floats")."""
+    import platform
+    import zlib
+    from importlib.metadata import version
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"pybullet_version": version("pybullet"), "numpy_version": version("numpy"),
+            "scipy_version": version("scipy"), "zlib_version": zlib.ZLIB_RUNTIME_VERSION,
+            "machine": platform.machine(), "cpu": cpu}
+
+
 def _simulator(renderer: str = "tiny"):
     from graspme_bench.sim.bullet import quiet
     from graspme_bench.sim.physics import Simulator

@@ -24,7 +24,7 @@ import numpy as np
 from PIL import Image
 
 from graspme_bench.baselines.random_keypoints import points_in_box
-from graspme_bench.dataset.layout import MERGED
+from graspme_bench.dataset.layout import MERGED, scene_index
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.geometry import (
     APPROACHES,
@@ -186,11 +186,11 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     if not tg:
         log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
             ">= 0.5): nothing to grasp")
-    tables, objects = scene_objects(subset_dir, set(tg))
+    tables, objects = scene_objects(subset_dir, {scene_index(i) for i in tg})  # by scene index
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
-    jobs = [(str(subset_dir), gt.images[i], tables[i], objects.get(i, []), tg[i], grasps_per_object, seed,
-             approach, tuple(methods)) for i in image_ids if i in tg]
+    jobs = [(str(subset_dir), gt.images[i], tables[scene_index(i)], objects.get(scene_index(i), []), tg[i],
+             grasps_per_object, seed, approach, tuple(methods)) for i in image_ids if i in tg]
     trials: list[dict] = []
     t0 = time.perf_counter()
     bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)

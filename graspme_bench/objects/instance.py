@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspme_bench import exact
 from graspme_bench.errors import DefinitionError
 from graspme_bench.objects import meshes
 from graspme_bench.specs import ObjectDef, Part
@@ -94,7 +95,7 @@ def build_instance(defn: ObjectDef, params: dict[str, float]) -> ObjectInstance:
     snapped = raw.copy()  # interior keypoints stay where they are defined
     if (~inside).any():
         snapped[~inside] = meshes.closest_points(raw[~inside], verts, faces)
-    dist = np.linalg.norm(snapped - raw, axis=1)
+    dist = exact.norm(snapped - raw)
     far = np.flatnonzero(~inside & (dist > MAX_SNAP_M))
     if len(far):
         i = int(far[np.argmax(dist[far])])
@@ -134,7 +135,7 @@ def _depth_inside(points: np.ndarray, solids: list[tuple[np.ndarray, np.ndarray]
             continue
         within = box[meshes.winding_numbers(points[box], v, f) > 0.5]
         if len(within):
-            d = np.linalg.norm(meshes.closest_points(points[within], v, f) - points[within], axis=1)
+            d = exact.norm(meshes.closest_points(points[within], v, f) - points[within])
             out[within] = np.maximum(out[within], d)
     return out
 

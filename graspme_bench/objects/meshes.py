@@ -15,6 +15,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from graspme_bench import exact
+from graspme_bench.exact import cross
+
 _BOX_FACES = np.array(
     [(0, 1, 3), (0, 3, 2), (4, 6, 7), (4, 7, 5), (0, 4, 5), (0, 5, 1),
      (2, 3, 7), (2, 7, 6), (0, 2, 6), (0, 6, 4), (1, 5, 7), (1, 7, 3)], dtype=np.int64)
@@ -27,17 +30,8 @@ class PartMesh:
     pieces: tuple[np.ndarray, ...]  # convex pieces, each [P, 3] float64
 
     def transformed(self, rotation: np.ndarray, translation: np.ndarray) -> PartMesh:
-        f = lambda v: v @ rotation.T + translation  # noqa: E731
+        f = lambda v: exact.transform(v, rotation, translation)  # noqa: E731
         return PartMesh(f(self.vertices), self.faces, tuple(f(p) for p in self.pieces))
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """np.cross of [..., 3] vectors, the same products and differences without its axis
-    bookkeeping (which costs more than the arithmetic on the small arrays here)."""
-    a, b = np.asarray(a), np.asarray(b)
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 def rotation_rpy(rpy_deg: tuple[float, float, float]) -> np.ndarray:
@@ -47,7 +41,7 @@ def rotation_rpy(rpy_deg: tuple[float, float, float]) -> np.ndarray:
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    return exact.matmul(exact.matmul(rz, ry), rx)
 
 
 def box(size: tuple[float, float, float]) -> PartMesh:
@@ -80,7 +74,8 @@ def revolve(profile: list[tuple[float, float]], segments: int) -> tuple[np.ndarr
 def _angles(segments: int) -> tuple[np.ndarray, np.ndarray]:
     """cos and sin of `segments` angles evenly round from 0 (kept: every part reuses them)."""
     theta = np.arange(segments) * (2.0 * math.pi / segments)
-    return _frozen(np.cos(theta)), _frozen(np.sin(theta))
+    c, s = exact.cos_sin(theta)
+    return _frozen(c), _frozen(s)
 
 
 @lru_cache(maxsize=256)
@@ -216,7 +211,8 @@ def arc_tube(bend_radius: float, angle_from: float, angle_to: float, radii: list
     a = np.radians(angle_from + span * t)
     rr = np.interp(t, np.linspace(0.0, 1.0, len(radii)), np.asarray(radii, dtype=np.float64))
     cos_phi, sin_phi = _angles(sides)
-    n = np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], axis=1)  # [S, 3] radial
+    ca, sa = exact.cos_sin(a)
+    n = np.stack([ca, np.zeros_like(a), sa], axis=1)  # [S, 3] radial
     ey = np.array([0.0, 1.0, 0.0])
     centre = bend_radius * n
     ring = (centre[:, None, :] + rr[:, None, None] * (cos_phi[None, :, None] * n[:, None, :]
@@ -251,7 +247,7 @@ def _tube_faces(segments: int, sides: int, closed: bool) -> np.ndarray:
 def volume_and_centroid(vertices: np.ndarray, faces: np.ndarray) -> tuple[float, np.ndarray]:
     """Signed volume (m^3; positive for an outward-wound closed mesh) and its centroid."""
     a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
-    vol6 = np.einsum("ij,ij->i", a, cross(b, c))
+    vol6 = exact.dot(a, cross(b, c))
     vol = vol6.sum() / 6.0
     if abs(vol) < 1e-15:
         return 0.0, vertices.mean(axis=0)
@@ -283,8 +279,8 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray)
     a union of overlapping closed parts counts each part that contains the point."""
     p = np.asarray(points, dtype=np.float64)[:, None, :]
     a, b, c = (vertices[faces[:, i]][None] - p for i in range(3))  # [N, F, 3]
-    la, lb, lc = (np.linalg.norm(x, axis=2) for x in (a, b, c))
-    dot = lambda x, y: (x * y).sum(-1)  # noqa: E731
+    la, lb, lc = (exact.norm(x) for x in (a, b, c))
+    dot = exact.dot
     det = dot(a, cross(b, c))
     div = la * lb * lc + dot(a, b) * lc + dot(b, c) * la + dot(c, a) * lb
     return (2 * np.arctan2(det, div)).sum(axis=1) / (4 * np.pi)
@@ -292,7 +288,7 @@ def winding_numbers(points: np.ndarray, vertices: np.ndarray, faces: np.ndarray)
 
 def _closest_on_triangles(p, a, b, c):
     """Closest points of p [N, 1, 3] on triangles a, b, c [1, F, 3]: [N, F, 3]."""
-    dot = lambda x, y: (x * y).sum(-1)  # noqa: E731
+    dot = exact.dot
     ab, ac = b - a, c - a
     ap, bp, cp = p - a, p - b, p - c
     d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)

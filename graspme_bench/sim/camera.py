@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspme_bench import exact
+
 # OpenGL camera (x right, y up, looking along -z) to OpenCV camera (x right, y down, z forward).
 _GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -40,13 +42,13 @@ class Camera:
         """OpenGL view matrix [4, 4] (world to GL camera), as gluLookAt builds it."""
         eye, target = np.asarray(self.eye, float), np.asarray(self.target, float)
         f = target - eye
-        f /= np.linalg.norm(f)
-        s = np.cross(f, np.asarray(self.up, float))
-        s /= np.linalg.norm(s)
-        u = np.cross(s, f)
+        f /= exact.norm(f)
+        s = exact.cross(f, np.asarray(self.up, float))
+        s /= exact.norm(s)
+        u = exact.cross(s, f)
         m = np.eye(4)
         m[0, :3], m[1, :3], m[2, :3] = s, u, -f
-        m[:3, 3] = -m[:3, :3] @ eye
+        m[:3, 3] = -exact.matmul(m[:3, :3], eye)
         return m
 
     def projection_gl(self) -> np.ndarray:
@@ -59,7 +61,7 @@ class Camera:
 
     def world_to_camera(self) -> np.ndarray:
         """OpenCV extrinsics [4, 4]: X_cam = T @ X_world."""
-        return _GL_TO_CV @ self.view_gl()
+        return exact.matmul(_GL_TO_CV, self.view_gl())
 
     def intrinsics(self, renderer: str = "tiny") -> np.ndarray:
         """K [3, 3] in pixels of the image `renderer` makes: square pixels, the principal point
@@ -88,8 +90,8 @@ def hemisphere_camera(azimuth_deg: float, elevation_deg: float, distance: float,
 def project(points: np.ndarray, K: np.ndarray, world_to_camera: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World points [N, 3] to pixel coordinates [N, 2] and camera depth z [N] (metres)."""
     pts = np.asarray(points, float).reshape(-1, 3)
-    cam = pts @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
+    cam = exact.transform(pts, world_to_camera[:3, :3], world_to_camera[:3, 3])
     z = cam[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (cam @ K.T)[:, :2] / z[:, None]
+        uv = exact.transform(cam, K)[:, :2] / z[:, None]
     return uv, z

@@ -7,6 +7,7 @@ whatever it simulated before, which is what makes scenes independent of their or
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import time
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from graspme_bench import exact
 from graspme_bench.errors import GraspmeError
 from graspme_bench.objects.instance import ObjectInstance
 from graspme_bench.sim.bullet import pb, quiet
@@ -40,9 +42,9 @@ ANGULAR_DAMPING = 0.3
 
 def _moved(a: tuple, b: tuple) -> tuple[float, float]:
     """How far a body went between two (position, quaternion) states: metres and radians."""
-    d = float(np.linalg.norm(np.subtract(b[0], a[0])))
-    dot = min(1.0, abs(float(np.dot(a[1], b[1]))))
-    return d, 2.0 * float(np.arccos(dot))
+    d = float(exact.norm(np.subtract(b[0], a[0])))
+    dot = min(1.0, abs(float(exact.dot(a[1], b[1]))))
+    return d, 2.0 * math.acos(dot)
 
 
 @lru_cache(maxsize=1024)
@@ -74,7 +76,7 @@ class Pose:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         m = self.matrix()
-        return np.asarray(points) @ m[:3, :3].T + m[:3, 3]
+        return exact.transform(points, m[:3, :3], m[:3, 3])
 
 
 class Simulator:
@@ -236,13 +238,13 @@ class Simulator:
         """The object frame's pose (not pybullet's centre-of-mass frame)."""
         pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
         rot = np.array(pb.getMatrixFromQuaternion(orn)).reshape(3, 3)
-        origin = np.asarray(pos) - rot @ self._com[body]
+        origin = np.asarray(pos) - exact.matmul(rot, self._com[body])
         return Pose(tuple(origin.tolist()), tuple(orn))
 
     def place(self, body: int, pose: Pose) -> None:
         """Put a body's object frame at `pose`, at rest."""
         rot = np.array(pb.getMatrixFromQuaternion(pose.orientation)).reshape(3, 3)
-        com = np.asarray(pose.position) + rot @ self._com[body]
+        com = np.asarray(pose.position) + exact.matmul(rot, self._com[body])
         with self._timed():
             pb.resetBasePositionAndOrientation(body, com.tolist(), list(pose.orientation),
                                                physicsClientId=self.client)
@@ -281,7 +283,7 @@ class Simulator:
 
     def velocity(self, body: int) -> tuple[float, float]:
         lin, ang = pb.getBaseVelocity(body, physicsClientId=self.client)
-        return float(np.linalg.norm(lin)), float(np.linalg.norm(ang))
+        return float(exact.norm(lin)), float(exact.norm(ang))
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):

@@ -12,10 +12,13 @@ on a face it can stay on, instead of rolling for a second after a fall.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from graspme_bench.objects.meshes import cross
+from graspme_bench import exact
+from graspme_bench.exact import cross
 
 DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -61,13 +64,13 @@ class Facets:
         p1 = p[int(np.argmax(((p - p0) ** 2).sum(axis=1)))]
         n = cross(p1 - p0, p - p0)
         n = n[int(np.argmax((n ** 2).sum(axis=1)))]
-        n = n / np.linalg.norm(n)
-        return n if n @ self.normals[f] > 0 else -n
+        n = n / exact.norm(n)
+        return n if exact.dot(n, self.normals[f]) > 0 else -n
 
     def first_touched(self, com: np.ndarray, down: np.ndarray) -> int:
         """The facet the line from `com` along `down` leaves the hull through."""
-        toward = self.normals @ down
-        depth = -(self.normals @ com + self.offsets)  # distance from com to each plane
+        toward = exact.dot(self.normals, down)
+        depth = -(exact.dot(self.normals, com) + self.offsets)  # distance from com to each plane
         t = np.where(toward > 1e-12, depth / np.where(toward > 1e-12, toward, 1.0), np.inf)
         return int(np.argmin(t))
 
@@ -75,18 +78,18 @@ class Facets:
         """The facet the object tips onto from facet f, or None when f is stable: the centre
         of mass projects into f."""
         n = self.normals[f]
-        p = com - (n @ com + self.offsets[f]) * n  # the centre of mass projected onto f's plane
+        p = com - (exact.dot(n, com) + self.offsets[f]) * n  # the centre of mass projected onto f's plane
         c = self.centroids[f]
         sel = np.flatnonzero(self.edge_facet == f)
         a, b = self.edge_a[sel], self.edge_b[sel]
         out = cross(b - a, n)  # in the plane, perpendicular to the edge ...
-        out *= np.sign(np.einsum("ij,ij->i", out, a - c))[:, None]  # ... pointing out of f
-        going = out @ (p - c)
+        out *= np.sign(exact.dot(out, a - c))[:, None]  # ... pointing out of f
+        going = exact.dot(out, p - c)
         leaving = going > 1e-12
         if not leaving.any():
             return None
         t = np.full(len(sel), np.inf)
-        t[leaving] = np.einsum("ij,ij->i", out[leaving], a[leaving] - c) / going[leaving]
+        t[leaving] = exact.dot(out[leaving], a[leaving] - c) / going[leaving]
         k = int(np.argmin(t))
         return None if t[k] >= 1.0 else int(self.edge_other[sel[k]])
 
@@ -105,40 +108,40 @@ def resting_facet(facets: Facets, com: np.ndarray, down: np.ndarray) -> int:
 
 def _turn(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """The smallest rotation (matrix) that takes unit vector u onto unit vector v."""
-    w, c = cross(u, v), float(u @ v)
-    s = float(np.linalg.norm(w))
+    w, c = cross(u, v), float(exact.dot(u, v))
+    s = float(exact.norm(w))
     if s < 1e-12:
         if c > 0:
             return np.eye(3)
         axis = cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
+        axis /= exact.norm(axis)
         return 2.0 * np.outer(axis, axis) - np.eye(3)
     k = w / s
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + s * kx + (1.0 - c) * kx @ kx
+    return np.eye(3) + s * kx + (1.0 - c) * exact.matmul(kx, kx)
 
 
 def resting_rotation(points: np.ndarray, com: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """The rotation (object to world) an object held at `rotation` comes to rest in on a
     horizontal table: tipped the shortest way onto its stable facet, so its heading is kept."""
     facets = Facets(points)
-    f = resting_facet(facets, np.asarray(com, float), rotation.T @ DOWN)
-    return _turn(rotation @ facets.plane_normal(f), DOWN) @ rotation
+    f = resting_facet(facets, np.asarray(com, float), exact.matmul(rotation.T, DOWN))
+    return exact.matmul(_turn(exact.matmul(rotation, facets.plane_normal(f)), DOWN), rotation)
 
 
 def quaternion(m: np.ndarray) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a rotation matrix (Shepperd's method, the largest pivot)."""
-    t = np.trace(m)
+    t = (m[0, 0] + m[1, 1]) + m[2, 2]
     if t > max(m[0, 0], m[1, 1], m[2, 2]):
-        s = 2.0 * np.sqrt(1.0 + t)
+        s = 2.0 * math.sqrt(1.0 + t)
         q = ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, s / 4)
     else:
         i = int(np.argmax(np.diag(m)))
         j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
+        s = 2.0 * math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k])
         v = [0.0, 0.0, 0.0]
         v[i], v[j], v[k] = s / 4, (m[j, i] + m[i, j]) / s, (m[k, i] + m[i, k]) / s
         q = (*v, (m[k, j] - m[j, k]) / s)
     q = np.asarray(q, float)
-    q /= np.linalg.norm(q)
+    q /= exact.norm(q)
     return tuple(float(x) for x in (q if q[3] >= 0 else -q))

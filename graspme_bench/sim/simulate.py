@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from graspme_bench import exact
 from graspme_bench.errors import GraspmeError
 from graspme_bench.objects.instance import ObjectInstance
 from graspme_bench.sim.physics import Pose, Simulator
@@ -65,8 +66,8 @@ def _resting_pose(inst: ObjectInstance, x: float, y: float, orientation: tuple) 
     point at z = 0."""
     points = np.concatenate(inst.pieces)
     rot = resting_rotation(points, inst.inertial_origin, Pose((0.0, 0.0, 0.0), orientation).matrix()[:3, :3])
-    origin = np.array([x, y, 0.0]) - rot @ inst.inertial_origin
-    origin[2] -= float((points @ rot.T)[:, 2].min())
+    origin = np.array([x, y, 0.0]) - exact.matmul(rot, inst.inertial_origin)
+    origin[2] -= float(exact.transform(points, rot)[:, 2].min())
     return Pose(tuple(origin.tolist()), quaternion(rot))
 
 
@@ -91,7 +92,7 @@ def _slide_aside(sim: Simulator, body: int, pose: Pose, others: list[int], spaci
     `spacing`; then back towards them as far as that still holds."""
     centres = np.array([sim.pose(o).position for o in others])[:, :2]
     away = np.asarray(pose.position[:2]) - centres.mean(axis=0)
-    norm = float(np.linalg.norm(away))
+    norm = float(exact.norm(away))
     away = away / norm if norm > 1e-9 else np.array([1.0, 0.0])
     start, hi = pose, 0.0
     while sim.clearance(body, others, reach=2 * spacing) < spacing and hi < 1.0:

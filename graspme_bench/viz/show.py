@@ -11,7 +11,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 from pycocotools import mask as mask_utils
 
-from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.dataset.layout import ANNOTATIONS, scene_index
 from graspme_bench.errors import GraspmeError
 from graspme_bench.viz.draw import draw_manifold, grid, label
 
@@ -123,6 +123,8 @@ def draw_grasps(img: Image.Image, trials: list[dict]) -> Image.Image:
 def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None, view: str = "rgb",
          score_min: float = 0.5, columns: int | None = None, grasps: list[dict] | None = None,
          grasp_label: str = "predictions") -> Image.Image:
+    """Truth (and predictions, grasps) of the scenes `image_ids` names by their scene index (the
+    file number, 0 to N - 1: what `--images 0-3` means), not by COCO image id."""
     subset_dir = Path(subset_dir)
     if view not in VIEWS:
         raise GraspmeError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
@@ -130,11 +132,11 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
         coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
     except OSError:
         raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
-    images = {im["id"]: im for im in coco["images"]}
+    by_index = {scene_index(im["id"]): im for im in coco["images"]}
     cats = {c["id"]: c for c in coco["categories"]}
     for i in image_ids:
-        if i not in images:
-            raise GraspmeError(f"no image {i} in {subset_dir} (it has 0 to {len(images) - 1})")
+        if i not in by_index:
+            raise GraspmeError(f"no scene {i} in {subset_dir} (it has 0 to {len(by_index) - 1})")
     preds = None
     if preds_path is not None:
         from graspme_bench.score.api import load_predictions
@@ -142,23 +144,24 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
 
         preds = load_predictions(Path(preds_path), load_ground_truth(subset_dir)).records
     cells = []
-    for i in image_ids:
-        im = images[i]
+    for n in image_ids:
+        im = by_index[n]
+        i = im["id"]
         base = base_image(subset_dir, im, view)
         gt = [a for a in coco["annotations"] if a["image_id"] == i]
         cell = overlay(base, gt, cats, masks=view == "rgb")
-        label(cell, f"{i}: ground truth")
+        label(cell, f"{n}: ground truth")
         cells.append(cell)
         if preds is not None:
             mine = sorted((p for p in preds if p["image_id"] == i and p["score"] >= score_min),
                           key=lambda p: -p["score"])
             pc = overlay(base, mine, cats, masks=view == "rgb")
-            label(pc, f"{i}: predictions (score >= {score_min:g})")
+            label(pc, f"{n}: predictions (score >= {score_min:g})")
             cells.append(pc)
         if grasps is not None:
             mine = [t for t in grasps if t["image_id"] == i]
             gc = draw_grasps(base, mine)
-            label(gc, f"{i}: {grasp_label} grasps ({sum(t['held'] for t in mine)}/{len(mine)} held)")
+            label(gc, f"{n}: {grasp_label} grasps ({sum(t['held'] for t in mine)}/{len(mine)} held)")
             cells.append(gc)
     per_cell = 1 + (preds is not None) + (grasps is not None)
     per_row = columns or per_cell * (1 if len(image_ids) == 1 else 2)
