@@ -23,6 +23,7 @@ from graspme_bench.sim.physics import Pose
 from graspme_bench.specs import ObjectDef
 
 DEPTH_TOLERANCE_M = 0.006
+EDGE_SLACK = 1e-9  # barycentric slack of the ray-triangle test
 COORD_DECIMALS = 4  # keypoint and box coordinates are stored to 1e-4 px
 
 
@@ -84,7 +85,9 @@ def _crossings(origin: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray
     q = exact.cross(o, e1)
     b = exact.dot(d[None, :], q) * inv
     s = exact.dot(e2, q) * inv
-    hit = ok & (a >= 0) & (b >= 0) & (a + b <= 1) & (s > 0) & (s <= 1)
+    # A little slack at the edges: a ray through an edge or vertex shared by several triangles
+    # is caught by at least one of them (own_view merges the repeats).
+    hit = ok & (a >= -EDGE_SLACK) & (b >= -EDGE_SLACK) & (a + b <= 1 + EDGE_SLACK) & (s > 0) & (s <= 1)
     return np.sort(s[hit])
 
 

@@ -96,7 +96,10 @@ def test_keypoints_project_and_visibility_matches_depth(which, request):
         for (u, v, f), z, di in zip(kp[:k], cam[:k, 2], depth_inside[a["id"]], strict=True):
             inside = 0 <= u < im["width"] and 0 <= v < im["height"] and z > 0
             counts[int(f)] += 1
-            lo, hi = z - di - TOL, z + TOL  # where its visible surface may lie (di: depth in its object)
+            # Where its visible surface may lie: for a surface keypoint (di = 0) within the
+            # tolerance of it; an interior one is seen through its own part, which may run further
+            # in front than di (the ray's entry is checked against ray casts below).
+            lo, hi = (z - TOL if di == 0 else 0.0), z + TOL
             if f == 2:
                 assert inside
                 x, y = int(u), int(v)
@@ -104,7 +107,7 @@ def test_keypoints_project_and_visibility_matches_depth(which, request):
                 own = ((seg[win] == a["segmentation_id"]) & (depth[win] >= lo - 1e-4)
                        & (depth[win] <= hi + 1e-4))
                 assert own.any(), "a visible keypoint must show its own object at its depth"
-            elif inside:
+            elif inside and di == 0:
                 x, y = int(u), int(v)
                 hidden = seg[y, x] != a["segmentation_id"] or not lo + 1e-4 <= depth[y, x] <= hi - 1e-4
                 assert hidden, "a keypoint flagged hidden must be hidden in the depth buffer"
@@ -183,15 +186,28 @@ def _rebuild(sim, ds, scene_index):
     return scene, objs, bodies, insts
 
 
-def _ray_sees(sim, eye, x, body, forward, inside=0.0):
-    """Is `x` (a point on `body`'s surface, or `inside` m within it) seen: is `body` the first
-    thing a ray from `eye` meets, in front of x (along the optical axis `forward`) by no more
-    than x lies inside it plus the tolerance, and not behind it by more than 1 cm?"""
+def _ray_sees(sim, eye, x, body, forward, inside=0.0, probe=None):
+    """Is `x` (a point on `body`'s surface, or `inside` m within it) seen? The ray from `eye`
+    must meet `body` first. A surface point must lie no more than the tolerance behind where it
+    meets it (and not more than 1 cm before); an interior point must be reached from there
+    without leaving the body: points along the way inside it, asked with a probe sphere (pybullet's
+    collision geometry: independent of the labels' own mesh arithmetic)."""
     d = x - eye
     end = x + 0.02 * d / np.linalg.norm(d)  # a little past the point
     hit = pb.rayTest(eye.tolist(), end.tolist(), physicsClientId=sim.client)[0]
     ahead = float((x - np.array(hit[3])) @ forward)  # depth of x behind the surface hit
-    return hit[0] == body and -0.01 < ahead <= inside + TOL
+    if hit[0] != body or ahead <= -0.01:
+        return False
+    if inside <= 0 or ahead <= TOL:
+        return ahead <= TOL
+    start = np.array(hit[3])
+    for s in np.linspace(0.0, 1.0, 12)[1:-1]:
+        pb.resetBasePositionAndOrientation(probe, (start + s * (x - start)).tolist(), [0, 0, 0, 1],
+                                           physicsClientId=sim.client)
+        near = pb.getClosestPoints(probe, body, distance=0.002, physicsClientId=sim.client)
+        if not near or min(c[8] for c in near) > -0.0005:  # the probe (1 mm) not sunk in the body
+            return False
+    return True
 
 
 @pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
@@ -199,7 +215,8 @@ def test_visibility_agrees_with_ray_casts(which, request):
     """Independent of the render: cast rays from the camera to each in-frame keypoint through
     the rebuilt scene's collision geometry. Where the answer is the same for the keypoint and
     for the centres of its pixel and the 8 around it (not a silhouette case, which the labels may decide
-    either way), v = 2 must mean the keypoint is the first thing the ray meets."""
+    either way), v = 2 must mean the keypoint is the first thing the ray meets, or (an interior
+    keypoint) the ray reaches it through its object from where it first meets it."""
     ds = request.getfixturevalue(which)
     coco, cats, images = _annotated(ds)
     depth_inside = _depths_inside(ds)
@@ -207,6 +224,8 @@ def test_visibility_agrees_with_ray_casts(which, request):
     with Simulator() as sim:
         for im in coco["images"]:
             scene, objs, bodies, _ = _rebuild(sim, ds, scene_index(im["id"]))
+            ball = pb.createCollisionShape(pb.GEOM_SPHERE, radius=0.001, physicsClientId=sim.client)
+            probe = pb.createMultiBody(0, ball, -1, [0, 0, 5], physicsClientId=sim.client)
             eye = np.array(scene["camera_eye"])
             T, f = np.array(im["world_to_camera"]), np.array(im["K"])[0, 0]
             right, down = T[0, :3], T[1, :3]
@@ -223,7 +242,8 @@ def test_visibility_agrees_with_ray_casts(which, request):
                     # the samples the label's rule may look at (annotate.keypoint_visibility).
                     offsets = [(0.0, 0.0)] + [(np.floor(u) + 0.5 + du - u, np.floor(v) + 0.5 + dv - v)
                                               for du in (-1, 0, 1) for dv in (-1, 0, 1)]
-                    answers = {_ray_sees(sim, eye, x + (ou * right + ov * down) * px, body, T[2, :3], di)
+                    answers = {_ray_sees(sim, eye, x + (ou * right + ov * down) * px, body, T[2, :3], di,
+                                         probe)
                                for ou, ov in offsets}
                     if len(answers) > 1:
                         ambiguous += 1

@@ -116,7 +116,7 @@ def test_verify_names_the_field_that_differs_from_the_lock(tmp_path):
     rep = verify(out, sample=2)
     msg = [p for p in rep.problems if "official lock" in p]
     assert len(msg) == 1, rep.problems
-    scene = coco["annotations"][0]["image_id"]
+    scene = coco["annotations"][0]["image_id"] - 1_000_000  # val's image ids start at 1,000,000
     assert f"scene {scene:06d} annotations: annotations[0].keypoints[0] is {before!r} in the lock, " \
            f"{before + 0.0001!r} here" in msg[0]
     assert any(line.startswith("official data: the lock was made with") for line in rep.lines)

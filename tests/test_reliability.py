@@ -197,7 +197,7 @@ def test_a_million_detections_on_one_image_are_cut_to_100(tmp_path, part_ds):
 
     from graspme_bench.score.api import score_file
 
-    rec = '{"image_id":0,"category_id":1,"score":%s,"bbox":[1,2,3,4]}'
+    rec = '{"image_id":2000000,"category_id":1,"score":%s,"bbox":[1,2,3,4]}'
     p = tmp_path / "many.json"
     p.write_text("[" + ",".join(rec % (i / 1e6) for i in range(10**6)) + "]")
     rep = score_file(p, data=part_ds, log=lambda m: None)

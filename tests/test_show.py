@@ -42,6 +42,6 @@ def test_show_random_and_errors(tmp_path, part_ds):
     out = tmp_path / "r.png"
     assert CliRunner().invoke(cli, ["show", str(part_ds), "--random", "3", "-o", str(out)]).exit_code == 0
     r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "999", "-o", str(out)])
-    assert r.exit_code == 2 and "no image 999" in r.output
+    assert r.exit_code == 2 and "no scene 999" in r.output
     r = CliRunner().invoke(cli, ["show", str(part_ds), "-o", str(out)])
     assert r.exit_code == 2 and "one of --image, --images or --random" in r.output

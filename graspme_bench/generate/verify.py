@@ -101,7 +101,7 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
     per_image: dict[int, int] = {}
     for a in coco["annotations"]:
         per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
-    if any(per_image.get(r["index"], 0) != r["num_annotations"] for r in rows):
+    if any(per_image.get(r["image_id"], 0) != r["num_annotations"] for r in rows):
         rep.problems.append(f"{sdir / ANNOTATIONS}: annotation counts disagree with the index")
     rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
                      f"{'ok' if not damaged else f'{len(damaged)} bad'}")
