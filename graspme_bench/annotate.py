@@ -71,31 +71,33 @@ def keypoint_visibility(uv: np.ndarray, z: np.ndarray, instance_id: int, instanc
     return flags
 
 
-def _crossings(origin: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Where the segment origin + s d (s in (0, 1]) crosses triangles tri [F, 3, 3]: the sorted
-    s of each crossing (Moller and Trumbore's ray-triangle test)."""
+def _crossings(eye: np.ndarray, d: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Where the segments eye + s d[i] (s in (0, 1]) cross the triangles tri [F, 3, 3] (Moller
+    and Trumbore's ray-triangle test, every ray at once): s [k, F], NaN where a ray misses."""
     v0 = tri[:, 0]
     e1, e2 = tri[:, 1] - v0, tri[:, 2] - v0
-    p = exact.cross(d[None, :], e2)
-    det = exact.dot(e1, p)
+    o = eye[None, :] - v0
+    q = exact.cross(o, e1)  # these two do not depend on the ray
+    s_num = exact.dot(e2, q)
+    p = exact.cross(d[:, None, :], e2[None])  # [k, F, 3]
+    det = exact.dot(e1[None], p)
     ok = np.abs(det) > 1e-18
     inv = 1.0 / np.where(ok, det, 1.0)
-    o = origin[None, :] - v0
-    a = exact.dot(o, p) * inv
-    q = exact.cross(o, e1)
-    b = exact.dot(d[None, :], q) * inv
-    s = exact.dot(e2, q) * inv
+    a = exact.dot(o[None], p) * inv
+    b = exact.dot(d[:, None, :], q[None]) * inv
+    s = s_num[None] * inv
     # A little slack at the edges: a ray through an edge or vertex shared by several triangles
     # is caught by at least one of them (own_view merges the repeats).
     hit = ok & (a >= -EDGE_SLACK) & (b >= -EDGE_SLACK) & (a + b <= 1 + EDGE_SLACK) & (s > 0) & (s <= 1)
-    return np.sort(s[hit])
+    return np.where(hit, s, np.nan)
 
 
 def own_view(eye: np.ndarray, points: np.ndarray, inside: np.ndarray, vertices: np.ndarray,
-             faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             faces: np.ndarray, asked: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """How the rays from the camera centre `eye` to an object's keypoints [k, 3] (world) meet
     the object itself (its mesh `vertices` [V, 3] in the world, `faces`): for each, whether its
-    own object hides it, and the fraction of the ray at which it enters the object.
+    own object hides it, and the fraction of the ray at which it enters the object. `asked` [k]:
+    the keypoints to ask about (default all; the others get False and 1.0).
 
     A surface keypoint is hidden by its object when the ray crosses the object's surface before
     it (by more than the tolerance): it lies behind its own body. An interior keypoint
@@ -104,25 +106,32 @@ def own_view(eye: np.ndarray, points: np.ndarray, inside: np.ndarray, vertices: 
     winding number); a ray that leaves and enters again (a mug's handle in front of its body)
     is hidden. Only the object's own mesh is asked: other objects in front show in the render.
     """
-    tri = vertices[faces]
     blocked = np.zeros(len(points), dtype=bool)
     entry = np.ones(len(points))
-    for i, (x, di) in enumerate(zip(points, inside, strict=True)):
-        d = x - eye
-        length = float(exact.norm(d))
-        s = _crossings(eye, d, tri)
-        s = s[s < 1.0 - DEPTH_TOLERANCE_M / length]
+    idx = np.flatnonzero(np.ones(len(points), dtype=bool) if asked is None else asked)
+    if not len(idx):
+        return blocked, entry
+    d = points[idx] - eye[None, :]
+    lengths = exact.norm(d)
+    cross_at = _crossings(eye, d, vertices[faces])
+    stretches, owner = [], []
+    for n, i in enumerate(idx):
+        s = np.sort(cross_at[n][~np.isnan(cross_at[n])])
+        s = s[s < 1.0 - DEPTH_TOLERANCE_M / lengths[n]]
         if len(s):  # crossings a micrometre apart are one (an edge shared by two triangles)
-            s = s[np.concatenate([[True], np.diff(s) * length > 1e-6])]
+            s = s[np.concatenate([[True], np.diff(s) * lengths[n] > 1e-6])]
         if not len(s):
             continue
-        if di <= 0:
+        if inside[i] <= 0:
             blocked[i] = True
             continue
         entry[i] = s[0]
         ends = np.concatenate([s[1:], [1.0]])
-        mids = eye[None, :] + ((s + ends) / 2)[:, None] * d[None, :]
-        blocked[i] = not bool((meshes.winding_numbers(mids, vertices, faces) > 0.5).all())
+        stretches.append(eye[None, :] + ((s + ends) / 2)[:, None] * d[n][None, :])
+        owner += [i] * len(s)
+    if stretches:  # every stretch after an entry must be inside the object
+        outside = meshes.winding_numbers(np.concatenate(stretches), vertices, faces) <= 0.5
+        blocked[np.unique(np.asarray(owner)[outside])] = True
     return blocked, entry
 
 
@@ -183,7 +192,9 @@ def annotate_object(*, defn: ObjectDef, category_id: int, instance_id: int, ann_
     inside = np.zeros(len(uv)) if keypoint_depths is None else np.asarray(keypoint_depths, dtype=np.float64)
     rot, shift = world_to_camera[:3, :3], world_to_camera[:3, 3]
     eye = -exact.matmul(rot.T, shift)  # the camera centre in the world
-    blocked, entry = own_view(eye, world_kp, inside, world_v, faces)
+    h, w = instances.shape
+    asked = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    blocked, entry = own_view(eye, world_kp, inside, world_v, faces, asked)
     vis = keypoint_visibility(uv, z, instance_id, instances, depth, z * entry, blocked)
     if defn.symmetry == "reversible" and len(vis) >= 2 and reads_backwards(uv, vis):
         back = np.arange(len(vis))[::-1]

@@ -41,17 +41,35 @@ def matmul(a, b) -> np.ndarray:
     a2, b2 = a[None, :] if vec_a else a, b[:, None] if vec_b else b
     if a2.shape[1] != b2.shape[0]:
         raise ValueError(f"matmul: shapes {a.shape} and {b.shape} do not align")
-    out = a2[:, 0, None] * b2[0][None, :]
-    for j in range(1, a2.shape[1]):
-        out = out + a2[:, j, None] * b2[j][None, :]
+    if a2.size <= 16 and b2.size <= 16:  # a matrix of a pose or a camera: Python floats are
+        A, B = a2.tolist(), b2.tolist()  # the same IEEE operations, without numpy's call costs
+        rows = []
+        for r in A:
+            row = []
+            for m in range(len(B[0])):
+                x = r[0] * B[0][m]
+                for j in range(1, len(r)):
+                    x = x + r[j] * B[j][m]
+                row.append(x)
+            rows.append(row)
+        out = np.array(rows)
+    else:
+        out = a2[:, 0, None] * b2[0][None, :]
+        for j in range(1, a2.shape[1]):
+            out = out + a2[:, j, None] * b2[j][None, :]
     if vec_a and vec_b:
         return out[0, 0]
     return out[0] if vec_a else out[:, 0] if vec_b else out
 
 
 def transform(points, rotation, translation=None) -> np.ndarray:
-    """points [N, 3] @ rotation.T + translation: points moved by a rotation [3, 3] (and shift)."""
-    out = matmul(np.asarray(points, dtype=np.float64).reshape(-1, 3), np.asarray(rotation).T)
+    """points [N, 3] @ rotation.T + translation: points moved by a rotation [3, 3] (and shift).
+    The same sums as matmul(points, rotation.T), written out (it is called for every part)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    r = np.asarray(rotation, dtype=np.float64)
+    out = p[:, 0, None] * r[:, 0][None, :]
+    out = out + p[:, 1, None] * r[:, 1][None, :]
+    out = out + p[:, 2, None] * r[:, 2][None, :]
     return out if translation is None else out + np.asarray(translation, dtype=np.float64)
 
 
