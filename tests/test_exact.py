@@ -49,7 +49,7 @@ def test_transform_and_cross_agree_with_numpy():
     p, r, t = rng.normal(size=(50, 3)), rng.normal(size=(3, 3)), rng.normal(size=3)
     np.testing.assert_allclose(exact.transform(p, r, t), p @ r.T + t, rtol=1e-12, atol=1e-12)
     assert np.array_equal(exact.transform(p, r, t), exact.matmul(p, r.T) + t)  # the same sums
-    big = rng.normal(size=(5, 3))  # matmul's two paths (Python floats for small, numpy) agree
+    big = rng.normal(size=(40, 3))  # matmul's two paths (Python floats for small, numpy) agree
     assert np.array_equal(exact.matmul(big, r), np.array([exact.matmul(row, r) for row in big]))
     np.testing.assert_array_equal(exact.cross(p, p[::-1]), np.cross(p, p[::-1]))
     c, s = exact.cos_sin(np.linspace(-7, 7, 101))
