@@ -210,3 +210,53 @@ def test_rle_checker_batches_agree_with_the_reference():
     ref = np.array([_reference_ok(s, a) for s, a in cases])
     assert 50 < ref.sum() < 450  # both verdicts well represented
     assert (ok == ref).all()
+
+
+def _encode_runs(runs: list[int]) -> bytes:
+    """COCO's compressed counts of `runs` (pycocotools' rleToString, written out in Python):
+    from the 4th run on the difference to the run two before, 5 bits a character with a
+    continuation bit, the last character's 0x10 bit the sign."""
+    out = bytearray()
+    for i, r in enumerate(runs):
+        x = r - runs[i - 2] if i > 2 else r
+        more = True
+        while more:
+            c = x & 0x1F
+            x >>= 5  # arithmetic: a negative value ends at -1
+            more = x != -1 if c & 0x10 else x != 0
+            out.append(48 + (c | (0x20 if more else 0)))
+    return bytes(out)
+
+
+def test_the_runs_encoder_is_pycocotools():
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        m = (rng.random((int(rng.integers(1, 40)), int(rng.integers(1, 40)))) < rng.random()).astype(np.uint8)
+        rle = mask_utils.encode(np.asfortranarray(m))
+        runs = _reference_runs(rle["counts"])
+        assert _encode_runs(runs) == rle["counts"]
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.integers(-40, 300), min_size=1, max_size=12), st.integers(-1, 1))
+def test_rle_checker_refuses_negative_runs_and_wrong_totals(runs, off):
+    """Any runs, encoded as pycocotools would: valid exactly when no run is negative and they
+    add up to the area (an independent statement of the rule, not the reader's)."""
+    area = max(sum(runs) + off, 1)
+    want = all(r >= 0 for r in runs) and sum(runs) == area
+    assert counts_ok([_encode_runs(runs)], [area])[0] == want, (runs, area)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**31), st.integers(0, 255), st.integers(0, 10**6))
+def test_rle_checker_refuses_any_character_outside_the_alphabet(seed, byte, where):
+    """A real mask's counts with one character replaced by any byte: a byte outside COCO's 64
+    characters ('0' to 'o') makes it unreadable, whatever the runs would add up to."""
+    rng = np.random.default_rng(seed)
+    m = (rng.random((int(rng.integers(1, 20)), int(rng.integers(1, 20)))) < 0.5).astype(np.uint8)
+    s = bytearray(mask_utils.encode(np.asfortranarray(m))["counts"])
+    s[where % len(s)] = byte
+    ok = counts_ok([bytes(s)], [m.size])[0]
+    if not 48 <= byte <= 111:
+        assert not ok
+    assert ok == _reference_ok(bytes(s), m.size)

@@ -110,6 +110,13 @@ MUTATIONS = [
     ("camera matrices stored at full precision", "graspme_bench/generate/scene.py",
      '"K": fixed(K), "world_to_camera": fixed(T),', '"K": K.tolist(), "world_to_camera": T.tolist(),',
      "tests/test_lock_verify.py -k matches_the_lock"),
+    ("RLE checker: negative runs let through", "graspme_bench/score/rle.py",
+     "    ok[run_seg[counts < 0]] = False\n", "    ok[run_seg[counts < -1]] = False\n",
+     "tests/test_score_input.py -k negative"),
+    ("RLE checker: runs stored as deltas from the 3rd run (off by one)", "graspme_bench/score/rle.py",
+     "sel = np.flatnonzero((m & 1 == parity) & (m >= 1))",
+     "sel = np.flatnonzero((m & 1 == parity) & (m >= 0))",
+     "tests/test_score_input.py -k negative"),
 ]
 
 
