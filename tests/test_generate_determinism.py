@@ -8,10 +8,13 @@ import sys
 
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from graspme_bench.cli import cli
 from graspme_bench.errors import GraspmeError
 from graspme_bench.generate import Request, dataset_lock, generate, run_shard
+from graspme_bench.specs.registry import SPLITS, scene_rng
 from tests.helpers import tree_digest
 
 QUIET = {"progress": False, "log": lambda m: None}
@@ -183,3 +186,17 @@ def test_sigkill_mid_run_then_rerun_gives_the_same_bytes(tmp_path):
     assert not (out / "test" / "annotations.json").exists(), "killed too late to test anything"
     subprocess.run([*args, "--out", str(out)], check=True, capture_output=True)
     assert tree_digest(out) == tree_digest(tmp_path / "ref")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.sampled_from(SPLITS), st.integers(0, 2**32), st.integers(0, 40_000),
+       st.sampled_from([("train", "val"), ("train", "test"), ("val", "test")]))
+def test_every_subset_draws_its_own_scenes(split, seed, index, pair):
+    """Any two subsets of a split, at any seed and index, draw different streams (seeding that
+    ignores the subset would give val and test the same scenes); the same key, the same stream."""
+    a, b = (scene_rng(split, seed, s, index).integers(0, 2**63, size=4).tolist() for s in pair)
+    assert a != b
+    assert scene_rng(split, seed, pair[0], index).integers(0, 2**63, size=4).tolist() == a
+    other_split = SPLITS[(SPLITS.index(split) + 1) % len(SPLITS)]
+    assert scene_rng(other_split, seed, pair[0], index).integers(0, 2**63, size=4).tolist() != a
+    assert scene_rng(split, seed + 1, pair[0], index).integers(0, 2**63, size=4).tolist() != a

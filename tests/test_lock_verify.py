@@ -121,3 +121,29 @@ def test_verify_names_the_field_that_differs_from_the_lock(tmp_path):
            f"{before + 0.0001!r} here" in msg[0]
     assert any(line.startswith("official data: the lock was made with") for line in rep.lines)
     assert any("not reproducible here" in p and "annotations[0].keypoints[0]" in p for p in rep.problems)
+
+
+@pytest.mark.parametrize("edit", ["delete an annotation", "category", "a keypoint", "an image's K", "area"])
+def test_verify_catches_an_edited_annotation_of_any_scene(copy_of, edit):
+    """annotations.json edited anywhere, as a careless script or a bad merge would: verify names
+    the scene from the per-scene digests of the index, without regenerating anything."""
+    f = copy_of / "test" / "annotations.json"
+    coco = json.loads(f.read_text())
+    rng = __import__("random").Random(edit)
+    a = rng.choice(coco["annotations"])
+    im = next(i for i in coco["images"] if i["id"] == a["image_id"])
+    if edit == "delete an annotation":
+        coco["annotations"].remove(a)
+    elif edit == "category":
+        a["category_id"] = a["category_id"] % len(coco["categories"]) + 1
+    elif edit == "a keypoint":
+        a["keypoints"][rng.randrange(len(a["keypoints"]) // 3) * 3] += 0.5
+    elif edit == "an image's K":
+        im["K"][0][0] += 1e-6
+    else:
+        a["area"] += 1
+    f.write_text(json.dumps(coco))
+    rep = verify(copy_of, sample=0)
+    scene = im["id"] - 2_000_000
+    assert any(p.startswith("changed annotations:") and f"scene {scene:06d}" in p for p in rep.problems), \
+        rep.problems

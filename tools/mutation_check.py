@@ -117,6 +117,13 @@ MUTATIONS = [
      "sel = np.flatnonzero((m & 1 == parity) & (m >= 1))",
      "sel = np.flatnonzero((m & 1 == parity) & (m >= 0))",
      "tests/test_score_input.py -k negative"),
+    ("verify: the index's per-scene annotation digests not compared", "graspme_bench/generate/verify.py",
+     'and digests.get(r["index"], {}).get("annotations") != r["annotations_sha256"]]',
+     "and False]", "tests/test_lock_verify.py -k edited"),
+    ("val and test draw the same scenes", "graspme_bench/specs/registry.py",
+     "return [_code(split), int(seed), _code(subset), int(index)]",
+     'return [_code(split), int(seed), _code("test" if subset == "val" else subset), int(index)]',
+     "tests/test_generate_determinism.py -k subset_draws"),
 ]
 
 

@@ -26,7 +26,8 @@ SCENE_SCHEMA = pa.schema([
     ("light_diffuse", _F), ("light_specular", _F), ("shadows", pa.bool_()), ("table_size", _F),
     ("table_rgba", _LF), ("rgb_file", pa.string()), ("depth_file", pa.string()),
     ("segmentation_file", pa.string()), ("rgb_sha256", pa.string()), ("depth_sha256", pa.string()),
-    ("segmentation_sha256", pa.string()), ("num_objects", pa.int64()), ("num_annotations", pa.int64()),
+    ("segmentation_sha256", pa.string()), ("annotations_sha256", pa.string()),
+    ("num_objects", pa.int64()), ("num_annotations", pa.int64()),
 ])
 OBJECT_SCHEMA = pa.schema([
     ("scene_index", pa.int64()), ("object_index", pa.int64()), ("instance_id", pa.int64()),

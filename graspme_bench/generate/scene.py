@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.annotate import annotate_object, instance_map
-from graspme_bench.dataset.layout import image_id, scene_files
+from graspme_bench.dataset.layout import annotation_digest, image_id, scene_files
 from graspme_bench.dataset.png import encode_png
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.sim.physics import Simulator
@@ -128,6 +128,8 @@ def make_scene(sim: Simulator, spec: SplitSpec, objects: list[ObjectDef], seed: 
         "rgb_file": names["rgb"], "depth_file": names["depth"],
         "segmentation_file": names["segmentation"],
         **{f"{k}_sha256": hashlib.sha256(v).hexdigest() for k, v in blobs.items()},
+        # the scene's COCO entries, so that verify sees an edited or deleted annotation
+        "annotations_sha256": annotation_digest(image, anns),
         "num_objects": len(scene.plan.objects), "num_annotations": len(anns),
     }
     t.physics, t.render, t.annotate, t.encode, t.write = t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4

@@ -103,9 +103,17 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
         per_image[a["image_id"]] = per_image.get(a["image_id"], 0) + 1
     if any(per_image.get(r["image_id"], 0) != r["num_annotations"] for r in rows):
         rep.problems.append(f"{sdir / ANNOTATIONS}: annotation counts disagree with the index")
-    rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images checked, "
-                     f"{'ok' if not damaged else f'{len(damaged)} bad'}")
-    return scene_digests(sdir, coco, rows)
+    digests = scene_digests(sdir, coco, rows)
+    edited = [r["index"] for r in rows if "annotations_sha256" in r
+              and digests.get(r["index"], {}).get("annotations") != r["annotations_sha256"]]
+    for i in edited[:20]:
+        rep.problems.append(f"changed annotations: {sdir / ANNOTATIONS} scene {i:06d} (its COCO entries "
+                            f"differ from the digest the index records)")
+    if len(edited) > 20:
+        rep.problems.append(f"changed annotations: {len(edited) - 20} more scenes of {sdir / ANNOTATIONS}")
+    rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images and their annotations checked, "
+                     f"{'ok' if not (damaged or edited) else f'{len(damaged) + len(edited)} bad'}")
+    return digests
 
 
 def _check_environment(meta: dict, rep: VerifyReport) -> None:
