@@ -260,3 +260,25 @@ def test_rle_checker_refuses_any_character_outside_the_alphabet(seed, byte, wher
     if not 48 <= byte <= 111:
         assert not ok
     assert ok == _reference_ok(bytes(s), m.size)
+
+
+def test_predictions_of_another_subset_are_refused_not_scored_zero(tmp_path, part_ds):
+    """Perfect predictions made on val and scored against test: 1.2 numbered every subset's
+    images from 0, so they scored AP 0 and exit 0; now image ids differ between subsets and the
+    file fails in one line."""
+    from graspme_bench.generate import Request, generate
+
+    out = tmp_path / "part"
+    generate(Request(split="part", seed=0, subsets=("val",), scenes=2, workers=1, out=out, image_size=64),
+             progress=False, log=lambda m: None)
+    preds = tmp_path / "val-preds.json"
+    r = CliRunner().invoke(cli, ["baseline", "run", "oracle", "--data", str(out / "val"), "-o", str(preds)])
+    assert r.exit_code == 0, r.output
+    first = json.loads(preds.read_text())[0]["image_id"]
+    assert first >= 1_000_000  # val's ids
+    r = CliRunner().invoke(cli, ["score", str(preds), "--data", str(part_ds)])
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert f"image_id {first} is not an image of this subset" in r.output
+    test_ids = {im["id"] for im in json.loads((part_ds / "annotations.json").read_text())["images"]}
+    val_ids = {p["image_id"] for p in json.loads(preds.read_text())}
+    assert min(test_ids) == 2_000_000 and not test_ids & val_ids

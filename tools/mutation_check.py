@@ -124,6 +124,10 @@ MUTATIONS = [
      "return [_code(split), int(seed), _code(subset), int(index)]",
      'return [_code(split), int(seed), _code("test" if subset == "val" else subset), int(index)]',
      "tests/test_generate_determinism.py -k subset_draws"),
+    ("every subset's image ids from 0 again (1.2)", "graspme_bench/dataset/layout.py",
+     'SUBSET_ID_OFFSET = {"train": 0, "val": IDS_PER_SUBSET, "test": 2 * IDS_PER_SUBSET}',
+     'SUBSET_ID_OFFSET = {"train": 0, "val": 0, "test": 0}',
+     "tests/test_score_input.py -k another_subset"),
 ]
 
 
