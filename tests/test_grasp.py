@@ -131,6 +131,27 @@ def report(simple_ds, oracle_preds):
                       log=lambda m: None)
 
 
+def test_the_printed_table_is_the_report_recounted_from_its_trials(report, simple_ds):
+    """Every row of the printed table (category, method): its grasps, held %, collided % and
+    no-surface %, recounted from the report's per-trial records (not from its summaries)."""
+    from graspme_bench.grasp.evaluate import table
+
+    coco = json.loads((simple_ds / "annotations.json").read_text())
+    names = {c["id"]: c["name"] for c in coco["categories"]}
+    groups: dict = {}
+    for t in report["trials"]:
+        for key in ("all", names[t["category_id"]]):
+            groups.setdefault((key, t["method"]), []).append(t)
+    rows = [line.split() for line in table(report).splitlines()[1:]]
+    assert sorted((r[0], r[1]) for r in rows) == sorted(groups)
+    for name, method, n, held, _interval, collided, no_surface in rows:
+        trials = groups[(name, method)]
+        assert int(n) == len(trials)
+        for shown, key in ((held, "held"), (collided, "collided"), (no_surface, "no_surface")):
+            want = 100 * sum(bool(t.get(key)) for t in trials) / len(trials)
+            assert abs(float(shown) - want) <= 0.051, (name, method, key)
+
+
 def test_ground_truth_manifolds_hold_far_more_often_than_random_points(report):
     m = report["methods"]
     gt, rnd = m["ground_truth"]["overall"], m["random"]["overall"]

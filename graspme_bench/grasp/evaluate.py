@@ -244,13 +244,16 @@ def read_report(path: Path) -> dict:
 
 
 def table(report: dict) -> str:
-    """A plain-text summary: success (95 % interval) and collisions per method and category."""
-    lines = [f"{'':<14} {'method':<13} {'grasps':>7} {'held %':>7} {'95 % interval':>15} {'collided %':>11}"]
+    """A plain-text summary per method and category: success (95 % interval), and the grasps that
+    collided on the approach or had no surface under their pixel."""
+    lines = [f"{'':<14} {'method':<13} {'grasps':>7} {'held %':>7} {'95 % interval':>15} {'collided %':>11} "
+             f"{'no surface %':>13}"]
     for m, res in report["methods"].items():
         for name, s in [("all", res["overall"]), *res["per_category"].items()]:
             if not s["trials"]:
                 continue
             lo, hi = s["ci95"]
             lines.append(f"{name:<14} {m:<13} {s['trials']:>7} {100 * s['success']:>7.1f} "
-                         f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f}")
+                         f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f} "
+                         f"{100 * s['no_surface']:>13.1f}")
     return "\n".join(lines)
