@@ -5,6 +5,8 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from PIL import Image
 
 from graspme_bench import leaderboard as lb
@@ -150,3 +152,50 @@ def test_record_official_takes_only_complete_verified_official_data(board, part_
     table = json.loads((root / "official.json").read_text())
     digest = hashlib.sha256((data / "test" / "annotations.json").read_bytes()).hexdigest()
     assert table == {**json.loads(before), "unseen/test": digest}
+
+
+def _leaves(x, path=()):
+    if isinstance(x, dict):
+        for k, v in x.items():
+            yield from _leaves(v, (*path, k))
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            yield from _leaves(v, (*path, i))
+    else:
+        yield path
+
+
+def _edited(entry: dict, path: tuple, value):
+    e = json.loads(json.dumps(entry))
+    node = e
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return e
+
+
+_SHIPPED = sorted((lb.board_dir() / "entries").glob("*.json"))
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.sampled_from(_SHIPPED), st.data())
+def test_any_edit_of_a_shipped_entry_is_caught(path, data):
+    """Any one value of an entry changed by hand (its digest left as it was) is refused; and the
+    fields that say what it was scored on, changed with the digest made to match, still are."""
+    entry = json.loads(path.read_bytes())
+    official = lb.official_digests()
+    assert lb.check_entry(entry, official) == []
+    leaves = [p for p in _leaves(entry) if p != ("entry_sha256",)]
+    where = data.draw(st.sampled_from(leaves))
+    old = entry
+    for k in where:
+        old = old[k]
+    values = st.one_of(st.integers(-5, 10**6), st.floats(allow_nan=False, width=32), st.text(max_size=8),
+                       st.booleans(), st.none())
+    new = data.draw(values.filter(lambda v: v != old or type(v) is not type(old)))
+    assert lb.check_entry(_edited(entry, where, new), official), where
+    ident = data.draw(st.sampled_from(["dataset_sha256", "split_spec_sha256", "seed", "metric_version",
+                                       "predictions_sha256", "split", "subset"]))
+    forged = _edited(entry, (ident,), data.draw(st.text(min_size=1, max_size=8)) if ident != "seed" else 1)
+    forged["entry_sha256"] = lb._digest(forged)
+    assert lb.check_entry(forged, official), ident

@@ -128,6 +128,14 @@ MUTATIONS = [
      'SUBSET_ID_OFFSET = {"train": 0, "val": IDS_PER_SUBSET, "test": 2 * IDS_PER_SUBSET}',
      'SUBSET_ID_OFFSET = {"train": 0, "val": 0, "test": 0}',
      "tests/test_score_input.py -k another_subset"),
+    ("leaderboard: the split spec an entry was scored on not compared", "graspme_bench/leaderboard.py",
+     '    if entry["split_spec_sha256"] != get_split(entry["split"]).digest:', "    if False:",
+     "tests/test_leaderboard.py -k any_edit"),
+    ("leaderboard: the report's predictions digest not compared", "graspme_bench/leaderboard.py",
+     '    elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \\',
+     '    elif False or \\', "tests/test_leaderboard.py -k any_edit"),
+    ("grasp-eval table: collided share shown as the held share", "graspme_bench/grasp/evaluate.py",
+     "{100 * s['collided']:>11.1f}", "{100 * s['success']:>11.1f}", "tests/test_grasp.py -k printed_table"),
 ]
 
 
