@@ -312,3 +312,46 @@ def test_mdist_paper_takes_the_closest_ground_truth_set(tmp_path):
     assert r["metrics"]["mDist_paper"] == pytest.approx((5 + 2 + 30) / 3, abs=1e-4)  # reports round to 1e-4
     assert r["per_category"]["b"]["mDist_paper"] == pytest.approx(2.0)  # by the nearest's category
     assert r["metrics"]["mDist"] == pytest.approx((5 + 30) / 2)  # matched by mask and class: P1-A, P3-B
+
+
+@pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
+def test_report_counts_and_means_follow_from_constructed_pairs(tmp_path, request, which):
+    """Truth as predictions, every real keypoint moved by (3, 4) px (padding left where it is) and
+    every third object of each category left out: per category, matched is the share kept and
+    mDist 5 px exactly (a mean that counted Part's padding would fall below 5); overall, matched
+    is the objects' share and mDist the pairs-weighted mean of the categories'."""
+    ds = request.getfixturevalue(which)
+    coco = json.loads((ds / "annotations.json").read_text())
+    k_of = {c["id"]: c["num_object_keypoints"] for c in coco["categories"]}
+    name = {c["id"]: c["name"] for c in coco["categories"]}
+    preds = oracle.predict(ds, {})
+    kept, total = {}, {}
+    out = []
+    for p in sorted(preds, key=lambda p: (p["category_id"], p["image_id"], p["bbox"])):
+        c = p["category_id"]
+        total[c] = total.get(c, 0) + 1
+        if total[c] % 3 == 0:
+            continue
+        kept[c] = kept.get(c, 0) + 1
+        kp = list(p["keypoints"])
+        for j in range(k_of[c]):
+            kp[3 * j] += 3.0
+            kp[3 * j + 1] += 4.0
+        out.append({**p, "keypoints": kp})
+    rep = _score(tmp_path, out, ds)
+    objects = 0
+    pairs = 0
+    weighted = 0.0
+    for c, n in total.items():
+        per = rep["per_category"][name[c]]
+        assert per["objects"] == n
+        assert per["matched"] == pytest.approx(100 * kept.get(c, 0) / n, abs=1e-3)
+        if kept.get(c):
+            assert per["mDist"] == pytest.approx(5.0, abs=2e-3)
+        objects += n
+        pairs += kept.get(c, 0)
+        weighted += kept.get(c, 0) * (per["mDist"] or 0.0)
+    assert rep["dataset"]["objects"] == objects == len(preds)
+    assert rep["predictions"]["matched_pairs"] == pairs
+    assert rep["metrics"]["matched"] == pytest.approx(100 * pairs / objects, abs=1e-3)
+    assert rep["metrics"]["mDist"] == pytest.approx(weighted / pairs, abs=2e-3)

@@ -136,6 +136,16 @@ MUTATIONS = [
      '    elif False or \\', "tests/test_leaderboard.py -k any_edit"),
     ("grasp-eval table: collided share shown as the held share", "graspme_bench/grasp/evaluate.py",
      "{100 * s['collided']:>11.1f}", "{100 * s['success']:>11.1f}", "tests/test_grasp.py -k printed_table"),
+    ("k counts padding keypoints (Part's v = 0 slots) as real", "graspme_bench/score/manifold.py",
+     "    k = int((kg[:, 2] > 0).sum())", "    k = len(kg)",
+     "tests/test_score_imperfect.py -k constructed_pairs"),
+    ("per-category matched over every category's pairs", "graspme_bench/score/report.py",
+     "entry[\"matched\"] = 100.0 * sum(1 for p in pairs if p.category_id == cid) / n_c",
+     "entry[\"matched\"] = 100.0 * len(pairs) / n_c",
+     "tests/test_score_imperfect.py -k constructed_pairs"),
+    ("per-category objects counted over the whole subset", "graspme_bench/score/report.py",
+     '        n_c = sum(1 for a in gt.coco["annotations"] if a["category_id"] == cid)',
+     '        n_c = len(gt.coco["annotations"])', "tests/test_score_imperfect.py -k constructed_pairs"),
 ]
 
 
