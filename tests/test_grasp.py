@@ -368,3 +368,65 @@ def test_objects_whose_true_manifold_is_out_of_view_are_left_out(simple_ds, tmp_
         a["keypoints"] = saved
     assert out == 1 and sum(map(len, after.values())) == sum(map(len, before.values())) - 1
     assert a["id"] not in {t.annotation_id for v in after.values() for t in v}
+
+
+def _segment_distance(p, a, b):
+    ab, ap = b - a, p - a
+    t = np.clip((ap @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
+    return float(np.linalg.norm(p - (a + t * ab)))
+
+
+def _inside_polygon(p, poly):
+    """Even-odd rule (a point on an edge counts as inside)."""
+    x, y = p
+    inside = False
+    for (x0, y0), (x1, y1) in zip(poly, np.roll(poly, -1, axis=0), strict=True):
+        if min(_segment_distance(p, np.array([x0, y0]), np.array([x1, y1])), 1.0) < 0.02:
+            return True
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path):
+    """Part pads every type to K = 10 keypoints (v = 0). On its first 3 scenes: the report's
+    images and objects are those scenes' (counted from annotations.json), every matched object
+    is graded or counted out of view, each method tries N grasps an object, the truth's points
+    lie on the manifold of the real keypoints only (not of the padding, at the object's origin),
+    and the random points inside the object's box."""
+    from graspme_bench.baselines.oracle import plugin
+    from graspme_bench.dataset.layout import scene_index
+
+    preds = tmp_path / "oracle.json"
+    preds.write_text(json.dumps(plugin.predict(part_ds, {})))
+    rep = grasp_eval(preds, part_ds, grasps_per_object=2, seed=0, scenes=3, workers=1, log=lambda m: None)
+    coco = json.loads((part_ds / "annotations.json").read_text())
+    chosen = [a for a in coco["annotations"] if scene_index(a["image_id"]) < 3]
+    cats = {c["id"]: c for c in coco["categories"]}
+    g = rep["ground_truth"]
+    assert g["images"] == 3 and g["objects"] == len(chosen)
+    assert g["matched"] + g["out_of_view"] == len(chosen)  # the oracle matches every object
+    by_ann = {a["id"]: a for a in chosen}
+    for method in ("predictions", "ground_truth", "random"):
+        mine = [t for t in rep["trials"] if t["method"] == method]
+        assert len(mine) == 2 * g["matched"] and {t["annotation_id"] for t in mine} <= set(by_ann)
+        assert rep["methods"][method]["overall"]["trials"] == len(mine)
+    padded = 0
+    for t in rep["trials"]:
+        if t["uv"] is None:
+            continue
+        a = by_ann[t["annotation_id"]]
+        kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        real = kp[kp[:, 2] > 0, :2]
+        padded += len(kp) > len(real)
+        p = np.asarray(t["uv"])
+        if t["method"] == "random":
+            x, y, w, h = a["bbox"]
+            assert x - 0.01 <= p[0] <= x + w + 0.01 and y - 0.01 <= p[1] <= y + h + 0.01
+        elif t["method"] == "ground_truth":
+            if cats[a["category_id"]]["manifold"] == "line":
+                d = min(_segment_distance(p, real[i], real[i + 1]) for i in range(len(real) - 1))
+                assert d < 0.02, (t, real.tolist())
+            else:
+                assert _inside_polygon(p, real), (t, real.tolist())
+    assert padded > 0  # the case this test is for occurs

@@ -146,6 +146,17 @@ MUTATIONS = [
     ("per-category objects counted over the whole subset", "graspme_bench/score/report.py",
      '        n_c = sum(1 for a in gt.coco["annotations"] if a["category_id"] == cid)',
      '        n_c = len(gt.coco["annotations"])', "tests/test_score_imperfect.py -k constructed_pairs"),
+    ("grasp-eval: the padding keypoints taken as the manifold's", "graspme_bench/grasp/evaluate.py",
+     "        k = int((kg[:, 2] > 0).sum())\n        image = gt.images[a[\"image_id\"]]",
+     "        k = len(kg)\n        image = gt.images[a[\"image_id\"]]",
+     "tests/test_grasp.py -k part_with_padding"),
+    ("grasp-eval: objects counted over every image, not the chosen scenes", "graspme_bench/grasp/evaluate.py",
+     '    n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)',
+     '    n_gt = len(gt.coco["annotations"])', "tests/test_grasp.py -k part_with_padding"),
+    ("grasp-eval: random points drawn in a box of the wrong size", "graspme_bench/grasp/evaluate.py",
+     '        rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)',
+     '        rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), [v * 1.5 for v in a["bbox"]], k)',
+     "tests/test_grasp.py -k part_with_padding"),
 ]
 
 
