@@ -4,10 +4,13 @@ cases with known answers, and the random baseline's place."""
 import contextlib
 import copy
 import io
+import itertools
 import json
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
@@ -261,3 +264,33 @@ def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_ro
     logs = []
     gt = resolve_ground_truth(None, "test", "part", 0, log=logs.append)
     assert gt.subset_dir == Path("data") / "part" / "test" and "already generated" in logs[0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 10), st.sampled_from(["none", "reversible", "cyclic"]))
+def test_symmetry_orders_are_the_polygon_symmetries(k, symmetry):
+    """The allowed keypoint orders, against their geometric meaning: the orders of a regular
+    k-gon's vertices that keep its shape (rotations and reflections, identity among them) for
+    `cyclic`; the polyline forwards and backwards for `reversible`; only the order as given for
+    `none`. Each a permutation, none twice."""
+    from graspme_bench.score.groundtruth import symmetry_permutations
+
+    assume(symmetry != "cyclic" or k >= 3)  # a polygon has 3 corners at least
+    perms = symmetry_permutations(symmetry, k)
+    assert all(sorted(p) == list(range(k)) for p in perms)
+    assert len({tuple(p) for p in perms}) == len(perms)
+    assert list(range(k)) in perms
+    angles = 2 * np.pi * np.arange(k) / k
+    poly = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    if symmetry == "cyclic":
+        # an order keeps the polygon when consecutive vertices stay neighbours
+        keeps = {tuple(p) for p in itertools.permutations(range(k))
+                 if all(np.isclose(np.linalg.norm(poly[p[i]] - poly[p[(i + 1) % k]]),
+                                   np.linalg.norm(poly[0] - poly[1])) for i in range(k))} if k <= 7 else None
+        want = keeps if keeps is not None else {tuple((s + d * i) % k for i in range(k)) for s in range(k)
+                                                for d in (1, -1)}
+        assert {tuple(p) for p in perms} == want
+    elif symmetry == "reversible":
+        assert {tuple(p) for p in perms} == {tuple(range(k)), tuple(range(k - 1, -1, -1))}
+    else:
+        assert perms == [list(range(k))]

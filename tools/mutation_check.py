@@ -157,6 +157,13 @@ MUTATIONS = [
      '        rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)',
      '        rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), [v * 1.5 for v in a["bbox"]], k)',
      "tests/test_grasp.py -k part_with_padding"),
+    ("cyclic orders without the identity", "graspme_bench/score/groundtruth.py",
+     "        rots = [[(i + s) % k for i in range(k)] for s in range(k)]",
+     "        rots = [[(i + s) % k for i in range(k)] for s in range(1, k)]",
+     "tests/test_score.py -k polygon_symmetries"),
+    ("cyclic orders without the reflections", "graspme_bench/score/groundtruth.py",
+     "        return rots + [r[::-1] for r in rots]", "        return rots",
+     "tests/test_score.py -k polygon_symmetries"),
 ]
 
 
