@@ -42,3 +42,25 @@ def test_every_public_name_resolves_and_import_stays_light():
     code = "import sys, graspme_bench; print('pybullet' in sys.modules, 'torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("how", ["script", "stdin"])
+def test_the_api_works_from_a_plain_script_and_from_stdin(tmp_path, how):
+    """docs/API.md's generate, saved as a script with no `if __name__ == "__main__":` (or piped
+    to `python -`): the workers must not run the user's program again (before, each worker
+    started its own generate and the run failed after 3 retries)."""
+    import subprocess
+    import sys
+
+    code = ("import graspme_bench as gb\n"
+            "root = gb.generate_split('part', seed=0, subsets=('val',), scenes=4, out='data/part',\n"
+            "                         workers=2, image_size=64)\n"
+            "print('done', sorted(p.name for p in (root / 'val' / 'images').iterdir()))\n")
+    script = tmp_path / "plain.py"
+    script.write_text(code)
+    args = [sys.executable, str(script)] if how == "script" else [sys.executable, "-"]
+    r = subprocess.run(args, cwd=tmp_path, input=None if how == "script" else code, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "done ['000000.png', '000001.png', '000002.png', '000003.png']" in r.stdout
+    assert "Traceback" not in r.stderr

@@ -164,6 +164,9 @@ MUTATIONS = [
     ("cyclic orders without the reflections", "graspme_bench/score/groundtruth.py",
      "        return rots + [r[::-1] for r in rots]", "        return rots",
      "tests/test_score.py -k polygon_symmetries"),
+    ("workers run the user's __main__ again", "graspme_bench/processes.py",
+     '            main.__dict__.pop("__file__", None)\n', "            pass\n",
+     "tests/test_api.py -k plain_script"),
 ]
 
 

@@ -15,6 +15,7 @@ from graspme_bench.errors import GraspmeError, MissingDependency
 from graspme_bench.generate.request import Request
 from graspme_bench.generate.worker import _ray_shard, run_shard
 from graspme_bench.io import write_bytes_atomic
+from graspme_bench.processes import main_left_alone
 
 # pybullet never frees the meshes of visual shapes made from vertex arrays (about 60 kB an
 # object, even across resetSimulation and reconnects), so a worker process is replaced after
@@ -109,7 +110,7 @@ def _run_ray(req: Request, subset: str, shards: list[list[int]], subset_dir: str
 def _run_pool(ctx, workers, req, subset, shards, subset_dir, image_size, finish) -> list[list[int]]:
     """Run shards on one pool; the shards left unfinished when a worker process dies."""
     done: set[int] = set()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with main_left_alone(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures = {pool.submit(run_shard, req.split, req.seed, subset, idx, subset_dir, image_size,
                                req.renderer): n
                    for n, idx in enumerate(shards)}

@@ -27,6 +27,7 @@ from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, SceneObject
 from graspme_bench.objects.catalog import load_catalog
 from graspme_bench.objects.instance import sample_instance
+from graspme_bench.processes import main_left_alone
 from graspme_bench.progress import Progress
 from graspme_bench.sim.physics import Pose, Simulator
 from graspme_bench.sim.scene import random_quaternion
@@ -139,7 +140,8 @@ def check_grasps(types: list[str] | None = None, instances: int = 10, poses: int
             results.append(_type_trials(j))
             bar.update(1)
     else:
-        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=get_context("forkserver")) as pool:
+        with main_left_alone(), ProcessPoolExecutor(min(workers, len(jobs)),
+                                                    mp_context=get_context("forkserver")) as pool:
             for r in pool.map(_type_trials, jobs):
                 results.append(r)
                 bar.update(1)

@@ -41,6 +41,7 @@ from graspme_bench.grasp.geometry import (
 )
 from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, scene_objects
+from graspme_bench.processes import main_left_alone
 from graspme_bench.progress import Progress
 from graspme_bench.score.groundtruth import load_ground_truth
 from graspme_bench.score.manifold import match
@@ -195,7 +196,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     t0 = time.perf_counter()
     bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)
     if workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
+        with main_left_alone(), ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
             results = ex.map(_image_trials, jobs, chunksize=4)
             for res in results:
                 trials.extend(res)
