@@ -11,6 +11,8 @@ import shutil
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from pycocotools import mask as mask_utils
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
@@ -355,3 +357,56 @@ def test_report_counts_and_means_follow_from_constructed_pairs(tmp_path, request
     assert rep["predictions"]["matched_pairs"] == pairs
     assert rep["metrics"]["matched"] == pytest.approx(100 * pairs / objects, abs=1e-3)
     assert rep["metrics"]["mDist"] == pytest.approx(weighted / pairs, abs=2e-3)
+
+
+def _greedy_box_matches(gts: list[dict], preds: list[dict], class_agnostic: bool) -> int:
+    """Matches counted independently: per image, predictions by descending score (ties by file
+    order) take the free ground truth of the largest box IoU if it is >= 0.5 (same category
+    unless class-agnostic); box IoU of [x, y, w, h] written out."""
+    def iou(a, b):
+        ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+        iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+        inter = ix * iy
+        union = a[2] * a[3] + b[2] * b[3] - inter
+        return inter / union if union > 0 else 0.0
+
+    n = 0
+    for image_id in {p["image_id"] for p in preds}:
+        g = [x for x in gts if x["image_id"] == image_id]
+        free = [True] * len(g)
+        mine = sorted([(i, p) for i, p in enumerate(preds) if p["image_id"] == image_id],
+                      key=lambda t: (-t[1]["score"], t[0]))
+        for _, p in mine:
+            best, arg = -1.0, None
+            for j, x in enumerate(g):
+                if not free[j] or (not class_agnostic and x["category_id"] != p["category_id"]):
+                    continue
+                v = iou(p["bbox"], x["bbox"])
+                if v > best:
+                    best, arg = v, j
+            if arg is not None and best >= 0.5:
+                free[arg] = False
+                n += 1
+    return n
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.floats(0.0, 0.6), st.integers(0, 2**31), st.booleans())
+def test_box_only_predictions_are_matched_by_box_iou(part_ds, tmp_path_factory, shift, seed, agnostic):
+    """Box-only predictions (no mask): the truth's boxes moved right by `shift` of their width,
+    with random scores and categories changed for some: the pairs the scorer forms are the ones an
+    independent greedy box-IoU matching forms (same box IoU (1 - s) / (1 + s) >= 0.5 iff s <= 1/3)."""
+    rng = np.random.default_rng(seed)
+    coco = json.loads((part_ds / "annotations.json").read_text())
+    cats = [c["id"] for c in coco["categories"]]
+    preds = []
+    for a in coco["annotations"]:
+        x, y, w, h = a["bbox"]
+        cid = a["category_id"] if rng.random() < 0.8 else int(rng.choice(cats))
+        preds.append({"image_id": a["image_id"], "category_id": cid, "score": float(rng.random()),
+                      "bbox": [x + shift * w, y, w, h], "keypoints": a["keypoints"]})
+    rep = _score(tmp_path_factory.mktemp("box"), preds, part_ds, class_agnostic=agnostic)
+    want = _greedy_box_matches(coco["annotations"], preds, agnostic)
+    assert rep["predictions"]["matched_pairs"] == want
+    if shift == 0.0 and agnostic:
+        assert want == len(preds)  # every object finds its own box

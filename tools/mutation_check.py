@@ -167,6 +167,9 @@ MUTATIONS = [
     ("workers run the user's __main__ again", "graspme_bench/processes.py",
      '            main.__dict__.pop("__file__", None)\n', "            pass\n",
      "tests/test_api.py -k plain_script"),
+    ("box-only predictions matched by OKS instead of box IoU", "graspme_bench/score/manifold.py",
+     '        with_box = [i for i, p in enumerate(preds) if "segmentation" not in p and "bbox" in p]',
+     "        with_box = []", "tests/test_score_imperfect.py -k box_only"),
 ]
 
 
