@@ -238,3 +238,26 @@ def test_annotation_fields_are_ones_fiftyone_takes(part_ds):
     coco = json.loads((part_ds / "annotations.json").read_text())
     extra = {k for a in coco["annotations"] for k in a} - FIFTYONE_COCO_MAPPED
     assert extra and not extra & FIFTYONE_DETECTION_RESERVED, extra & FIFTYONE_DETECTION_RESERVED
+
+
+def test_parquet_export_names_val_the_hubs_validation(tmp_path, unseen_ds):
+    """Our `val` is the Hub's `validation` (the name `datasets` maps to its validation split):
+    file names, the card's configs and counts say so, and the rows are val's images (their ids
+    1,000,000 + i since benchmark 1.3)."""
+    import yaml
+
+    out = tmp_path / "pq"
+    r = CliRunner().invoke(cli, ["export", "parquet", str(unseen_ds.parent), str(out)])
+    assert r.exit_code == 0, r.output
+    files = sorted(p.name for p in (out / "data").iterdir())
+    assert files == ["validation-00000-of-00001.parquet"]
+    coco = json.loads((unseen_ds / "annotations.json").read_text())
+    rows = pq.read_table(out / "data" / files[0]).to_pylist()
+    assert [x["image_id"] for x in rows] == [im["id"] for im in coco["images"]]
+    assert all(1_000_000 <= x["image_id"] < 2_000_000 for x in rows)
+    card = (out / "README.md").read_text()
+    head = yaml.safe_load(card.split("---")[1])
+    cfg = head["configs"][0]["data_files"]
+    assert [d["split"] for d in cfg] == ["validation"] and cfg[0]["path"] == "data/validation-*.parquet"
+    splits = head["dataset_info"]["splits"]
+    assert [(s["name"], s["num_examples"]) for s in splits] == [("validation", len(coco["images"]))]

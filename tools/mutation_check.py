@@ -170,6 +170,10 @@ MUTATIONS = [
     ("box-only predictions matched by OKS instead of box IoU", "graspme_bench/score/manifold.py",
      '        with_box = [i for i, p in enumerate(preds) if "segmentation" not in p and "bbox" in p]',
      "        with_box = []", "tests/test_score_imperfect.py -k box_only"),
+    ("parquet export: val keeps its own name (no Hub validation split)",
+     "graspme_bench/export/parquet_export.py",
+     'HUB_SPLIT = {"train": "train", "val": "validation", "test": "test"}',
+     'HUB_SPLIT = {"train": "train", "val": "val", "test": "test"}', "tests/test_export.py -k validation"),
 ]
 
 
