@@ -410,3 +410,33 @@ def test_box_only_predictions_are_matched_by_box_iou(part_ds, tmp_path_factory, 
     assert rep["predictions"]["matched_pairs"] == want
     if shift == 0.0 and agnostic:
         assert want == len(preds)  # every object finds its own box
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_ap_kp_sym_takes_each_truths_own_symmetry_even_class_agnostic(tmp_path, part_ds, agnostic):
+    """Part mixes a reversible type (can) with ordered ones. Truth as predictions with the can's
+    keypoints read backwards: AP_kp_sym stays 100 (the can may be read either way), AP_kp drops;
+    the bottle's read backwards instead: AP_kp_sym drops too (a bottle has one order). Class-
+    agnostic scoring merges the categories but not their symmetries."""
+    coco = json.loads((part_ds / "annotations.json").read_text())
+    cat = {c["name"]: c for c in coco["categories"]}
+    preds = oracle.predict(part_ds, {})
+
+    def backwards(name):
+        out = []
+        for p in preds:
+            p = dict(p)
+            if p["category_id"] == cat[name]["id"]:
+                k = cat[name]["num_object_keypoints"]
+                kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+                kp[:k] = kp[:k][::-1]
+                p["keypoints"] = kp.reshape(-1).tolist()
+            out.append(p)
+        return out
+
+    can = _score(tmp_path, backwards("can"), part_ds, class_agnostic=agnostic)["metrics"]
+    bottle = _score(tmp_path, backwards("bottle"), part_ds, class_agnostic=agnostic)["metrics"]
+    present = {a["category_id"] for a in coco["annotations"]}
+    assert {cat["can"]["id"], cat["bottle"]["id"]} <= present
+    assert can["AP_kp_sym"] == pytest.approx(100.0) and can["AP_kp"] < 100.0
+    assert bottle["AP_kp_sym"] < 100.0 and bottle["AP_kp"] < 100.0

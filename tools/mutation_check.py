@@ -174,6 +174,10 @@ MUTATIONS = [
      "graspme_bench/export/parquet_export.py",
      'HUB_SPLIT = {"train": "train", "val": "validation", "test": "test"}',
      'HUB_SPLIT = {"train": "train", "val": "val", "test": "test"}', "tests/test_export.py -k validation"),
+    ("class-agnostic AP_kp_sym with the merged category's symmetry", "graspme_bench/score/coco.py",
+     '        perms = {a["id"]: gt.permutations(a.get("_type", a["category_id"]))',
+     '        perms = {a["id"]: gt.permutations(a["category_id"])',
+     "tests/test_score_imperfect.py -k own_symmetry"),
 ]
 
 
