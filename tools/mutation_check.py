@@ -208,10 +208,19 @@ def run(number: int, what: str, file: str, old: str, new: str, tests: str) -> st
 def main(argv: list[str]) -> int:
     picks = [int(a) for a in argv] or range(1, len(MUTATIONS) + 1)
     survived = 0
+    summary = []
     for n in picks:
+        what, file = MUTATIONS[n - 1][:2]
         line = run(n, *MUTATIONS[n - 1])
-        survived += not line.split(": ", 1)[1].startswith("caught")
+        verdict = line.split(": ", 1)[1]
+        survived += not verdict.startswith("caught")
+        summary.append((n, file, what, verdict.removeprefix("caught by ")))
         print(line, flush=True)
+    # the closing summary: module, mutation and the test that caught it (or what happened)
+    print(f"\n{len(summary) - survived} of {len(summary)} caught\n")
+    print("| # | module | mutation | caught by |\n| --- | --- | --- | --- |")
+    for n, file, what, verdict in summary:
+        print(f"| {n} | {file} | {what} | {verdict} |")
     return 1 if survived else 0
 
 
