@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from pycocotools import mask as mask_utils
 
@@ -239,6 +239,9 @@ def test_the_runs_encoder_is_pycocotools():
 
 @settings(max_examples=400, deadline=None)
 @given(st.lists(st.integers(-40, 300), min_size=1, max_size=12), st.integers(-1, 1))
+@example([5, -1, 3], 0)  # a run of -1 that the others make up for: the total is right
+@example([2, 3, 4, -1, 9], 0)  # the same past the third run, where runs are stored as deltas
+@example([0, 4, 0, 2], 0)  # empty runs are allowed
 def test_rle_checker_refuses_negative_runs_and_wrong_totals(runs, off):
     """Any runs, encoded as pycocotools would: valid exactly when no run is negative and they
     add up to the area (an independent statement of the rule, not the reader's)."""

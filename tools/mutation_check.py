@@ -66,8 +66,8 @@ MUTATIONS = [
      "        entry[i] = s[0]\n", "        entry[i] = 1.0\n",
      "tests/test_visibility_scenes.py tests/test_generate_labels.py"),
     ("another part of the object in front not asked", "graspme_bench/annotate.py",
-     "        blocked[i] = not bool((meshes.winding_numbers(mids, vertices, faces) > 0.5).all())",
-     "        blocked[i] = False",
+     "        blocked[np.unique(np.asarray(owner)[outside])] = True",
+     "        pass",
      "tests/test_visibility_scenes.py tests/test_generate_labels.py"),
     ("ray-triangle test without edge slack", "graspme_bench/annotate.py",
      "EDGE_SLACK = 1e-9", "EDGE_SLACK = -1e-9", "tests/test_visibility_scenes.py"),
@@ -212,7 +212,7 @@ def main(argv: list[str]) -> int:
     for n in picks:
         what, file = MUTATIONS[n - 1][:2]
         line = run(n, *MUTATIONS[n - 1])
-        verdict = line.split(": ", 1)[1]
+        verdict = line.removeprefix(f"{n:2d} {what}: ")
         survived += not verdict.startswith("caught")
         summary.append((n, file, what, verdict.removeprefix("caught by ")))
         print(line, flush=True)
