@@ -144,9 +144,14 @@ def test_the_printed_table_is_the_report_recounted_from_its_trials(report, simpl
             groups.setdefault((key, t["method"]), []).append(t)
     rows = [line.split() for line in table(report).splitlines()[1:]]
     assert sorted((r[0], r[1]) for r in rows) == sorted(groups)
-    for name, method, n, held, _interval, collided, no_surface in rows:
+    for name, method, n, held, interval, collided, no_surface in rows:
         trials = groups[(name, method)]
         assert int(n) == len(trials)
+        # the Wilson interval: the rates p with (p_hat - p)^2 = z^2 p (1 - p) / n, a quadratic
+        z, m, ph = 1.96, len(trials), sum(t["held"] for t in trials) / len(trials)
+        roots = sorted(np.roots([1 + z * z / m, -(2 * ph + z * z / m), ph * ph]).real)
+        lo, hi = (float(v) for v in interval.split("-"))
+        assert abs(lo - 100 * max(roots[0], 0.0)) <= 0.051 and abs(hi - 100 * min(roots[1], 1.0)) <= 0.051
         for shown, key in ((held, "held"), (collided, "collided"), (no_surface, "no_surface")):
             want = 100 * sum(bool(t.get(key)) for t in trials) / len(trials)
             assert abs(float(shown) - want) <= 0.051, (name, method, key)
@@ -388,8 +393,9 @@ def _inside_polygon(p, poly):
     return inside
 
 
-def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path):
-    """Part pads every type to K = 10 keypoints (v = 0). On its first 3 scenes: the report's
+@pytest.mark.parametrize("scenes", [1, 4, 7])
+def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path, scenes):
+    """Part pads every type to K = 10 keypoints (v = 0). On its first N scenes: the report's
     images and objects are those scenes' (counted from annotations.json), every matched object
     is graded or counted out of view, each method tries N grasps an object, the truth's points
     lie on the manifold of the real keypoints only (not of the padding, at the object's origin),
@@ -399,17 +405,19 @@ def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path):
 
     preds = tmp_path / "oracle.json"
     preds.write_text(json.dumps(plugin.predict(part_ds, {})))
-    rep = grasp_eval(preds, part_ds, grasps_per_object=2, seed=0, scenes=3, workers=1, log=lambda m: None)
+    rep = grasp_eval(preds, part_ds, grasps_per_object=2 if scenes < 7 else 1, seed=0, scenes=scenes,
+                     workers=1, log=lambda m: None)
+    per = 2 if scenes < 7 else 1
     coco = json.loads((part_ds / "annotations.json").read_text())
-    chosen = [a for a in coco["annotations"] if scene_index(a["image_id"]) < 3]
+    chosen = [a for a in coco["annotations"] if scene_index(a["image_id"]) < scenes]
     cats = {c["id"]: c for c in coco["categories"]}
     g = rep["ground_truth"]
-    assert g["images"] == 3 and g["objects"] == len(chosen)
+    assert g["images"] == scenes and g["objects"] == len(chosen)
     assert g["matched"] + g["out_of_view"] == len(chosen)  # the oracle matches every object
     by_ann = {a["id"]: a for a in chosen}
     for method in ("predictions", "ground_truth", "random"):
         mine = [t for t in rep["trials"] if t["method"] == method]
-        assert len(mine) == 2 * g["matched"] and {t["annotation_id"] for t in mine} <= set(by_ann)
+        assert len(mine) == per * g["matched"] and {t["annotation_id"] for t in mine} <= set(by_ann)
         assert rep["methods"][method]["overall"]["trials"] == len(mine)
     padded = 0
     for t in rep["trials"]:
@@ -429,4 +437,5 @@ def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path):
                 assert d < 0.02, (t, real.tolist())
             else:
                 assert _inside_polygon(p, real), (t, real.tolist())
-    assert padded > 0  # the case this test is for occurs
+    if scenes > 1:
+        assert padded > 0  # the case this test is for occurs

@@ -178,6 +178,11 @@ MUTATIONS = [
      '        perms = {a["id"]: gt.permutations(a.get("_type", a["category_id"]))',
      '        perms = {a["id"]: gt.permutations(a["category_id"])',
      "tests/test_score_imperfect.py -k own_symmetry"),
+    ("grasp-eval: the Wilson interval's half width not divided by its denominator",
+     "graspme_bench/grasp/evaluate.py",
+     "    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d",
+     "    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))",
+     "tests/test_grasp.py -k printed_table"),
 ]
 
 
