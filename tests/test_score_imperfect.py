@@ -354,6 +354,8 @@ def test_report_counts_and_means_follow_from_constructed_pairs(tmp_path, request
         pairs += kept.get(c, 0)
         weighted += kept.get(c, 0) * (per["mDist"] or 0.0)
     assert rep["dataset"]["objects"] == objects == len(preds)
+    assert rep["dataset"]["images"] == len(coco["images"])
+    assert rep["predictions"]["records"] == rep["predictions"]["with_keypoints"] == len(out)
     assert rep["predictions"]["matched_pairs"] == pairs
     assert rep["metrics"]["matched"] == pytest.approx(100 * pairs / objects, abs=1e-3)
     assert rep["metrics"]["mDist"] == pytest.approx(weighted / pairs, abs=2e-3)
