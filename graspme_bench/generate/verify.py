@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +52,7 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
            log: Callable[[str], None] = lambda m: None) -> VerifyReport:
     root = Path(root)
     rep = VerifyReport()
+    _subset_coco.cache_clear()  # the files may have changed since the last call
     try:
         meta = json.loads((root / DATASET_FILE).read_bytes())
     except (OSError, ValueError):
@@ -166,9 +168,15 @@ def _check_official(root: Path, meta: dict, digests: dict, rep: VerifyReport) ->
                           if other else "the same libraries and CPU as here"))
 
 
+@lru_cache(maxsize=2)
+def _subset_coco(sdir: Path) -> dict:
+    """A subset's annotations.json, read once in a verify however many of its scenes differ."""
+    return json.loads((sdir / ANNOTATIONS).read_bytes())
+
+
 def _scene_coco(sdir: Path, index: int) -> tuple[dict, list[dict]]:
     """Scene `index`'s image entry and annotations, as its subset's annotations.json has them."""
-    coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+    coco = _subset_coco(sdir)
     image = next(im for im in coco["images"] if scene_index(im["id"]) == index)
     return image, [a for a in coco["annotations"] if a["image_id"] == image["id"]]
 
