@@ -20,7 +20,19 @@ from graspme_bench.dataset.layout import (
 )
 from graspme_bench.errors import GraspmeError
 
-INTERRUPTED = "interrupted; nothing half-written is left: run the same command again to resume"
+_RESUMES = {"now": False}  # set by the commands that pick up where they stopped
+
+
+def _resumable() -> None:
+    _RESUMES["now"] = True
+
+
+def _stopped(how: str) -> str:
+    """The one line for a stopped command: only generate and baseline train resume."""
+    if _RESUMES["now"]:
+        return f"{how}; nothing half-written is left: run the same command again to resume"
+    return (f"{how}; nothing half-written is left; this command keeps no partial results: "
+            f"run it again to start over")
 
 
 class Boundary(click.Group):
@@ -35,7 +47,7 @@ class Boundary(click.Group):
             click.echo(f"error: {e}", err=True)
             sys.exit(2)
         except KeyboardInterrupt:
-            click.echo(INTERRUPTED, err=True)
+            click.echo(_stopped("interrupted"), err=True)
             sys.exit(130)
 
 
@@ -70,12 +82,11 @@ def main(argv: list[str] | None = None) -> None:
     try:
         cli.main(args=argv, prog_name="graspme-bench", standalone_mode=False)
     except (click.exceptions.Abort, KeyboardInterrupt):
-        click.echo(INTERRUPTED, err=True)
+        click.echo(_stopped("interrupted"), err=True)
         sys.exit(130)
     except Terminated as e:
         name = signal.Signals(e.signum).name
-        click.echo(f"stopped by {name}; nothing half-written is left: run the same command again "
-                   f"to resume", err=True)
+        click.echo(_stopped(f"stopped by {name}"), err=True)
         sys.exit(128 + e.signum)
     except click.ClickException as e:
         click.echo(f"error: {e.format_message()}", err=True)
@@ -254,7 +265,7 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     count or order; a killed run, started again with the same arguments, completes only what
     is missing. The layout is described in docs/FORMAT.md.
     """
-
+    _resumable()
     from graspme_bench.generate.request import Request, plan, validate
     from graspme_bench.generate.run import generate as run
     from graspme_bench.specs.registry import get_split
@@ -442,6 +453,7 @@ def baseline_train() -> None:
 def _train_baseline(plugin, options: dict, data: Path) -> None:
     from graspme_bench.baselines import registry
 
+    _resumable()
     final = registry.train(plugin, data, options, log=lambda m: click.echo(m, err=True))
     click.echo(f"wrote {final}")
 

@@ -47,3 +47,9 @@ def simple_ds(tmp_path_factory):
 @pytest.fixture(scope="session")
 def unseen_ds(tmp_path_factory):
     return _generate(tmp_path_factory, "unseen", "unseen", "val", 4) / "val"
+
+
+@pytest.fixture(scope="session")
+def complex_ds(tmp_path_factory):
+    """Two cluttered scenes (4 and 5 objects touching): where shared physics state shows."""
+    return _generate(tmp_path_factory, "complex", "complex", "test", 2) / "test"

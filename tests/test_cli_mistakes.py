@@ -125,3 +125,23 @@ def test_a_long_official_step_says_what_it_will_do(monkeypatch):
     assert " GB and " in r.output and "--subset and --scenes make less" in r.output
     r = CliRunner().invoke(cli, ["generate", "--split", "part", "--subset", "test", "--scenes", "20"])
     assert r.exit_code == 0 and "scenes (" not in r.output and len(calls) == 2
+
+
+def test_a_stopped_command_that_keeps_nothing_does_not_promise_to_resume(monkeypatch, part_root, capsys,
+                                                                          tmp_path):
+    """grasp-eval and score start over when run again; only generate and baseline train resume."""
+    import graspme_bench.grasp.evaluate as evaluate
+    from graspme_bench import cli
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate, "grasp_eval", stop)
+    monkeypatch.setitem(cli._RESUMES, "now", False)
+    preds = tmp_path / "preds.json"
+    preds.write_text("[]")
+    with pytest.raises(SystemExit) as e:
+        cli.main(["grasp-eval", str(preds), "--data", str(part_root / "test")])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 130 and len(err.splitlines()) == 1
+    assert "start over" in err and "resume" not in err

@@ -108,6 +108,57 @@ def test_the_fingers_close_across_the_manifold(approach):
         assert np.allclose(g.approach, DOWN) and abs(g.closing[2]) < 1e-12
 
 
+def _planned(subset_dir, preds_path, scenes, n):
+    from graspme_bench.grasp.evaluate import image_jobs, plan, targets
+    from graspme_bench.score.api import load_predictions
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(subset_dir)
+    ids = sorted(gt.images)[:scenes]
+    records = [r for r in load_predictions(preds_path, gt).records if r["image_id"] in ids]
+    tg, _ = targets(gt, records, 0, False)
+    return [plan(job) for job in image_jobs(subset_dir, gt, tg, ids, n, 0, "top")]
+
+
+def _oracle(subset_dir, path):
+    from graspme_bench.baselines.oracle import plugin
+
+    path.write_text(json.dumps(plugin.predict(subset_dir, {})))
+    return path
+
+
+def test_a_scenes_trials_are_the_same_run_forwards_backwards_or_alone(complex_ds, tmp_path):
+    """In a cluttered scene, every trial's outcome (to the last bit of its rise) is the same
+    whichever trials ran before it in the process: forwards, backwards, or alone in a new scene.
+    (With pybullet's restoreState instead of a fresh world, 16 of this scene's 44 trials
+    differed run backwards, one of them held in one order and not in the other.)"""
+    planned, table_size, objects = _planned(complex_ds, _oracle(complex_ds, tmp_path / "o.json"), 2, 2)[1]
+    tried = [(k, g) for _, k, g in planned if g is not None]
+    assert len(objects) >= 4 and len(tried) >= 12
+    with GraspScene(table_size, objects) as scene:
+        forwards = [scene.trial(k, g) for k, g in tried]
+        backwards = [scene.trial(k, g) for k, g in reversed(tried)][::-1]
+    assert forwards == backwards
+    for i in (0, len(tried) // 2, len(tried) - 1):
+        with GraspScene(table_size, objects) as alone:
+            assert alone.trial(*tried[i]) == forwards[i]
+    assert any(o.held for o in forwards) and not all(o.held for o in forwards)
+
+
+def test_ground_truth_trials_do_not_depend_on_the_file_evaluated(complex_ds, tmp_path):
+    """The ceiling (ground-truth trials) of a random baseline's run equals the oracle's, field by
+    field, in cluttered scenes: the other methods' trials run between them change nothing."""
+    from graspme_bench.baselines.random_keypoints import plugin
+
+    path = tmp_path / "random.json"
+    path.write_text(json.dumps(plugin.predict(complex_ds, {"seed": 3, "boxes": None})))
+    runs = [grasp_eval(p, complex_ds, grasps_per_object=2, seed=0, approach="top", log=lambda m: None)
+            for p in (_oracle(complex_ds, tmp_path / "o.json"), path)]
+    mine, theirs = ([t for t in r["trials"] if t["method"] == "ground_truth"] for r in runs)
+    assert len(mine) >= 12 and theirs == mine
+    assert runs[0]["methods"]["ground_truth"] == runs[1]["methods"]["ground_truth"]
+
+
 def test_wilson_interval():
     assert wilson(0, 0) == [0.0, 1.0]
     lo, hi = wilson(0, 10)
@@ -132,8 +183,9 @@ def report(simple_ds, oracle_preds):
 
 
 def test_the_printed_table_is_the_report_recounted_from_its_trials(report, simple_ds):
-    """Every row of the printed table (category, method): its grasps, held %, collided % and
-    no-surface %, recounted from the report's per-trial records (not from its summaries)."""
+    """Every row of the printed table (category, method): its objects, grasps, held %, collided %
+    and no-surface %, recounted from the report's per-trial records (not from its summaries);
+    the interval holds the rate and is no narrower than the extremes allow."""
     from graspme_bench.grasp.evaluate import table
 
     coco = json.loads((simple_ds / "annotations.json").read_text())
@@ -144,17 +196,37 @@ def test_the_printed_table_is_the_report_recounted_from_its_trials(report, simpl
             groups.setdefault((key, t["method"]), []).append(t)
     rows = [line.split() for line in table(report).splitlines()[1:]]
     assert sorted((r[0], r[1]) for r in rows) == sorted(groups)
-    for name, method, n, held, interval, collided, no_surface in rows:
+    for name, method, objects, n, held, interval, collided, no_surface in rows:
         trials = groups[(name, method)]
         assert int(n) == len(trials)
-        # the Wilson interval: the rates p with (p_hat - p)^2 = z^2 p (1 - p) / n, a quadratic
-        z, m, ph = 1.96, len(trials), sum(t["held"] for t in trials) / len(trials)
-        roots = sorted(np.roots([1 + z * z / m, -(2 * ph + z * z / m), ph * ph]).real)
+        assert int(objects) == len({(t["image_id"], t["annotation_id"]) for t in trials})
+        rate = 100 * sum(t["held"] for t in trials) / len(trials)
         lo, hi = (float(v) for v in interval.split("-"))
-        assert abs(lo - 100 * max(roots[0], 0.0)) <= 0.051 and abs(hi - 100 * min(roots[1], 1.0)) <= 0.051
+        assert lo - 0.05 <= rate <= hi + 0.05
         for shown, key in ((held, "held"), (collided, "collided"), (no_surface, "no_surface")):
             want = 100 * sum(bool(t.get(key)) for t in trials) / len(trials)
             assert abs(float(shown) - want) <= 0.051, (name, method, key)
+
+
+def _clustered(held_objects: int, failed_objects: int, grasps: int) -> list[dict]:
+    return [{"image_id": 0, "annotation_id": o, "held": o < held_objects}
+            for o in range(held_objects + failed_objects) for _ in range(grasps)]
+
+
+def test_intervals_resample_objects_not_grasps():
+    """20 objects that hold all 5 grasps or none: the rate is a binomial over 20 objects
+    (95 % half-width 1.96 sqrt(0.25 / 20) = 0.219), not over 100 independent grasps (0.098)."""
+    from graspme_bench.grasp.evaluate import _rng, object_bootstrap
+
+    lo, hi = object_bootstrap(_clustered(10, 10, 5), _rng(0))
+    assert abs((hi - lo) / 2 - 0.219) < 0.03, (lo, hi)
+    w_lo, w_hi = wilson(50, 100)
+    assert hi - lo > 1.8 * (w_hi - w_lo)
+    # the same objects with one grasp each: the same interval (the object is the unit)
+    assert object_bootstrap(_clustered(10, 10, 1), _rng(0)) == [lo, hi]
+    assert object_bootstrap(_clustered(4, 0, 5), _rng(0)) == [1.0, 1.0]
+    assert object_bootstrap([], _rng(0)) == [0.0, 1.0]
+    assert object_bootstrap(_clustered(10, 10, 5), _rng(1)) != [lo, hi]  # seeded, not fixed
 
 
 def test_ground_truth_manifolds_hold_far_more_often_than_random_points(report):

@@ -99,7 +99,7 @@ def test_ctrl_c_stops_cleanly_and_resumes(tmp_path, reference):
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C sends to the terminal's process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    assert "interrupted" in err and "Traceback" not in err and "to resume" in err
     subprocess.run(_cmd(out, 2), check=True, capture_output=True)
     assert tree_digest(out) == reference
 

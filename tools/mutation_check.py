@@ -182,7 +182,17 @@ MUTATIONS = [
      "graspme_bench/grasp/evaluate.py",
      "    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / d",
      "    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))",
-     "tests/test_grasp.py -k printed_table"),
+     "tests/test_grasp.py -k wilson"),
+    ("grasp trials share one world, restored by saveState/restoreState (1.3's trials)",
+     "graspme_bench/grasp/trial.py",
+     "        self._build()\n        target",
+     "        if not hasattr(self, 'state'):\n            self._build()\n"
+     "            self.state = pb.saveState(physicsClientId=self.sim.client)\n"
+     "        pb.restoreState(self.state, physicsClientId=self.sim.client)\n        target",
+     "tests/test_grasp.py -k forwards"),
+    ("grasp-eval intervals resample grasps, not objects", "graspme_bench/grasp/evaluate.py",
+     'c = per.setdefault((t["image_id"], t["annotation_id"]), [0, 0])', "c = per.setdefault(id(t), [0, 0])",
+     "tests/test_grasp.py -k resample"),
 ]
 
 

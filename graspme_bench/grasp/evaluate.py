@@ -4,8 +4,9 @@ For every ground-truth object the scorer's matching pairs with a prediction, N p
 sampled along three manifolds of that object: the prediction's, the ground truth's (the
 ceiling) and the random baseline's (k keypoints uniform in the ground-truth box: the floor).
 Each point becomes one grasp trial (geometry.py, trial.py). The random numbers of object o of
-image i for method m come from SeedSequence([seed, i, o, m]), and every trial starts from the
-scene's saved state, so the report depends on the seed alone (not on workers or order).
+image i for method m come from SeedSequence([seed, i, o, m]), and every trial starts in a fresh
+world, so the report depends on the seed alone (not on workers, order, or the other methods'
+trials). Intervals resample objects (an object's grasps succeed or fail together).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from graspme_bench.grasp.geometry import (
     MIN_HEIGHT,
     TABLE_CLEARANCE,
     Camera,
+    GraspPose,
     depth_at,
     grasp_pose,
     in_view,
@@ -49,8 +51,10 @@ from graspme_bench.score.manifold import match
 _log = logging.getLogger(__name__)
 
 # 1.1: top-down by default, in-image points, centred closing; 1.2: fingers put down in free space;
-# 1.3: a point with only table under its pixel fails, objects with the true manifold out of view left out
-REPORT_VERSION = "1.3"
+# 1.3: a point with only table under its pixel fails, objects with the true manifold out of view left out;
+# 1.4: every trial in a fresh world (trial.py), 95 % intervals by resampling objects (bootstrap)
+REPORT_VERSION = "1.4"
+BOOTSTRAP = 2000  # resamples of the objects for the 95 % intervals
 METHODS = ("predictions", "ground_truth", "random")
 
 
@@ -105,63 +109,105 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> tuple[d
     return out, out_of_view
 
 
-def _image_trials(job: tuple) -> list[dict]:
-    """All trials of one image (runs in a worker)."""
+def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], float, list]:
+    """One image's trials before any is run: per sampled point its record, the target's
+    instance id and the grasp pose (None where nothing is tried: no point of the manifold in
+    the image, or nothing but the far plane or the table under the pixel). Also the scene's
+    table size and objects."""
     subset_dir, image, table_size, objects, tgts, n, seed, approach, methods = job
     depth_png = np.asarray(Image.open(Path(subset_dir) / image["depth_file"]), dtype=np.float64)
     depth_m = depth_png * image["depth_scale"] / 1000.0
     far = float(image["far"])
     cam = Camera(np.asarray(image["K"], float), np.asarray(image["world_to_camera"], float))
     opening = DEFAULT.opening
+    planned: list[tuple[dict, int | None, GraspPose | None]] = []
+    failed = {"held": False, "collided": False, "rise": 0.0, "no_surface": True}
+    for t in tgts:
+        for code, method in enumerate(METHODS):
+            if method not in methods:
+                continue
+            uvs, dirs = sample_in_image(np.asarray(t.points[method]), t.manifold, n,
+                                        _rng(seed, image["id"], t.annotation_id, code + 10),
+                                        image["width"], image["height"])
+            base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
+                    "category_id": t.category_id}
+            for _ in range(n - len(uvs)):  # no point of this manifold in the image
+                planned.append(({**base, "uv": None, **failed}, None, None))
+            z = depth_at(depth_m, uvs)
+            top = cam.lift(uvs, z)[:, 2] if len(uvs) else np.zeros(0)
+            for uv, d, zi, hi in zip(uvs, dirs, z, top, strict=True):
+                rec = {**base, "uv": [round(float(v), 2) for v in uv]}
+                # nothing under the pixel (the far plane) or only the table: nothing to grasp
+                if zi >= far * 0.999 or hi <= MIN_HEIGHT:
+                    planned.append(({**rec, **failed}, None, None))
+                    continue
+                g = grasp_pose(cam, uv, d, float(zi), approach, gripper=DEFAULT, depth_image=depth_m)
+                tips = cam.project(np.stack([g.position - g.closing * opening / 2,
+                                             g.position + g.closing * opening / 2]))
+                rec["fingers_uv"] = np.round(tips, 2).tolist()
+                planned.append((rec, t.instance_id, g))
+    return planned, table_size, objects
+
+
+def _image_trials(job: tuple) -> list[dict]:
+    """All trials of one image (runs in a worker), each in a fresh world (trial.py)."""
+    planned, table_size, objects = plan(job)
     trials = []
     with GraspScene(table_size, objects) as scene:
-        for t in tgts:
-            for code, method in enumerate(METHODS):
-                if method not in methods:
-                    continue
-                uvs, dirs = sample_in_image(np.asarray(t.points[method]), t.manifold, n,
-                                            _rng(seed, image["id"], t.annotation_id, code + 10),
-                                            image["width"], image["height"])
-                base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
-                        "category_id": t.category_id}
-                for _ in range(n - len(uvs)):  # no point of this manifold in the image
-                    trials.append({**base, "uv": None, "held": False, "collided": False, "rise": 0.0,
-                                   "no_surface": True})
-                z = depth_at(depth_m, uvs)
-                top = cam.lift(uvs, z)[:, 2] if len(uvs) else np.zeros(0)
-                for uv, d, zi, hi in zip(uvs, dirs, z, top, strict=True):
-                    rec = {**base, "uv": [round(float(v), 2) for v in uv]}
-                    # nothing under the pixel (the far plane) or only the table: nothing to grasp
-                    if zi >= far * 0.999 or hi <= MIN_HEIGHT:
-                        trials.append({**rec, "held": False, "collided": False, "rise": 0.0,
-                                       "no_surface": True})
-                        continue
-                    g = grasp_pose(cam, uv, d, float(zi), approach, gripper=DEFAULT, depth_image=depth_m)
-                    tips = cam.project(np.stack([g.position - g.closing * opening / 2,
-                                                 g.position + g.closing * opening / 2]))
-                    rec["fingers_uv"] = np.round(tips, 2).tolist()
-                    trials.append({**rec, **scene.trial(t.instance_id, g).to_dict()})
+        for rec, instance_id, g in planned:
+            trials.append(rec if g is None else {**rec, **scene.trial(instance_id, g).to_dict()})
     return trials
 
 
-def _summary(trials: list[dict]) -> dict:
+def object_bootstrap(trials: list[dict], rng: np.random.Generator, resamples: int = BOOTSTRAP) -> list[float]:
+    """95 % percentile interval of the success rate, resampling *objects* with replacement.
+
+    An object's grasps are not independent (a mug lying on its side collides 5 times in a row),
+    so counting every grasp as a draw (Wilson) makes intervals too narrow; the object is the
+    unit that was sampled."""
+    per: dict[tuple, list[int]] = {}
+    for t in trials:
+        c = per.setdefault((t["image_id"], t["annotation_id"]), [0, 0])
+        c[0] += bool(t["held"])
+        c[1] += 1
+    if not per:
+        return [0.0, 1.0]
+    held, n = (np.array(v, dtype=np.int64) for v in zip(*(per[k] for k in sorted(per)), strict=True))
+    idx = rng.integers(0, len(n), size=(resamples, len(n)))
+    rates = held[idx].sum(axis=1) / n[idx].sum(axis=1)
+    lo, hi = np.percentile(rates, [2.5, 97.5])
+    return [float(lo), float(hi)]
+
+
+def _summary(trials: list[dict], rng: np.random.Generator) -> dict:
     n = len(trials)
     held = sum(t["held"] for t in trials)
-    lo, hi = wilson(held, n)
+    lo, hi = object_bootstrap(trials, rng)
     return {"trials": n, "held": held, "success": round(held / n, 4) if n else None,
+            "objects": len({(t["image_id"], t["annotation_id"]) for t in trials}),
             "ci95": [round(lo, 4), round(hi, 4)],
             "collided": round(sum(t["collided"] for t in trials) / n, 4) if n else None,
             "no_surface": round(sum(bool(t.get("no_surface")) for t in trials) / n, 4) if n else None}
 
 
-def summarize(trials: list[dict], categories: dict[int, dict]) -> dict:
+def summarize(trials: list[dict], categories: dict[int, dict], seed: int = 0) -> dict:
+    """Per method, overall and per category; each interval's resamples seeded by (seed, method,
+    category), so the report depends on the seed alone."""
     out = {}
-    for m in METHODS:
+    for code, m in enumerate(METHODS):
         mine = [t for t in trials if t["method"] == m]
-        per_cat = {c["name"]: _summary([t for t in mine if t["category_id"] == cid])
+        per_cat = {c["name"]: _summary([t for t in mine if t["category_id"] == cid], _rng(seed, 3, code, cid))
                    for cid, c in categories.items() if any(t["category_id"] == cid for t in mine)}
-        out[m] = {"overall": _summary(mine), "per_category": per_cat}
+        out[m] = {"overall": _summary(mine, _rng(seed, 3, code, 0)), "per_category": per_cat}
     return out
+
+
+def image_jobs(subset_dir: Path, gt, tg: dict[int, list[Target]], image_ids: list[int], n: int, seed: int,
+               approach: str, methods: tuple[str, ...] = METHODS) -> list[tuple]:
+    """One job per image with a target: what plan() and _image_trials() need."""
+    tables, objects = scene_objects(subset_dir, {scene_index(i) for i in tg})  # by scene index
+    return [(str(subset_dir), gt.images[i], tables[scene_index(i)], objects.get(scene_index(i), []), tg[i],
+             n, seed, approach, tuple(methods)) for i in image_ids if i in tg]
 
 
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
@@ -187,11 +233,9 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     if not tg:
         log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
             ">= 0.5): nothing to grasp")
-    tables, objects = scene_objects(subset_dir, {scene_index(i) for i in tg})  # by scene index
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
-    jobs = [(str(subset_dir), gt.images[i], tables[scene_index(i)], objects.get(scene_index(i), []), tg[i],
-             grasps_per_object, seed, approach, tuple(methods)) for i in image_ids if i in tg]
+    jobs = image_jobs(subset_dir, gt, tg, image_ids, grasps_per_object, seed, approach, methods)
     trials: list[dict] = []
     t0 = time.perf_counter()
     bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)
@@ -222,7 +266,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
                      "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
                      "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT, "min_part_height_m": MIN_HEIGHT,
                      "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
-        "methods": {m: v for m, v in summarize(trials, gt.categories).items() if m in methods},
+        "methods": {m: v for m, v in summarize(trials, gt.categories, seed).items() if m in methods},
         "trials": trials,
     }
 
@@ -245,16 +289,16 @@ def read_report(path: Path) -> dict:
 
 
 def table(report: dict) -> str:
-    """A plain-text summary per method and category: success (95 % interval), and the grasps that
-    collided on the approach or had no surface under their pixel."""
-    lines = [f"{'':<14} {'method':<13} {'grasps':>7} {'held %':>7} {'95 % interval':>15} {'collided %':>11} "
-             f"{'no surface %':>13}"]
+    """A plain-text summary per method and category: success (95 % interval over objects), and
+    the grasps that collided on the approach or had no surface under their pixel."""
+    lines = [f"{'':<14} {'method':<13} {'objects':>7} {'grasps':>7} {'held %':>7} {'95 % interval':>15} "
+             f"{'collided %':>11} {'no surface %':>13}"]
     for m, res in report["methods"].items():
         for name, s in [("all", res["overall"]), *res["per_category"].items()]:
             if not s["trials"]:
                 continue
             lo, hi = s["ci95"]
-            lines.append(f"{name:<14} {m:<13} {s['trials']:>7} {100 * s['success']:>7.1f} "
+            lines.append(f"{name:<14} {m:<13} {s['objects']:>7} {s['trials']:>7} {100 * s['success']:>7.1f} "
                          f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f} "
                          f"{100 * s['no_surface']:>13.1f}")
     return "\n".join(lines)

@@ -1,8 +1,12 @@
 """A grasp trial in a scene rebuilt from the dataset's index, exactly as it was rendered.
 
-The scene (table, objects at their recorded resting poses, the gripper parked far above) is
-built once and saved with pybullet's saveState; every trial starts from restoreState, so a
-trial's outcome does not depend on which trials ran before it.
+Every trial starts in a fresh world: the simulation is reset and the scene (table, objects at
+their recorded resting poses, the gripper parked far above) built again, in the same order, so
+a trial's outcome does not depend on which trials ran before it in the process. (pybullet's
+saveState/restoreState is not enough: it restores bodies and joints but not the broadphase's
+pair cache or the solver's warm-start, and measured on Complex 29 of 55 ground-truth trials
+differed between running a scene's trials forwards and backwards. A rebuild costs about 35 ms
+against about 290 ms for the trial.)
 
 A trial: sweep the open gripper from 10 cm before the grasp pose to it along the approach
 direction (kinematically, 21 poses; any overlap with the table or an object > 0.5 mm is a
@@ -79,14 +83,16 @@ class GraspScene:
                  sim: Simulator | None = None):
         self.sim = sim or Simulator(renderer="none")
         self._own = sim is None
+        self.table_size, self.objects, self.spec = table_size, list(objects), spec
+
+    def _build(self) -> None:
+        """A fresh world with the scene in it: nothing survives from an earlier trial."""
         self.sim.reset()
-        c = self.sim.client
-        self.table = self.sim.add_table(table_size, table_size, TABLE_THICKNESS, (0.5, 0.5, 0.5, 1.0))
-        self.bodies = {o.instance_id: self.sim.add_object(o.instance, o.pose, (0.5, 0.5, 0.5, 1.0))
-                       for o in objects}
-        self.gripper = Gripper(c, spec)
+        grey = (0.5, 0.5, 0.5, 1.0)
+        self.table = self.sim.add_table(self.table_size, self.table_size, TABLE_THICKNESS, grey)
+        self.bodies = {o.instance_id: self.sim.add_object(o.instance, o.pose, grey) for o in self.objects}
+        self.gripper = Gripper(self.sim.client, self.spec)
         self.sim.step(24)  # let the contacts of the re-created bodies form
-        self.state = pb.saveState(physicsClientId=c)
 
     def close(self) -> None:
         if self._own:
@@ -102,8 +108,7 @@ class GraspScene:
         return float(pb.getBasePositionAndOrientation(body, physicsClientId=self.sim.client)[0][2])
 
     def trial(self, instance_id: int, grasp: GraspPose) -> Outcome:
-        c = self.sim.client
-        pb.restoreState(self.state, physicsClientId=c)
+        self._build()
         target = self.bodies[instance_id]
         others = [self.table, *self.bodies.values()]
         q = grasp.quaternion
