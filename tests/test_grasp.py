@@ -511,3 +511,52 @@ def test_grasp_eval_counts_and_points_on_part_with_padding(part_ds, tmp_path, sc
                 assert _inside_polygon(p, real), (t, real.tolist())
     if scenes > 1:
         assert padded > 0  # the case this test is for occurs
+
+
+def test_the_palm_is_raised_above_an_upright_mugs_rim():
+    """An upright mug seen from above: the manifold's middle shows the inside floor, so the
+    grasp point lies low in the cup and the palm (4 cm above the closing point) would come down
+    on the rim: that grasp collides. From the depth image alone, raise_palm lifts the grasp by
+    the rim's height above the palm's underside plus the margin; the raised grasp closes on the
+    body's outside and holds. With nothing under the palm it leaves the pose as it is."""
+    from graspme_bench.grasp.geometry import (
+        FREE_MARGIN,
+        clear_of_table,
+        depth_at,
+        free_fingers,
+        grasp_pose,
+        raise_palm,
+    )
+    from graspme_bench.grasp.gripper import DEFAULT
+    from graspme_bench.sim.physics import Simulator
+    from graspme_bench.sim.render import render
+
+    params = {"R": 0.027, "H": 0.07, "wall": 0.005, "bottom": 0.008, "hf": 0.33, "tube": 0.005}
+    upright = Pose((0.0, 0.0, 0.035), (0.0, 0.0, 0.0, 1.0))
+    mug = SceneObject(1, build_instance(default_catalog()["mug"], params), upright)
+    view = hemisphere_camera(0.0, 89.0, 0.6, (0.0, 0.0, 0.0), 42.0, 256, 0.05, 3.0)
+    cam = Camera(view.intrinsics(), view.world_to_camera())
+    with Simulator() as sim:
+        sim.add_table(0.8, 0.8, 0.05, (0.5, 0.5, 0.5, 1.0))
+        sim.add_object(mug.instance, mug.pose, (0.8, 0.2, 0.2, 1.0))
+        depth = render(sim, view).depth
+    centre = cam.project(np.array([[0.0, 0.0, 0.0]]))[0]
+    z = float(depth_at(depth, centre[None])[0])
+    assert cam.lift(centre[None], np.array([z]))[0][2] < 0.02  # the inside floor, not the rim
+    # the manifold runs along the handle (the image's v is the world's x here); the fingers
+    # close across it, along y
+    along = np.array([0.0, 1.0])
+    low = clear_of_table(grasp_pose(cam, centre, along, z, "top", depth_image=depth), DEFAULT.corners())
+    assert abs(low.closing[1]) > 0.999
+    assert free_fingers(cam, depth, low, DEFAULT) is low  # no place along the line clears the rim
+    raised = raise_palm(cam, depth, low, DEFAULT)
+    underside = low.position[2] + DEFAULT.finger_length - DEFAULT.tip_beyond
+    assert raised.position[2] - low.position[2] == pytest.approx(0.07 - underside + FREE_MARGIN, abs=0.001)
+    with GraspScene(0.8, [mug]) as scene:
+        assert scene.trial(1, low).collided
+        out = scene.trial(1, raised)
+    assert not out.collided and out.held
+    full = grasp_pose(cam, centre, along, z, "top", gripper=DEFAULT, depth_image=depth)  # the pipeline
+    assert np.array_equal(full.position, raised.position) and np.array_equal(full.rotation, raised.rotation)
+    high = GraspPose(low.position + np.array([0.0, 0.0, 0.05]), low.rotation)  # palm above the rim
+    assert raise_palm(cam, depth, high, DEFAULT) is high

@@ -157,6 +157,103 @@ def test_manifold_iou_known_answers():
     assert manifold_iou(sq, sq + [200, 0], "surface", 3, 512) == 0.0
 
 
+def _supersampled_iou(a: np.ndarray, b: np.ndarray, manifold: str, w: float, s: int = 16) -> float:
+    """The IoU of the two continuous regions (points within w / 2 of the polyline, plus a
+    surface's interior, convex here: inside every edge's half-plane), by counting s x s samples
+    per pixel: an independent reference."""
+    lo = np.minimum(a.min(0), b.min(0)) - w
+    hi = np.maximum(a.max(0), b.max(0)) + w
+    xs = np.arange(lo[0], hi[0], 1 / s) + 0.5 / s
+    ys = np.arange(lo[1], hi[1], 1 / s) + 0.5 / s
+    X, Y = np.meshgrid(xs, ys)
+
+    def region(p):
+        ring = np.vstack([p, p[:1]]) if manifold == "surface" else p
+        d = np.full(X.shape, np.inf)
+        for q0, q1 in zip(ring[:-1], ring[1:], strict=True):
+            v = q1 - q0
+            t = np.clip(((X - q0[0]) * v[0] + (Y - q0[1]) * v[1]) / (v @ v), 0, 1)
+            d = np.minimum(d, np.hypot(X - q0[0] - t * v[0], Y - q0[1] - t * v[1]))
+        inside = d <= w / 2
+        if manifold == "surface":
+            sides = [np.sign((q1[0] - q0[0]) * (Y - q0[1]) - (q1[1] - q0[1]) * (X - q0[0]))
+                     for q0, q1 in zip(ring[:-1], ring[1:], strict=True)]
+            inside |= np.all(np.array(sides) > 0, axis=0) | np.all(np.array(sides) < 0, axis=0)
+        return inside
+
+    A, B = region(a), region(b)
+    return float((A & B).sum() / (A | B).sum())
+
+
+LINES = [[(10, 10), (110, 37)], [(10, 10), (110, 10)], [(10, 10), (60, 45), (110, 12)], [(10, 10), (40, 90)],
+         [(20.3, 7.9), (90.6, 61.2), (33.1, 120.7), (140.2, 99.9)]]
+
+
+@pytest.mark.parametrize("w", range(3, 21))
+def test_a_manifold_is_the_same_region_drawn_either_way(w):
+    """Reversal of a line, reversal or a cyclic shift of a surface's vertices: IoU 1 exactly
+    (metric 1.1 drew with Pillow, whose even widths are offset half a pixel to one side of the
+    direction: 0.63-0.90 for widths 4 to 12)."""
+    for pts in LINES:
+        a = np.array(pts, float)
+        assert manifold_iou(a, a[::-1], "line", w, 512) == 1.0, (pts, w)
+    quad = np.array([(10, 10), (80, 15.5), (70.2, 70), (12, 60)], float)
+    for b in (quad[::-1], np.roll(quad, 1, 0), np.roll(quad, 3, 0), np.roll(quad[::-1], 2, 0)):
+        assert manifold_iou(quad, b, "surface", w, 512) == 1.0, w
+
+
+@pytest.mark.parametrize("w", [3, 4, 6, 9, 12, 20])
+def test_shifts_by_plus_and_minus_d_score_alike(w):
+    """A prediction moved by +d or by -d from the truth: the same IoU (to the last bits of the
+    sums when the truth lies on the pixel grid's symmetry lines), and each within 1 point of
+    the IoU of the continuous regions, supersampled 16 x 16 per pixel, wherever that IoU is at
+    least 0.25 (measured: 0.15 points at worst); 3.5 points below, where two 3-px bands overlap by
+    a fraction of a pixel (measured: 3.1), far below any threshold that counts."""
+    for d in (np.array([0.0, 2.0]), np.array([3.0, 0.0]), np.array([1.5, 2.5])):
+        a = np.array([(20, 30), (120, 30)], float)
+        assert manifold_iou(a, a + d, "line", w, 512) == pytest.approx(manifold_iou(a, a - d, "line", w, 512),
+                                                                       abs=1e-12)
+        for pts in LINES:
+            g = np.array(pts, float)
+            plus, minus = manifold_iou(g, g + d, "line", w, 512), manifold_iou(g, g - d, "line", w, 512)
+            assert abs(plus - minus) < 0.01, (pts, w, d)
+            ref = _supersampled_iou(g, g + d, "line", w)
+            assert abs(plus - ref) < (0.01 if ref >= 0.25 else 0.035), (pts, w, d)
+
+
+def _convex(p: np.ndarray) -> bool:
+    e = np.roll(p, -1, 0) - p
+    cross = e[:, 0] * np.roll(e, -1, 0)[:, 1] - e[:, 1] * np.roll(e, -1, 0)[:, 0]
+    return bool((cross > 0).all() or (cross < 0).all())
+
+
+def test_manifold_iou_agrees_with_the_supersampled_area():
+    """Random lines (segments at least 10 px) and convex surfaces against moved and reshaped
+    copies, widths 3 to 20: within 1 point of the IoU of the continuous regions (16 x 16
+    samples per pixel)."""
+    quad = np.array([(10, 10), (80, 15.5), (70.2, 70.5), (12, 60)], float)  # vertices on centre rows
+    for d in ([2.0, 1.0], [0.0, 5.0], [-3.0, 0.0]):
+        assert abs(manifold_iou(quad, quad + d, "surface", 4, 512)
+                   - _supersampled_iou(quad, quad + d, "surface", 4)) < 0.01
+    rng = np.random.default_rng(7)
+    checked = 0
+    while checked < 16:
+        manifold = ("line", "surface")[checked % 2]
+        w = int(rng.integers(3, 21))
+        if manifold == "surface":
+            angles = np.sort(rng.uniform(0, 2 * np.pi, 4))
+            g = 80 + np.column_stack([np.cos(angles), np.sin(angles)]) * rng.uniform(20, 50)
+        else:
+            g = rng.uniform(10, 150, (int(rng.integers(2, 5)), 2))
+        p = g + rng.normal(0, 0.3 * w, g.shape)
+        if manifold == "surface" and not (_convex(g) and _convex(p)):
+            continue
+        if manifold == "line" and np.linalg.norm(np.diff(g, axis=0), axis=1).min() < 10:
+            continue
+        assert abs(manifold_iou(g, p, manifold, w, 512) - _supersampled_iou(g, p, manifold, w)) < 0.01
+        checked += 1
+
+
 def test_random_baseline_far_below_oracle(tmp_path, part_ds):
     r1 = registry.run(random_baseline, part_ds, {"seed": 0})
     r2 = registry.run(random_baseline, part_ds, {"seed": 0})

@@ -282,7 +282,8 @@ def test_match_is_one_to_one_greedy_by_score(tmp_path):
 
 def test_worked_example_of_the_metrics_doc(tmp_path):
     """docs/METRICS.md's bottle: box 40 x 90, w = 6; keypoints moved by (3, 4): mDist 5.0,
-    mDist_sym 5.0, IoU_clip 0.329, IoU_full = IoU_clip with the six extra keypoints absent."""
+    mDist_sym 5.0, IoU_clip 0.327 (a 16x supersampled area gives 0.327), IoU_full = IoU_clip with
+    the six extra keypoints absent."""
     gt_kp = [(100, 100), (100, 130), (100, 160), (102, 185)]
     gt_mask = _rect(80, 98, 120, 188)
     assert _ann(1, 1, gt_mask, gt_kp)["bbox"][2:] == [40, 90]
@@ -293,10 +294,10 @@ def test_worked_example_of_the_metrics_doc(tmp_path):
     pred["keypoints"][3 * 4 + 2::3] = [0] * 6  # the six extra keypoints flagged absent
     r = _score(tmp_path, [pred], ds)["metrics"]
     assert r["mDist"] == pytest.approx(5.0) and r["mDist_sym"] == pytest.approx(5.0)
-    assert r["IoU_clip"] == pytest.approx(32.9, abs=0.05)
+    assert r["IoU_clip"] == pytest.approx(32.7, abs=0.05)
     assert r["IoU_full"] == pytest.approx(r["IoU_clip"])
     g = np.array(gt_kp, float)
-    assert manifold_iou(g, g + [3, 4], "line", 6, 200) == pytest.approx(0.329, abs=5e-4)
+    assert manifold_iou(g, g + [3, 4], "line", 6, 200) == pytest.approx(0.3268, abs=5e-4)
 
 
 def test_mdist_paper_takes_the_closest_ground_truth_set(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -193,6 +194,24 @@ MUTATIONS = [
     ("grasp-eval intervals resample grasps, not objects", "graspme_bench/grasp/evaluate.py",
      'c = per.setdefault((t["image_id"], t["annotation_id"]), [0, 0])', "c = per.setdefault(id(t), [0, 0])",
      "tests/test_grasp.py -k resample"),
+    ("manifold segments taken in drawing order (no fixed order of their ends)",
+     "graspme_bench/score/manifold.py",
+     "    return [(a, b) if (a[0], a[1]) <= (b[0], b[1]) else (b, a) for a, b in ends]", "    return ends",
+     "tests/test_score.py -k drawn_either_way"),
+    ("a surface's vertex on a row of pixel centres counted by both its edges",
+     "graspme_bench/score/manifold.py",
+     "            rows = (cy >= lo[1]) & (cy < hi[1])", "            rows = (cy >= lo[1]) & (cy <= hi[1])",
+     "tests/test_score.py -k supersampled"),
+    ("manifold IoU of the bare pixel-centre sets (no edge coverage)", "graspme_bench/score/manifold.py",
+     "        c = np.clip(0.5 + r - np.sqrt(ex * ex + ey * ey), 0.0, 1.0)",
+     "        c = (np.sqrt(ex * ex + ey * ey) <= r).astype(np.float64)",
+     "tests/test_score.py -k 'supersampled or shifts'"),
+    ("grasps not raised above the rim under the palm", "graspme_bench/grasp/geometry.py",
+     "    return raise_palm(cam, depth_image, free_fingers(cam, depth_image, pose, gripper), gripper)",
+     "    return free_fingers(cam, depth_image, pose, gripper)", "tests/test_grasp.py -k palm"),
+    ("the palm raised without the margin", "graspme_bench/grasp/geometry.py",
+     "    rise = underside + FREE_MARGIN - float(below[under].min())",
+     "    rise = underside - float(below[under].min())", "tests/test_grasp.py -k palm"),
 ]
 
 
@@ -207,7 +226,7 @@ def run(number: int, what: str, file: str, old: str, new: str, tests: str) -> st
             return f"{number:2d} {what}: NOT APPLIED (the text to mutate is not found once in {file})"
         path.write_text(text.replace(old, new))
         # the copy first on the path: its package, not the installed one
-        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *tests.split()]
+        cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", *shlex.split(tests)]
         try:
             r = subprocess.run(cmd, cwd=copy, capture_output=True, text=True, timeout=600,
                                env={**os.environ, "PYTHONPATH": str(copy)})

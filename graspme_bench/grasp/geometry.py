@@ -222,7 +222,9 @@ def grasp_pose(cam: Camera, uv: np.ndarray, direction: np.ndarray, depth_m: floa
     if gripper is None:
         return pose
     pose = clear_of_table(pose, gripper.corners())
-    return pose if depth_image is None else free_fingers(cam, depth_image, pose, gripper)
+    if depth_image is None:
+        return pose
+    return raise_palm(cam, depth_image, free_fingers(cam, depth_image, pose, gripper), gripper)
 
 
 CENTRE_STEP = 0.002  # m between the points probed along the closing line
@@ -285,6 +287,46 @@ FREE_MARGIN = 0.003  # m around a finger's footprint (outward and along the jaw)
 MAX_SHIFT = 0.03  # m the fingers may move along the closing line to come down in free space
 
 
+def _seen_around(cam: Camera, depth_image: np.ndarray, pose: GraspPose, reach_x: float, reach_y: float):
+    """The visible surface points in the image window that can show anything within reach_x
+    along the closing line and reach_y along the jaw of the closing point, in the gripper's
+    frame: (along the closing line, along the jaw, below the closing point along the approach)."""
+    x_axis, y_axis = pose.closing, pose.rotation[:, 1]
+    box = np.array([pose.position + a * x_axis + b * y_axis + np.array([0.0, 0.0, z])
+                    for a in (-reach_x, reach_x) for b in (-reach_y, reach_y) for z in (-0.02, 0.3)])
+    uv = cam.project(box)
+    h, wd = depth_image.shape
+    u0, v0 = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [wd - 1, h - 1])
+    u1, v1 = np.clip(np.ceil(uv.max(axis=0)).astype(int), 0, [wd - 1, h - 1])
+    vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
+    pix = np.column_stack([uu.ravel() + 0.5, vv.ravel() + 0.5])
+    d = cam.lift(pix, depth_image[vv.ravel(), uu.ravel()]) - pose.position
+    return d @ x_axis, d @ y_axis, d @ pose.approach
+
+
+MAX_RAISE = 0.03  # m the grasp may rise so that the palm stays above what is under it
+
+
+def raise_palm(cam: Camera, depth_image: np.ndarray, pose: GraspPose, gripper: GripperSpec) -> GraspPose:
+    """Approaching from above, raise the grasp along the approach by the least amount (at most
+    MAX_RAISE) that keeps the palm's underside FREE_MARGIN above every surface the depth image
+    shows under the palm: a robot does not drive its palm into a rim it sees (an upright mug's,
+    whose inside floor is what lies under the manifold's middle). Unchanged when nothing is under
+    the palm, when more than MAX_RAISE would be needed, or when the approach is not straight down."""
+    if pose.approach[2] > -0.99:
+        return pose
+    px, py, _ = gripper.palm_size
+    x, y, below = _seen_around(cam, depth_image, pose, px / 2 + FREE_MARGIN, py / 2 + FREE_MARGIN)
+    under = (np.abs(x) <= px / 2 + FREE_MARGIN) & (np.abs(y) <= py / 2 + FREE_MARGIN)
+    if not under.any():
+        return pose
+    underside = gripper.tip_beyond - gripper.finger_length  # along the approach, from the closing point
+    rise = underside + FREE_MARGIN - float(below[under].min())
+    if rise <= 0 or rise > MAX_RAISE:
+        return pose
+    return GraspPose(pose.position - rise * pose.approach, pose.rotation)
+
+
 def free_fingers(cam: Camera, depth_image: np.ndarray, pose: GraspPose, gripper: GripperSpec) -> GraspPose:
     """Approaching from above, move the closing point along the closing line by the least amount
     (in CENTRE_STEP steps, at most MAX_SHIFT) that puts both open fingers' footprints where the
@@ -296,19 +338,7 @@ def free_fingers(cam: Camera, depth_image: np.ndarray, pose: GraspPose, gripper:
     if pose.approach[2] > -0.99:
         return pose
     half, t, w = gripper.opening / 2, gripper.finger_thickness, gripper.finger_width
-    reach = half + t + FREE_MARGIN + MAX_SHIFT
-    x_axis, y_axis = pose.closing, pose.rotation[:, 1]
-    # The image window that can show anything over the fingers' possible footprints.
-    box = np.array([pose.position + a * x_axis + b * y_axis + np.array([0.0, 0.0, z])
-                    for a in (-reach, reach) for b in (-w, w) for z in (-0.02, 0.3)])
-    uv = cam.project(box)
-    h, wd = depth_image.shape
-    u0, v0 = np.clip(np.floor(uv.min(axis=0)).astype(int), 0, [wd - 1, h - 1])
-    u1, v1 = np.clip(np.ceil(uv.max(axis=0)).astype(int), 0, [wd - 1, h - 1])
-    vv, uu = np.mgrid[v0:v1 + 1, u0:u1 + 1]
-    pix = np.column_stack([uu.ravel() + 0.5, vv.ravel() + 0.5])
-    d = cam.lift(pix, depth_image[vv.ravel(), uu.ravel()]) - pose.position
-    x, y, below = d @ x_axis, d @ y_axis, d @ pose.approach
+    x, y, below = _seen_around(cam, depth_image, pose, half + t + FREE_MARGIN + MAX_SHIFT, w)
     # what stands above the fingertips in the fingers' band along the jaw, and above the palm's
     # underside in the palm's band
     px, py, _ = gripper.palm_size
@@ -324,5 +354,5 @@ def free_fingers(cam: Camera, depth_image: np.ndarray, pose: GraspPose, gripper:
         if (not hits(by_finger, o - half - t - FREE_MARGIN, o - half)
                 and not hits(by_finger, o + half, o + half + t + FREE_MARGIN)
                 and not hits(by_palm, o - px / 2 - FREE_MARGIN, o + px / 2 + FREE_MARGIN)):
-            return pose if o == 0 else GraspPose(pose.position + o * x_axis, pose.rotation)
+            return pose if o == 0 else GraspPose(pose.position + o * pose.closing, pose.rotation)
     return pose
