@@ -26,6 +26,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
+from graspme_bench.score.region import patch, patch_iou
 
 MATCH_THRESHOLD = 0.5
 
@@ -41,86 +42,12 @@ def line_width(gt_bbox: list[float]) -> int:
     return max(3, round(0.1 * math.sqrt(max(gt_bbox[2], 0.0) * max(gt_bbox[3], 0.0))))
 
 
-def _segments(pts: np.ndarray, closed: bool) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The polyline's segments (the closing one too for a surface), each with its end points in
-    a fixed order (the smaller (x, y) first), so that the arithmetic on a segment is the same
-    whichever way the polyline runs or wherever a surface's vertex list starts."""
-    ends = [(pts[i], pts[i + 1]) for i in range(len(pts) - 1)]
-    if closed:
-        ends.append((pts[-1], pts[0]))
-    return [(a, b) if (a[0], a[1]) <= (b[0], b[1]) else (b, a) for a, b in ends]
-
-
-def rasterize(points: np.ndarray, manifold: str, width: float, origin: tuple[int, int],
-              size: tuple[int, int]) -> np.ndarray:
-    """The manifold through `points` [n, 2] (pixels) as each pixel's coverage in [0, 1], an
-    array of `size` (w, h) whose top-left pixel is at `origin`.
-
-    The region is geometric: the points within width / 2 of the polyline (the distance to a
-    segment, so round ends and joints), plus, for surfaces, the polygon's interior (even-odd
-    rule). A pixel whose centre lies at distance d from the polyline is covered
-    clip(0.5 + width / 2 - d, 0, 1): its area inside the region where the edge crosses it
-    straight, so the IoU of two coverages is the IoU of the regions' areas (within 1 point of
-    a 16 x 16 supersampling; the bare set of pixel centres within width / 2 was up to 6.6 points
-    off at width 3). Exact arithmetic on each segment with its ends in a fixed order, no drawing
-    library: the same coverage whichever way the polyline runs or where a surface's vertices
-    start."""
-    w, h = size
-    pts = np.asarray(points, dtype=np.float64) - np.asarray(origin, dtype=np.float64)
-    cover = np.zeros((h, w), dtype=np.float64)
-    r = width / 2
-    reach = r + 0.5  # beyond it a pixel is not covered at all
-    closed = manifold == "surface" and len(pts) > 2
-    segs = _segments(pts, closed) if len(pts) > 1 else [(pts[0], pts[0])]
-    for a, b in segs:
-        x0 = max(int(np.floor(min(a[0], b[0]) - reach)), 0)
-        y0 = max(int(np.floor(min(a[1], b[1]) - reach)), 0)
-        x1 = min(int(np.ceil(max(a[0], b[0]) + reach)) + 1, w)
-        y1 = min(int(np.ceil(max(a[1], b[1]) + reach)) + 1, h)
-        if x0 >= x1 or y0 >= y1:
-            continue
-        px = np.arange(x0, x1, dtype=np.float64)[None, :] + 0.5 - a[0]
-        py = np.arange(y0, y1, dtype=np.float64)[:, None] + 0.5 - a[1]
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        length2 = dx * dx + dy * dy
-        t = np.clip((px * dx + py * dy) / length2, 0.0, 1.0) if length2 > 0 else np.zeros((1, 1))
-        ex, ey = px - t * dx, py - t * dy
-        c = np.clip(0.5 + r - np.sqrt(ex * ex + ey * ey), 0.0, 1.0)
-        np.maximum(cover[y0:y1, x0:x1], c, out=cover[y0:y1, x0:x1])
-    if closed:
-        inside = np.zeros((h, w), dtype=bool)
-        cx = np.arange(w, dtype=np.float64) + 0.5
-        cy = np.arange(h, dtype=np.float64) + 0.5
-        for a, b in segs:
-            if a[1] == b[1]:
-                continue  # a horizontal edge crosses no row of centres' half-lines
-            lo, hi = (a, b) if a[1] < b[1] else (b, a)
-            rows = (cy >= lo[1]) & (cy < hi[1])  # half-open: a shared vertex counts once
-            if not rows.any():
-                continue
-            xs = lo[0] + (cy[rows] - lo[1]) * (hi[0] - lo[0]) / (hi[1] - lo[1])
-            inside[rows] ^= cx[None, :] < xs[:, None]
-        cover[inside] = 1.0  # the interior is at least width / 2 >= 1.5 px from the band's edge
-    return cover
-
-
-def coverage_iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.maximum(a, b).sum()
-    return float(np.minimum(a, b).sum() / union) if union > 0 else 0.0
-
-
 def manifold_ious(gt_pts: np.ndarray, preds: list[np.ndarray], manifold: str, width: float,
                   limit: float) -> list[float]:
     """IoU of the ground-truth manifold's region with each predicted one's (coordinates
     clipped to [-limit, 2 * limit]); the ground truth is rasterized once."""
-    gt_pts = np.clip(gt_pts, -limit, 2 * limit)
-    preds = [np.clip(p, -limit, 2 * limit) for p in preds]
-    allp = np.concatenate([gt_pts, *preds])
-    lo = np.floor(allp.min(axis=0) - width - 1).astype(int)
-    hi = np.ceil(allp.max(axis=0) + width + 1).astype(int)
-    size = (int(hi[0] - lo[0]), int(hi[1] - lo[1]))
-    a = rasterize(gt_pts, manifold, width, (lo[0], lo[1]), size)
-    return [coverage_iou(a, rasterize(p, manifold, width, (lo[0], lo[1]), size)) for p in preds]
+    g = patch(gt_pts, manifold, width, limit)
+    return [patch_iou(g, patch(p, manifold, width, limit)) for p in preds]
 
 
 def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: float,
