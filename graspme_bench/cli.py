@@ -305,9 +305,14 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
 @click.option("--per-category", is_flag=True, help="Also print the metrics of each category.")
 @click.option("--max-size-mb", type=float, default=512, show_default=True,
               help="Refuse larger predictions files.")
-def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb) -> None:
-    """Score a predictions file PREDS: COCO AP (boxes, masks, keypoints), AP_kp_sym, grasp-manifold
-    IoU and keypoint distances (docs/METRICS.md).
+@click.option("--score-min", type=click.FloatRange(0.0, 1.0), default=0.5, show_default=True,
+              help="The operating point: the manifold figures (matched, IoU, mDist) are reported again "
+                   "for the detections scoring at least this (recorded in the report).")
+def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb,
+          score_min) -> None:
+    """Score a predictions file PREDS: AP_manifold (the headline), COCO AP (boxes, masks,
+    keypoints), AP_kp_sym, grasp-manifold IoU and keypoint distances, over all detections and at
+    the --score-min operating point (docs/METRICS.md).
 
     PREDS is a COCO results list [{image_id, category_id, score, bbox?, segmentation?, keypoints?}]
     or an object {"split", "subset", "seed", "predictions": [...]}.
@@ -320,7 +325,7 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
         _writable(json_out)
     report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
                         class_agnostic=class_agnostic, max_mb=max_size_mb,
-                        log=lambda m: click.echo(m, err=True), progress=True)
+                        log=lambda m: click.echo(m, err=True), progress=True, score_min=score_min)
     click.echo(table(report, per_category))
     if json_out:
         write_bytes_atomic(json_out, dumps(report))

@@ -34,7 +34,7 @@ def test_oracle_scores_100(tmp_path, request, which, agnostic):
     ds = request.getfixturevalue(which)
     r = _score(tmp_path, oracle.predict(ds, {}), ds, class_agnostic=agnostic)
     m = r["metrics"]
-    for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_full", "matched"):
+    for k in ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_full", "matched"):
         assert m[k] == pytest.approx(100.0), k
     assert m["mDist"] == 0 and m["mDist_sym"] == 0 and m["IoU_clip_std"] == 0
     for name, c in r["per_category"].items():
@@ -258,10 +258,15 @@ def test_random_baseline_far_below_oracle(tmp_path, part_ds):
     r1 = registry.run(random_baseline, part_ds, {"seed": 0})
     r2 = registry.run(random_baseline, part_ds, {"seed": 0})
     assert r1 == r2  # seeded
-    m = _score(tmp_path, r1, part_ds)["metrics"]
-    assert m["AP_kp"] < 5 and m["mDist"] > 5 and m["IoU_clip"] < 50
-    assert m["AP_bb"] == pytest.approx(100)  # it uses the ground-truth boxes
-    assert m["AP_segm"] is None
+    rep = _score(tmp_path, r1, part_ds)
+    m = rep["metrics"]
+    assert m["AP_kp"] < 5 and m["mDist"] > 5 and m["IoU_clip"] < 50 and m["AP_manifold"] < 5
+    # it uses the ground-truth boxes: said so, and no AP_bb (100 by construction) is reported
+    assert rep["boxes"] == "ground_truth" and m["AP_bb"] is None and m["AP_segm"] is None
+    assert any("ground truth's" in n for n in rep["notes"])
+    moved = [{**r, "bbox": [r["bbox"][0] + 0.5, *r["bbox"][1:]]} for r in r1]  # no longer the true boxes
+    rep = _score(tmp_path, moved, part_ds)
+    assert rep["boxes"] == "predicted" and rep["metrics"]["AP_bb"] > 50
 
 
 def test_random_with_boxes_file(tmp_path, part_ds):

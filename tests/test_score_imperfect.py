@@ -443,3 +443,83 @@ def test_ap_kp_sym_takes_each_truths_own_symmetry_even_class_agnostic(tmp_path, 
     assert {cat["can"]["id"], cat["bottle"]["id"]} <= present
     assert can["AP_kp_sym"] == pytest.approx(100.0) and can["AP_kp"] < 100.0
     assert bottle["AP_kp_sym"] < 100.0 and bottle["AP_kp"] < 100.0
+
+
+# -- AP_manifold: COCO's accumulation with the manifold IoU as the similarity ----------------
+
+def _two_objects(tmp_path):
+    """Two bottles (4-point vertical lines, boxes 40 x 80: w = 6) far apart."""
+    a = _ann(1, 1, _rect(20, 20, 60, 100), LINE)
+    b = _ann(2, 1, _rect(120, 20, 160, 100), [(x + 100, y) for x, y in LINE])
+    return _subset(tmp_path, [a, b], [_category(1, "bottle")]), [LINE, [(x + 100, y) for x, y in LINE]]
+
+
+def test_ap_manifold_is_100_for_one_perfect_prediction_per_object_and_blind_to_scores(tmp_path):
+    ds, lines = _two_objects(tmp_path)
+    perfect = [_pred(1, s, _rect(0, 0, 10, 10), kp) for s, kp in zip((0.9, 0.8), lines, strict=True)]
+    assert _score(tmp_path, perfect, ds)["metrics"]["AP_manifold"] == pytest.approx(100.0)
+    # a wrong prediction *above* the right ones costs precision; below them, nothing
+    wrong = [(x + 5, y + 7) for x, y in LINE]
+    below = perfect + [_pred(1, 0.1, _rect(0, 0, 10, 10), wrong)]
+    above = perfect + [_pred(1, 0.95, _rect(0, 0, 10, 10), wrong)]
+    assert _score(tmp_path, below, ds)["metrics"]["AP_manifold"] == pytest.approx(100.0)
+    assert _score(tmp_path, above, ds)["metrics"]["AP_manifold"] < 90
+    # a duplicate of a right prediction at a lower score, and all scores halved: nothing changes
+    noisy = [_pred(1, 0.7, _rect(0, 0, 10, 10), [(x + 1.5, y) for x, y in lines[0]]),
+             _pred(1, 0.6, _rect(0, 0, 10, 10), [(x, y + 2.5) for x, y in lines[1]])]
+    base = _score(tmp_path, noisy, ds)["metrics"]["AP_manifold"]
+    assert 0 < base < 100
+    dup = noisy + [{**noisy[0], "score": 0.3}]
+    assert _score(tmp_path, dup, ds)["metrics"]["AP_manifold"] == pytest.approx(base)
+    halved = [{**p, "score": p["score"] / 2} for p in noisy]
+    assert _score(tmp_path, halved, ds)["metrics"]["AP_manifold"] == pytest.approx(base)
+
+
+def test_ap_manifold_counts_the_thresholds_a_single_prediction_passes(tmp_path):
+    """One object, one prediction: precision 1 at every IoU threshold the pair's IoU reaches and
+    no detection at the others, so AP = 100 x (thresholds 0.50:0.05:0.95 at or below its IoU) /
+    10, the IoU taken from a 16 x 16 supersampling of the two regions (tests/test_score.py)."""
+    from tests.test_score import _supersampled_iou
+
+    ds = _subset(tmp_path, [_ann(1, 1, _rect(20, 20, 60, 100), LINE)], [_category(1, "bottle")])
+    g = np.array(LINE, float)
+    seen = set()
+    for dx in (0.25, 0.45, 0.8, 1.2, 1.85, 3.1):
+        iou = _supersampled_iou(g, g + [dx, 0], "line", 6)
+        passed = int(np.sum(np.linspace(0.5, 0.95, 10) <= iou + 1e-9))
+        if any(abs(iou - t) < 0.01 for t in np.linspace(0.5, 0.95, 10)):
+            continue  # too near a threshold for a reference within 1 point to decide it
+        pred = _pred(1, 0.9, _rect(20, 20, 60, 100), [(x + dx, y) for x, y in LINE])
+        assert _score(tmp_path, [pred], ds)["metrics"]["AP_manifold"] == pytest.approx(10.0 * passed), dx
+        seen.add(passed)
+    assert len(seen) >= 5
+
+
+def test_ap_manifold_per_class_and_class_agnostic(tmp_path):
+    """A perfect manifold under the wrong category: 0 per class, 100 class-agnostic."""
+    ds = _subset(tmp_path, [_ann(1, 1, _rect(20, 20, 60, 100), LINE)], [_category(1, "a"), _category(2, "b")])
+    pred = _pred(2, 0.9, _rect(20, 20, 60, 100), LINE)
+    assert _score(tmp_path, [pred], ds)["metrics"]["AP_manifold"] == 0.0
+    assert _score(tmp_path, [pred], ds, class_agnostic=True)["metrics"]["AP_manifold"] == pytest.approx(100.0)
+
+
+@pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
+def test_ap_manifold_is_the_same_with_either_coco_backend(request, which):
+    from graspme_bench.score.api import load_predictions
+    from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.manifold_ap import ap_manifold
+
+    ds = request.getfixturevalue(which)
+    gt = load_ground_truth(ds)
+    path = ds.parent / f"noisy-{which}.json"
+    path.write_text(json.dumps(_noisy(ds, seed=3)))
+    try:
+        records = load_predictions(path, gt).records
+    finally:
+        path.unlink()
+    for agnostic in (False, True):
+        fast, per_fast = ap_manifold(gt, records, agnostic, "faster")
+        ref, per_ref = ap_manifold(gt, records, agnostic, "pycocotools")
+        assert 0 < ref < 100 and fast == pytest.approx(ref, abs=1e-9)
+        for cid, v in per_fast.items():
+            assert v == pytest.approx(per_ref[cid], abs=1e-9)

@@ -8,9 +8,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE, open_subset
-from graspme_bench.errors import GraspmeError
+from graspme_bench.errors import GraspmeError, OptionError
 from graspme_bench.score.groundtruth import GroundTruth, load_ground_truth
-from graspme_bench.score.report import score
+from graspme_bench.score.report import SCORE_MIN, score
 from graspme_bench.score.validate import (
     DEFAULT_MAX_MB,
     Predictions,
@@ -93,19 +93,19 @@ def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB
 def score_file(path: Path, *, data: Path | None = None, subset: str | None = None,
                split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
                max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = _log.info,
-               progress: bool = False) -> dict:
+               progress: bool = False, score_min: float = SCORE_MIN) -> dict:
     """The report for a predictions file (raises GraspmeError with a one-line message); `progress`
     shows a progress line if the official ground truth must be generated first."""
     path = Path(path)
     if not path.is_file():
         raise PredictionsError(f"no predictions file {path}")
     value, digest = read_json(path, max_mb)
-    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log, progress)
+    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log, progress, score_min)
 
 
 def score_records(predictions: list | dict, *, data: Path | None = None, subset: str | None = None,
                   split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
-                  log: Callable[[str], None] = lambda m: None) -> dict:
+                  log: Callable[[str], None] = lambda m: None, score_min: float = SCORE_MIN) -> dict:
     """The report for predictions held in memory (a COCO results list, or the wrapper object),
     checked as a file would be; `predictions.sha256` is that of their canonical JSON."""
     import hashlib
@@ -116,11 +116,11 @@ def score_records(predictions: list | dict, *, data: Path | None = None, subset:
     except (TypeError, ValueError) as e:
         raise PredictionsError(f"predictions are not plain JSON data: {e}") from None
     return _score_parsed(json.loads(text), hashlib.sha256(text.encode()).hexdigest(), data, subset,
-                         split, seed, class_agnostic, log)
+                         split, seed, class_agnostic, log, score_min=score_min)
 
 
 def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic: bool,
-                  log: Callable[[str], None], progress: bool = False) -> dict:
+                  log: Callable[[str], None], progress: bool = False, score_min: float = SCORE_MIN) -> dict:
     """Score parsed predictions (a list or the wrapper object) whose bytes had `digest`."""
     from graspme_bench.dataset.layout import is_subset
 
@@ -134,6 +134,12 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
     named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
     gt = resolve_ground_truth(data, named, split or meta.get("split"),
                               seed if seed is not None else meta.get("seed"), log, progress)
+    if data is not None:  # a data folder and an official split named as well: they must agree
+        have_seed = gt.coco.get("info", {}).get("seed")
+        for key, given, have in (("split", split, gt.split), ("seed", seed, have_seed)):
+            if given is not None and have is not None and given != have:
+                raise OptionError(f"--{key} {given} conflicts with --data {data}, which holds {key} "
+                                  f"{have}: give the data folder or the official --split, not both")
     for key, have in (("split", gt.split), ("subset", gt.subset)):
         if meta.get(key) and have and meta[key] != have:
             raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
@@ -142,4 +148,4 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
     for w in warnings:
         log(f"warning: {w}")
     preds = Predictions(records, digest, meta.get("split"), meta.get("subset"), meta.get("seed"), warnings)
-    return score(gt, preds, class_agnostic)
+    return score(gt, preds, class_agnostic, score_min)

@@ -7,11 +7,28 @@ from pycocotools import mask as mask_utils
 
 from graspme_bench.score import coco, manifold
 from graspme_bench.score.groundtruth import GroundTruth
+from graspme_bench.score.manifold_ap import ap_manifold
 from graspme_bench.score.validate import Predictions
 
-METRIC_VERSION = "1.1"  # 1.1: mDist_paper
-METRIC_KEYS = ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_clip_std", "IoU_full",
-               "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "mDist_paper", "matched")
+# 1.1: mDist_paper; 1.2: the manifold region exact (no drawing library), AP_manifold, the
+# figures at an operating point, boxes copied from the ground truth shown as such
+METRIC_VERSION = "1.2"
+METRIC_KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_clip_std",
+               "IoU_full", "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "mDist_paper", "matched")
+MANIFOLD_KEYS = ("matched", "IoU_clip", "IoU_full", "mDist", "mDist_sym", "mDist_paper")
+SCORE_MIN = 0.5  # the default operating point
+
+
+def boxes_from_ground_truth(gt: GroundTruth, records: list[dict]) -> bool:
+    """Are the predictions boxes copied from the ground truth (every record a bbox equal to one
+    of its image's true boxes, no masks): the Random baseline's setting. Their AP_bb says
+    nothing about a method."""
+    if not records or any("segmentation" in r or "bbox" not in r for r in records):
+        return False
+    true: dict[int, set] = {}
+    for a in gt.coco["annotations"]:
+        true.setdefault(a["image_id"], set()).add(tuple(float(v) for v in a["bbox"]))
+    return all(tuple(float(v) for v in r["bbox"]) in true.get(r["image_id"], ()) for r in records)
 
 
 def _with_boxes(records: list[dict]) -> list[dict]:
@@ -34,7 +51,17 @@ def _manifold_summary(values: list[dict]) -> dict:
             "mDist": a["dist"].mean(), "mDist_std": a["dist"].std(), "mDist_sym": a["dist_sym"].mean()}
 
 
-def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> dict:
+def _manifold_figures(gt: GroundTruth, records: list[dict], class_agnostic: bool):
+    pairs = manifold.match(gt, records, class_agnostic)
+    values = [(p.category_id, v) for p in pairs if (v := manifold.pair_metrics(gt, p)) is not None]
+    return values, pairs, manifold.closest_set_distances(gt, records)
+
+
+def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
+          score_min: float = SCORE_MIN) -> dict:
+    """The report. The manifold figures (matched, IoU, mDist) are means over the matched pairs
+    of every detection, as the paper's; `operating_point` gives them again for the detections
+    scoring at least `score_min`, so that low-score detections cannot inflate them unseen."""
     records = preds.records
     notes = []
     has = {f: any(f in r for r in records) for f in ("bbox", "segmentation", "keypoints")}
@@ -54,21 +81,33 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
         if not has["segmentation"]:
             notes.append("AP_segm is null: no prediction has a segmentation mask")
         if not has["keypoints"]:
-            notes.append("AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
+            notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
-    pairs = manifold.match(gt, records, class_agnostic)
-    values = [(p.category_id, v) for p in pairs if (v := manifold.pair_metrics(gt, p)) is not None]
+    m["AP_manifold"], per_ap["AP_manifold"] = (ap_manifold(gt, records, class_agnostic) if records
+                                               else (0.0, {}))
+    gt_boxes = boxes_from_ground_truth(gt, records)
+    if gt_boxes:
+        m["AP_bb"] = None
+        per_ap["AP_bb"] = {}
+        notes.append("the boxes are the ground truth's (no masks): AP_bb is not the method's and is "
+                     "left out (-); the keypoint and manifold figures are those of keypoints in true boxes")
+    values, pairs, nearest = _manifold_figures(gt, records, class_agnostic)
     m.update(_manifold_summary([v for _, v in values]))
     n_gt = len(gt.coco["annotations"])
     m["matched"] = 100.0 * len(pairs) / n_gt if n_gt else None
-    nearest = manifold.closest_set_distances(gt, records)
     m["mDist_paper"] = float(np.mean([d for _, d in nearest])) if nearest else None
+    kept = [r for r in records if r["score"] >= score_min]
+    op_values, op_pairs, op_nearest = _manifold_figures(gt, kept, class_agnostic)
+    op = _manifold_summary([v for _, v in op_values])
+    op["matched"] = 100.0 * len(op_pairs) / n_gt if n_gt else None
+    op["mDist_paper"] = float(np.mean([d for _, d in op_nearest])) if op_nearest else None
 
     per_category = {}
     for cid, cat in gt.categories.items():
         vals = [v for c, v in values if c == cid]
         n_c = sum(1 for a in gt.coco["annotations"] if a["category_id"] == cid)
-        entry = {k: per_ap.get(k, {}).get(cid) for k in ("AP_bb", "AP_segm", "AP_kp", "AP_kp_sym")}
+        entry = {k: per_ap.get(k, {}).get(cid)
+                 for k in ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym")}
         entry.update(_manifold_summary(vals))
         near_c = [d for c, d in nearest if c == cid]
         entry["mDist_paper"] = float(np.mean(near_c)) if near_c else None
@@ -78,6 +117,9 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False) -> 
     return {
         "metric_version": METRIC_VERSION, "oks_sigma": gt.oks_sigma, "class_agnostic": class_agnostic,
         "metrics": _round({k: m.get(k) for k in METRIC_KEYS}),
+        "operating_point": {"score_min": score_min, "detections": len(kept),
+                            "metrics": _round({k: op.get(k) for k in MANIFOLD_KEYS})},
+        "boxes": "ground_truth" if gt_boxes else "predicted",
         "per_category": per_category,
         "dataset": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                     "split_spec_sha256": gt.coco.get("info", {}).get("split_spec_sha256"),
@@ -99,19 +141,31 @@ def table(report: dict, per_category: bool = False) -> str:
     m = report["metrics"]
     f = lambda v, d=1: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
     ds = report["dataset"]
+    gt_boxes = report.get("boxes") == "ground_truth"
     lines = [f"{ds['split']}/{ds['subset']}: {ds['images']} images, {ds['objects']} objects; "
              f"{report['predictions']['records']} predictions"
-             f"{' (class-agnostic)' if report['class_agnostic'] else ''}",
-             "  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
+             f"{' (class-agnostic)' if report['class_agnostic'] else ''}"
+             f"{'; boxes: the ground truth' + chr(39) + 's' if gt_boxes else ''}",
+             "  AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
              "         mDist_sym  mDist_paper  matched",
-             f"  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  {f(m['AP_kp_sym']):>9}  "
+             f"  {f(m['AP_manifold']):>11}  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  "
+             f"{f(m['AP_kp_sym']):>9}  "
              f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
              f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
              f"{f(m['mDist_sym']):>9}  {f(m['mDist_paper']):>11}  {f(m['matched']):>6}"]
+    op = report.get("operating_point")
+    if op:
+        o = op["metrics"]
+        lines.append(f"  at score >= {op['score_min']:g} ({op['detections']} detections): "
+                     f"IoU_clip {f(o['IoU_clip'])}  IoU_full {f(o['IoU_full'])}  mDist {f(o['mDist'])}  "
+                     f"mDist_sym {f(o['mDist_sym'])}  mDist_paper {f(o['mDist_paper'])}  "
+                     f"matched {f(o['matched'])}")
     if per_category:
-        lines.append("  per category:      AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist  matched")
+        lines.append("  per category:      AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist"
+                     "  matched")
         for name, c in report["per_category"].items():
-            lines.append(f"  {name:<18} {f(c['AP_bb']):>5}  {f(c['AP_segm']):>7}  {f(c['AP_kp']):>5}  "
+            lines.append(f"  {name:<18} {f(c.get('AP_manifold')):>11}  {f(c['AP_bb']):>5}  "
+                         f"{f(c['AP_segm']):>7}  {f(c['AP_kp']):>5}  "
                          f"{f(c['AP_kp_sym']):>9}  {f(c['IoU_clip']):>8}  {f(c['mDist']):>5}  "
                          f"{f(c['matched']):>7}")
     for n in report["notes"] + report["warnings"]:
