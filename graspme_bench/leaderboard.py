@@ -182,6 +182,23 @@ def _score_bytes(data: bytes, subset_dir: Path, class_agnostic: bool) -> dict:
         return score_file(p, data=subset_dir, class_agnostic=class_agnostic, log=lambda m: None)
 
 
+def _incomplete(entry: dict, subset_dir: Path) -> str | None:
+    """Why `subset_dir` cannot be the entry's ground truth when it holds fewer scenes than the
+    official subset: N of M, and the command that makes the whole subset."""
+    from graspme_bench.dataset.layout import ANNOTATIONS
+
+    try:
+        n = len(json.loads((subset_dir / ANNOTATIONS).read_bytes()).get("images", []))
+    except (OSError, ValueError):
+        return None
+    want = get_split(entry["split"]).subset_size(entry["subset"])
+    if n >= want:
+        return None
+    return (f"{subset_dir} holds {n:,} of the {want:,} scenes of the official {entry['split']}/"
+            f"{entry['subset']}: make the whole subset with `graspme-bench generate --split "
+            f"{entry['split']} --seed 0 --subset {entry['subset']}` (it resumes) and check again")
+
+
 def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
     """Make a reproducible entry's predictions on `subset_dir` and score them again."""
     r = entry["reproduce"]
@@ -190,7 +207,8 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
         return ["reproduce must be {\"baseline\": NAME, \"options\": {...}}"]
     digest = annotations_sha256(subset_dir)
     if digest != entry["dataset_sha256"]:
-        return [f"{subset_dir} is not the ground truth the entry was scored on"]
+        incomplete = _incomplete(entry, subset_dir)
+        return [incomplete or f"{subset_dir} is not the ground truth the entry was scored on"]
     data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)
     if hashlib.sha256(data).hexdigest() != entry["predictions_sha256"]:
         return [f"baseline {r['baseline']} makes other predictions than the ones scored"]
@@ -227,7 +245,8 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info)
     return written
 
 
-COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
+COLUMNS = [("AP_manifold", "AP<sup>manifold</sup>"),
+           ("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
            ("AP_kp_sym", "AP<sup>kp</sup><sub>sym</sub>"), ("IoU_clip", "IoU<sub>clip</sub>"),
            ("IoU_full", "IoU<sub>full</sub>"), ("mDist", "mDist (px)"), ("mDist_sym", "mDist<sub>sym</sub>"),
            ("mDist_paper", "mDist<sub>paper</sub>"),
@@ -237,7 +256,7 @@ COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_
 def _fmt(m: dict, key: str) -> str:
     v = m.get(key)
     if v is None:
-        return "-"
+        return "–"
     std = m.get(f"{key}_std")
     return f"{v:.1f} ± {std:.1f}" if std is not None else f"{v:.1f}"
 
@@ -247,7 +266,11 @@ def render(root: Path | None = None) -> Path:
     entries = [e for _, e in load_entries(root) if e]
     lines = ["# graspme-bench leaderboard", "",
              "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",
-             f"(metric version {METRIC_VERSION}; docs/METRICS.md). Rows are sorted by AP<sup>kp</sup>.",
+             f"(metric version {METRIC_VERSION}; docs/METRICS.md). Rows are sorted by AP<sup>manifold</sup>,",
+             "the benchmark's headline: COCO's AP with the grasp manifold's IoU as the similarity, which",
+             "no score threshold can game. \"–\": not reported (the Random rows use the ground truth's",
+             "boxes, so their AP<sup>bb</sup> says nothing; no masks, no AP<sup>segm</sup>). A random row in",
+             "a detector's own boxes (`baseline run random --boxes PREDS`) is the fair floor for it.",
              "Add a method: `graspme-bench score preds.json --split part --subset test --json report.json`,",
              "then `graspme-bench leaderboard add report.json --method \"My model\" --url ...` and",
              "`graspme-bench leaderboard render`; `graspme-bench leaderboard check` re-validates every",
@@ -258,7 +281,7 @@ def render(root: Path | None = None) -> Path:
         if not rows:
             lines += ["No entries yet.", ""]
             continue
-        rows.sort(key=lambda e: (-(e["report"]["metrics"].get("AP_kp") or -1), e["method"]))
+        rows.sort(key=lambda e: (-(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
         lines.append("| method | subset | " + " | ".join(c for _, c in COLUMNS) + " | config | date |")
         lines.append("|" + " --- |" * (len(COLUMNS) + 4))
         for e in rows:
@@ -275,14 +298,14 @@ def render(root: Path | None = None) -> Path:
 
 
 def _bar_chart(rows: list[dict]) -> bytes:
-    """Grouped bars of AP_kp, AP_kp_sym, IoU_clip and matched per method (0-100)."""
+    """Grouped bars of AP_manifold, AP_kp, AP_kp_sym, IoU_clip and AP_segm per method (0-100)."""
     import io
 
-    keys = [("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)), ("IoU_clip", (44, 160, 44)),
-            ("AP_segm", (148, 103, 189))]
+    keys = [("AP_manifold", (214, 39, 40)), ("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)),
+            ("IoU_clip", (44, 160, 44)), ("AP_segm", (148, 103, 189))]
     bar, gap, left, top, height = 22, 70, 60, 34, 200
     width = left + len(rows) * (len(keys) * bar + gap) + 20
-    img = Image.new("RGB", (max(width, 470), top + height + 60), (255, 255, 255))
+    img = Image.new("RGB", (max(width, 580), top + height + 60), (255, 255, 255))
     d = ImageDraw.Draw(img)
     for y in range(0, 101, 25):
         yy = top + height - y * height / 100

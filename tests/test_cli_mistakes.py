@@ -33,6 +33,8 @@ def _cases(d, preds, data):
         (["score", str(preds), "--data", str(d / "empty")], "empty folder"),
         (["score", str(preds), "--data", str(d / "nowhere")], "does not exist"),
         (["score", str(preds), "--data", str(data)], "name its subset"),
+        (["score", str(preds), "--data", test, "--split", "simple"], "conflicts with --data"),
+        (["score", str(preds), "--data", test, "--seed", "3"], "conflicts with --data"),
         (["score", str(preds), "--data", test, "--json", str(d / "nowhere" / "r.json")], "does not exist"),
         (["score", str(d / "missing.json"), "--data", test], "no predictions file"),
         (["baseline", "run", "oracle", "--data", str(data), "--subset", "val", "-o", str(d / "p.json")],

@@ -199,3 +199,11 @@ def test_any_edit_of_a_shipped_entry_is_caught(path, data):
     forged = _edited(entry, (ident,), data.draw(st.text(min_size=1, max_size=8)) if ident != "seed" else 1)
     forged["entry_sha256"] = lb._digest(forged)
     assert lb.check_entry(forged, official), ident
+
+
+def test_rescoring_on_an_incomplete_subset_says_so_and_how_to_make_it(part_root):
+    """7 of Part's 4,000 test scenes on disk: not 'another ground truth' but 'N of M, generate'."""
+    entry = next(e for p, e in lb.load_entries() if p.name == "part-test-oracle-ground-truth.json")
+    problems = lb.rescore_entry(entry, part_root / "test")
+    assert len(problems) == 1 and "holds 7 of the 4,000 scenes" in problems[0]
+    assert "graspme-bench generate --split part --seed 0 --subset test" in problems[0]
