@@ -523,3 +523,20 @@ def test_ap_manifold_is_the_same_with_either_coco_backend(request, which):
         assert 0 < ref < 100 and fast == pytest.approx(ref, abs=1e-9)
         for cid, v in per_fast.items():
             assert v == pytest.approx(per_ref[cid], abs=1e-9)
+
+
+@pytest.mark.parametrize("score_min", [0.3, 0.5, 0.8])
+def test_the_operating_point_is_the_file_cut_at_score_min(tmp_path, part_ds, score_min):
+    """The figures at --score-min equal those of the same file with the lower detections
+    removed and scored from scratch; and detections below it cannot change them."""
+    preds = _noisy(part_ds, seed=4)
+    rep = _score(tmp_path, preds, part_ds, score_min=score_min)
+    cut = _score(tmp_path, [p for p in preds if p["score"] >= score_min], part_ds)
+    op = rep["operating_point"]
+    assert op["score_min"] == score_min and op["detections"] == sum(p["score"] >= score_min for p in preds)
+    for k, v in op["metrics"].items():
+        assert v == pytest.approx(cut["metrics"][k], abs=1e-9), k
+    junk = [{**p, "score": score_min / 2, "keypoints": [v + 3 for v in p["keypoints"]]} for p in preds[:40]]
+    more = _score(tmp_path, preds + junk, part_ds, score_min=score_min)["operating_point"]["metrics"]
+    assert more == op["metrics"]
+    assert rep["metrics"]["matched"] >= op["metrics"]["matched"]

@@ -145,21 +145,27 @@ def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
             "dist": float(dist), "dist_sym": float(dist_sym)}
 
 
-def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[int, float]]:
-    """mDist_paper's terms: for every prediction with keypoints on an image with ground truth,
-    (the nearest ground truth's category, the mean distance of predicted keypoint i to its
-    keypoint i over its k existing ones), the nearest being the one where that mean is least."""
+def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[int, float] | None]:
+    """mDist_paper's terms, one per record (None for a record without keypoints or on an image
+    without ground truth): (the nearest ground truth's category, the mean distance of predicted
+    keypoint i to its keypoint i over its k existing ones), the nearest being the one where that
+    mean is least (the first such object in the file on a tie)."""
     sets: dict[int, list[tuple[int, np.ndarray]]] = {}
     for a in gt.coco["annotations"]:
         kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
-        sets.setdefault(a["image_id"], []).append((a["category_id"], kg[kg[:, 2] > 0, :2]))
-    out = []
-    for r in records:
-        if "keypoints" not in r or r["image_id"] not in sets:
-            continue
-        kp = np.asarray(r["keypoints"], float).reshape(-1, 3)[:, :2]
-        best = min(((np.linalg.norm(kp[: len(g)] - g, axis=1).mean(), c) for c, g in sets[r["image_id"]]
-                    if len(g)), default=None)
-        if best is not None:
-            out.append((best[1], float(best[0])))
-    return out
+        if (kg[:, 2] > 0).any():
+            sets.setdefault(a["image_id"], []).append((a["category_id"], kg[kg[:, 2] > 0, :2]))
+    by_image: dict[int, list[int]] = {}
+    for i, r in enumerate(records):
+        if "keypoints" in r and r["image_id"] in sets:
+            by_image.setdefault(r["image_id"], []).append(i)
+    out: dict[int, tuple[int, float]] = {}
+    for image_id, idx in by_image.items():
+        kp = np.array([records[i]["keypoints"] for i in idx], dtype=np.float64)
+        kp = kp.reshape(len(idx), -1, 3)[:, :, :2]
+        objs = sets[image_id]
+        dist = np.stack([np.linalg.norm(kp[:, :len(g)] - g, axis=2).mean(axis=1) for _, g in objs], axis=1)
+        best = np.argmin(dist, axis=1)  # the first least, as min() over the objects in order
+        for row, i in enumerate(idx):
+            out[i] = (objs[best[row]][0], float(dist[row, best[row]]))
+    return [out.get(i) for i in range(len(records))]

@@ -51,12 +51,6 @@ def _manifold_summary(values: list[dict]) -> dict:
             "mDist": a["dist"].mean(), "mDist_std": a["dist"].std(), "mDist_sym": a["dist_sym"].mean()}
 
 
-def _manifold_figures(gt: GroundTruth, records: list[dict], class_agnostic: bool):
-    pairs = manifold.match(gt, records, class_agnostic)
-    values = [(p.category_id, v) for p in pairs if (v := manifold.pair_metrics(gt, p)) is not None]
-    return values, pairs, manifold.closest_set_distances(gt, records)
-
-
 def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
           score_min: float = SCORE_MIN) -> dict:
     """The report. The manifold figures (matched, IoU, mDist) are means over the matched pairs
@@ -91,14 +85,21 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         per_ap["AP_bb"] = {}
         notes.append("the boxes are the ground truth's (no masks): AP_bb is not the method's and is "
                      "left out (-); the keypoint and manifold figures are those of keypoints in true boxes")
-    values, pairs, nearest = _manifold_figures(gt, records, class_agnostic)
+    pairs = manifold.match(gt, records, class_agnostic)
+    metrics = [manifold.pair_metrics(gt, p) for p in pairs]
+    values = [(p.category_id, v) for p, v in zip(pairs, metrics, strict=True) if v is not None]
+    terms = manifold.closest_set_distances(gt, records)
+    nearest = [t for t in terms if t is not None]
     m.update(_manifold_summary([v for _, v in values]))
     n_gt = len(gt.coco["annotations"])
     m["matched"] = 100.0 * len(pairs) / n_gt if n_gt else None
     m["mDist_paper"] = float(np.mean([d for _, d in nearest])) if nearest else None
+    # The operating point. The matching takes detections in order of score, so the pairs of the
+    # detections scoring >= score_min are those it formed first: the same pairs, no rematch.
     kept = [r for r in records if r["score"] >= score_min]
-    op_values, op_pairs, op_nearest = _manifold_figures(gt, kept, class_agnostic)
-    op = _manifold_summary([v for _, v in op_values])
+    op_pairs = [(p, v) for p, v in zip(pairs, metrics, strict=True) if p.pred["score"] >= score_min]
+    op_nearest = [t for r, t in zip(records, terms, strict=True) if t is not None and r["score"] >= score_min]
+    op = _manifold_summary([v for _, v in op_pairs if v is not None])
     op["matched"] = 100.0 * len(op_pairs) / n_gt if n_gt else None
     op["mDist_paper"] = float(np.mean([d for _, d in op_nearest])) if op_nearest else None
 
