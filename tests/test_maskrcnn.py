@@ -87,3 +87,27 @@ def test_predictions_pass_validation_and_score(tmp_path, part_root, two_iteratio
     assert max(per_image.values(), default=0) <= 20
     r = CliRunner().invoke(cli, ["score", str(preds), "--data", str(part_root / "test"), "--class-agnostic"])
     assert r.exit_code == 0, r.output
+
+
+def test_a_file_that_is_not_a_checkpoint_gets_one_line(tmp_path, part_root):
+    """Random bytes, a JSON file, and a torch file holding something else: one line, exit 2."""
+    import subprocess
+    import sys
+
+    import torch
+
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(bytes(range(256)) * 8)
+    as_json = tmp_path / "preds.pt"
+    as_json.write_text("[]")
+    other = tmp_path / "other.pt"
+    torch.save({"weights": torch.zeros(2)}, other)
+    for f in (junk, as_json, other):
+        argv = ["baseline", "run", "maskrcnn", "--checkpoint", str(f), "--data", str(part_root),
+                "--subset", "test", "-o", str(tmp_path / "p.json")]
+        r = subprocess.run([sys.executable, "-m", "graspme_bench", *argv], capture_output=True, text=True,
+                           timeout=300)
+        lines = [x for x in r.stderr.splitlines() if x.strip()]
+        assert r.returncode == 2 and "Traceback" not in r.stderr, (f, r.stderr)
+        assert len(lines) == 1 and str(f) in lines[0], (f, r.stderr)
+    assert not (tmp_path / "p.json").exists()

@@ -17,9 +17,11 @@ from graspme_bench.torch_data import GraspmeDataset
 def load_model(checkpoint: Path, device: str = "cpu"):
     try:
         ck = torch.load(checkpoint, map_location=device, weights_only=True)
-    except (OSError, RuntimeError) as e:
-        raise GraspmeError(f"cannot read checkpoint {checkpoint}: {e}") from None
-    if "num_classes" not in ck:
+    except Exception as e:  # noqa: BLE001  (torch raises UnpicklingError, RuntimeError, EOFError, ...)
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise GraspmeError(f"cannot read checkpoint {checkpoint}: not a file torch.save wrote "
+                           f"({first[:120]})") from None
+    if not isinstance(ck, dict) or not {"num_classes", "num_keypoints", "config", "model"} <= ck.keys():
         raise GraspmeError(f"{checkpoint} is not a model_final.pt of graspme-bench baseline train")
     cfg = MaskRCNNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()})
     model = build_model(cfg, num_classes=ck["num_classes"], num_keypoints=ck["num_keypoints"])
