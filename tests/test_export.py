@@ -259,5 +259,12 @@ def test_parquet_export_names_val_the_hubs_validation(tmp_path, unseen_ds):
     head = yaml.safe_load(card.split("---")[1])
     cfg = head["configs"][0]["data_files"]
     assert [d["split"] for d in cfg] == ["validation"] and cfg[0]["path"] == "data/validation-*.parquet"
-    splits = head["dataset_info"]["splits"]
+    info = head["dataset_info"]
+    splits = info["splits"]
     assert [(s["name"], s["num_examples"]) for s in splits] == [("validation", len(coco["images"]))]
+    # num_bytes (which datasets needs, or it calls the splits field malformed): the Arrow data's
+    # size (as read back within 1 %: buffers are laid out anew); download_size: the files'
+    back = pq.read_table(out / "data" / files[0]).nbytes
+    assert abs(splits[0]["num_bytes"] - back) <= 0.01 * back
+    assert info["dataset_size"] == splits[0]["num_bytes"]
+    assert info["download_size"] == (out / "data" / files[0]).stat().st_size

@@ -88,7 +88,7 @@ def _row(sdir: Path, im: dict, anns: list[dict]) -> dict:
 def export_parquet(data: Path, out: Path) -> list[Path]:
     view = open_dataset(data)
     data, out, meta = view.root, Path(out), view.meta
-    written, cats, counts = [], None, {}
+    written, cats, counts, sizes = [], None, {}, {}
     for subset in view.subsets:
         sdir = data / subset
         coco = json.loads((sdir / ANNOTATIONS).read_bytes())
@@ -100,19 +100,26 @@ def export_parquet(data: Path, out: Path) -> list[Path]:
         images = coco["images"]
         n = max(1, -(-len(images) // SHARD))
         counts[subset] = len(images)
+        sizes[subset] = [0, 0]  # the Arrow data's bytes (the Hub's num_bytes), the files' bytes
         for i, s in enumerate(range(0, max(len(images), 1), SHARD)):
             rows = [_row(sdir, im, by_image.get(im["id"], [])) for im in images[s:s + SHARD]]
             buf = io.BytesIO()
-            pq.write_table(pa.Table.from_pylist(rows, schema=sch), buf, compression="zstd")
+            table = pa.Table.from_pylist(rows, schema=sch)
+            pq.write_table(table, buf, compression="zstd")
+            sizes[subset][0] += table.nbytes
+            sizes[subset][1] += buf.tell()
             path = out / "data" / f"{HUB_SPLIT[subset]}-{i:05d}-of-{n:05d}.parquet"
             write_bytes_atomic(path, buf.getvalue())
             written.append(path)
-    write_bytes_atomic(out / "README.md", card(meta, cats or [], counts).encode())
+    write_bytes_atomic(out / "README.md", card(meta, cats or [], counts, sizes).encode())
     return written
 
 
-def card(meta: dict, categories: list[dict], counts: dict[str, int]) -> str:
-    """The dataset card: the Hub's YAML header, then what the columns mean."""
+def card(meta: dict, categories: list[dict], counts: dict[str, int],
+         sizes: dict[str, list[int]] | None = None) -> str:
+    """The dataset card: the Hub's YAML header (with each split's num_bytes, the Arrow data's
+    size, which `datasets` requires of a well-formed `splits` list), then what the columns mean."""
+    sizes = sizes or {}
     names = [c["name"] for c in categories]
     splits = [s for s in ("train", "val", "test") if s in counts]
     k = len(categories[0]["keypoints"]) if categories else 0
@@ -126,7 +133,10 @@ def card(meta: dict, categories: list[dict], counts: dict[str, int]) -> str:
     y += _yaml_features(features(names), 2)
     y.append("  splits:")
     for s in splits:
-        y += [f"  - name: {HUB_SPLIT[s]}", f"    num_examples: {counts[s]}"]
+        y += [f"  - name: {HUB_SPLIT[s]}", f"    num_bytes: {sizes.get(s, [0, 0])[0]}",
+              f"    num_examples: {counts[s]}"]
+    y += [f"  download_size: {sum(v[1] for v in sizes.values())}",
+          f"  dataset_size: {sum(v[0] for v in sizes.values())}"]
     y += ["graspme_bench:"]
     for key in ("benchmark_version", "split", "seed", "image_size", "renderer", "num_keypoints", "oks_sigma",
                 "split_spec_sha256", "package_version", "pybullet_version"):
