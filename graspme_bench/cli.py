@@ -233,8 +233,9 @@ def objects_show(names, all_, instances, seed, size, output, defs_dir) -> None:
               help="simple, complex, part or unseen (splits/NAME.toml).")
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(0),
               help="Seed of the split; the official benchmark is seed 0.")
-@click.option("--subset", "subsets", multiple=True, metavar="NAME",
-              help="train, val or test; repeat for several. Default: every subset of the split.")
+@click.option("--subset", "subsets", multiple=True, metavar="NAME[=N]",
+              help="train, val or test; repeat for several. NAME=N makes its first N scenes (over "
+                   "--scenes), e.g. --subset train=300 --subset val=50. Default: every subset of the split.")
 @click.option("--scenes", type=click.IntRange(1), default=None,
               help="Make the first N scenes of each chosen subset (default: the official size).")
 @click.option("--workers", type=click.IntRange(1, 512), default=None,
@@ -266,19 +267,31 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     is missing. The layout is described in docs/FORMAT.md.
     """
     _resumable()
-    from graspme_bench.generate.request import Request, plan, validate
+    from graspme_bench.generate.request import Request, plan, scenes_of, validate
     from graspme_bench.generate.run import generate as run
     from graspme_bench.specs.registry import get_split
 
-    req = Request(split=split, seed=seed, subsets=tuple(subsets), scenes=scenes,
+    names, counts_given = [], []
+    for item in subsets:
+        name, eq, count = item.partition("=")
+        if eq and not (count.isdigit() and int(count) >= 1):
+            raise click.BadParameter(f"{item!r}: N in NAME=N must be a whole number >= 1",
+                                     param_hint="--subset")
+        if name in names:
+            raise click.BadParameter(f"subset {name!r} given twice", param_hint="--subset")
+        names.append(name)
+        if eq:
+            counts_given.append((name, int(count)))
+    req = Request(split=split, seed=seed, subsets=tuple(names), scenes=scenes,
+                  subset_scenes=tuple(counts_given),
                   workers=_cores(workers),
                   out=out or Path("data") / split, image_size=image_size, renderer=renderer,
                   executor=executor, address=address, ray_return_files=ray_return_files,
                   repair=repair)
     validate(req)  # a mistake gets its one line before any plan is printed
     spec = get_split(split)
-    chosen = [(s, n) for s, n in spec.subsets if not subsets or s in subsets]
-    counts = [(s, min(n, scenes) if scenes else n) for s, n in chosen]
+    chosen = [(s, n) for s, n in spec.subsets if not names or s in names]
+    counts = [(s, scenes_of(req, s) or n) for s, n in chosen]
     total = sum(n for _, n in counts)
     if total >= 1000 and not quiet:  # a long official step: say what it will do, up front
         click.echo(f"{split}: {total:,} scenes ({', '.join(f'{s} {n:,}' for s, n in counts)}) into "

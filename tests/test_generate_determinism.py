@@ -108,6 +108,11 @@ def test_second_concurrent_run_is_refused(tmp_path):
     (["--split", "unseen", "--subset", "train"], "has no subset 'train'"),
     (["--split", "part", "--scenes", "40001"], "more than the"),
     (["--split", "part", "--workers", "0"], "'--workers': 0 is not in the range 1<=x<=512"),
+    (["--split", "part", "--subset", "test=0"], "must be a whole number >= 1"),
+    (["--split", "part", "--subset", "test=some"], "must be a whole number >= 1"),
+    (["--split", "unseen", "--subset", "train=3"], "has no subset 'train'"),
+    (["--split", "part", "--subset", "val=2", "--subset", "val=3"], "given twice"),
+    (["--split", "part", "--subset", "test=4001"], "more than the"),
 ])
 def test_bad_arguments_give_one_line(args, message, tmp_path):
     r = subprocess.run([sys.executable, "-m", "graspme_bench", "generate", *args, "--out",
@@ -200,3 +205,18 @@ def test_every_subset_draws_its_own_scenes(split, seed, index, pair):
     other_split = SPLITS[(SPLITS.index(split) + 1) % len(SPLITS)]
     assert scene_rng(other_split, seed, pair[0], index).integers(0, 2**63, size=4).tolist() != a
     assert scene_rng(split, seed + 1, pair[0], index).integers(0, 2**63, size=4).tolist() != a
+
+
+def test_per_subset_counts_make_what_each_subset_asks(part_root, tmp_path):
+    """`--subset val=2 --subset test=3` in one call: the first 2 val and 3 test scenes, the same
+    bytes as each made alone with --scenes (test's against the fixture's first 3)."""
+    out = tmp_path / "both"
+    r = CliRunner().invoke(cli, ["generate", "--split", "part", "--subset", "val=2", "--subset", "test=3",
+                                 "--scenes", "1", "--image-size", "128", "--out", str(out), "--quiet"])
+    assert r.exit_code == 0, r.output
+    meta = json.loads((out / "dataset.json").read_text())
+    assert meta["subsets"] == {"test": 3, "val": 2}
+    alone = tmp_path / "alone"
+    generate(_req(alone, scenes=3), **QUIET)
+    assert tree_digest(out / "test") == tree_digest(alone / "test")
+    assert len(json.loads((out / "val" / "annotations.json").read_text())["images"]) == 2

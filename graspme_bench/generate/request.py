@@ -20,6 +20,7 @@ class Request:
     out: Path
     subsets: tuple[str, ...] = ()  # empty: every subset of the split
     scenes: int | None = None  # first N scenes of each subset; None: the official size
+    subset_scenes: tuple[tuple[str, int], ...] = ()  # per subset: its first N scenes (over `scenes`)
     workers: int = 1
     image_size: int | None = None  # None: the split's size (512)
     renderer: str = "tiny"
@@ -44,14 +45,27 @@ def validate(req: Request) -> None:
         raise GraspmeError(f"unknown executor {req.executor!r}; known: local, ray")
     if req.renderer not in RENDERERS:
         raise GraspmeError(f"unknown renderer {req.renderer!r}; known: {', '.join(RENDERERS)}")
+    _validate_subsets(req, spec)
+
+
+def _validate_subsets(req: Request, spec) -> None:
     known = [s for s, _ in spec.subsets]
-    for s in req.subsets:
+    for s in [*req.subsets, *(s for s, _ in req.subset_scenes)]:
         if s not in known:
             raise GraspmeError(f"split {spec.name} has no subset {s!r}; it has {', '.join(known)}")
+    for s, n in req.subset_scenes:
+        if n < 1:
+            raise GraspmeError(f"the number of scenes of {s} must be >= 1, got {n}")
     for s in req.subsets or known:
-        if req.scenes is not None and req.scenes > spec.subset_size(s):
-            raise GraspmeError(f"{req.scenes} scenes are more than the {spec.subset_size(s)} scenes "
+        n = scenes_of(req, s)
+        if n is not None and n > spec.subset_size(s):
+            raise GraspmeError(f"{n} scenes are more than the {spec.subset_size(s)} scenes "
                                f"of {spec.name}/{s}")
+
+
+def scenes_of(req: Request, subset: str) -> int | None:
+    """How many scenes of `subset` the request makes (None: the official size)."""
+    return dict(req.subset_scenes).get(subset, req.scenes)
 
 
 # Planning figures measured here (docs/BENCHMARKS.md): files per 512 px scene, scenes a second a core.

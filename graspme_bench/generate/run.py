@@ -36,7 +36,7 @@ from graspme_bench.dataset.layout import (
 from graspme_bench.dataset.writer import read_subset_records, write_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.generate.executors import run_shards
-from graspme_bench.generate.request import SHARD_SIZE, Request, validate
+from graspme_bench.generate.request import SHARD_SIZE, Request, scenes_of, validate
 from graspme_bench.generate.scene import DEPTH_SCALE_MM, Timings
 from graspme_bench.generate.worker import _simulator, environment
 from graspme_bench.io import dumps, write_bytes_atomic
@@ -182,7 +182,7 @@ def generate(req: Request, progress: bool = False, log: Callable[[str], None] = 
                                       "image_size", "renderer", "pybullet_version", "split_spec_sha256")}
         cats = categories(objects, spec.num_keypoints)
         for subset in subsets:
-            n = req.scenes or spec.subset_size(subset)
+            n = scenes_of(req, subset) or spec.subset_size(subset)
             sdir = req.out / subset
             have = int(meta["subsets"].get(subset, 0)) if (sdir / ANNOTATIONS).exists() else 0
             if req.repair and have:
