@@ -206,6 +206,22 @@ MUTATIONS = [
      "        c = np.clip(0.5 + r - np.sqrt(ex * ex + ey * ey), 0.0, 1.0)",
      "        c = (np.sqrt(ex * ex + ey * ey) <= r).astype(np.float64)",
      "tests/test_score.py -k 'supersampled or shifts'"),
+    ("the manifold drawn with Pillow's ImageDraw.line (metric 1.1)", "graspme_bench/score/region.py",
+     "    w, h = size\n"
+     "    pts = np.asarray(points, dtype=np.float64) - np.asarray(origin, dtype=np.float64)\n",
+     "    from PIL import Image, ImageDraw\n    img = Image.new('1', size, 0)\n"
+     "    ImageDraw.Draw(img).line([(float(x) - origin[0], float(y) - origin[1]) for x, y in points],\n"
+     "                             fill=1, width=int(width), joint='curve')\n"
+     "    return np.asarray(img, dtype=np.float64)\n"
+     "    w, h = size\n"
+     "    pts = np.asarray(points, dtype=np.float64) - np.asarray(origin, dtype=np.float64)\n",
+     "tests/test_score.py -k drawn_either_way"),
+    ("pairs formed below the operating point counted in it", "graspme_bench/score/report.py",
+     'op_pairs = [(p, v) for p, v in zip(pairs, metrics, strict=True) if p.pred["score"] >= score_min]',
+     "op_pairs = list(zip(pairs, metrics, strict=True))", "tests/test_score_imperfect.py -k operating"),
+    ("AP_manifold's similarity from all K predicted keypoints, not the first k",
+     "graspme_bench/score/manifold_ap.py", "                mine = np.clip(kp[:k], -limit, 2 * limit)",
+     "                mine = np.clip(kp, -limit, 2 * limit)", "tests/test_score_imperfect.py -k ap_manifold"),
     ("grasps not raised above the rim under the palm", "graspme_bench/grasp/geometry.py",
      "    return raise_palm(cam, depth_image, free_fingers(cam, depth_image, pose, gripper), gripper)",
      "    return free_fingers(cam, depth_image, pose, gripper)", "tests/test_grasp.py -k palm"),
