@@ -626,12 +626,15 @@ def _output_folder(out: Path) -> None:
 def export_yolo(data, out) -> None:
     """An Ultralytics pose dataset (images, labels, data.yaml with kpt_oks_sigmas and kpt_names)
     from dataset folder DATA. Keypoints outside the image and padding are written 0 0 0, as
-    Ultralytics expects (docs/FORMAT.md, "Exports").
+    Ultralytics expects (docs/FORMAT.md, "Exports"): it prints, and writes to OUT/export.json,
+    how many real keypoints that drops per subset and the AP_kp the labels read back score.
     """
     from graspme_bench.export.yolo import export_yolo_pose
 
     _output_folder(out)
-    click.echo(f"wrote {export_yolo_pose(data, out)}; train with: yolo pose train data={out}/data.yaml")
+    path = export_yolo_pose(data, out, log=lambda m: click.echo(m, err=True))
+    click.echo(f"wrote {path} (and export.json: what the labels cannot carry); train with: "
+               f"yolo pose train data={out}/data.yaml")
 
 
 @export.command("yolo-seg")

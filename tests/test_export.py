@@ -63,6 +63,47 @@ def test_yolo_pose_follows_ultralytics_rules_and_decodes(tmp_path, part_root):
             assert (kp[~framed] == 0).all()  # padding and keypoints off the image: not labelled
 
 
+def test_yolo_pose_export_says_what_its_labels_cannot_carry(tmp_path, simple_ds):
+    """export.json counts the real keypoints the labels leave out (from the label files: `0 0 0`
+    where the truth has a keypoint), and its AP_kp ceiling equals the score of the ground truth
+    with exactly those keypoints moved to (0, 0), built from the annotations, not the labels, the
+    others moved by 1e-6 px as the labels' 9 decimals move them. (Exactly placed, a 2-keypoint
+    object with one keypoint lost has OKS exactly 0.5 and passes COCO's first threshold; any
+    error at all, a model's or the label's rounding, puts it under.)"""
+    from graspme_bench.score.api import score_records
+
+    out = tmp_path / "yolo"
+    r = CliRunner().invoke(cli, ["export", "yolo-pose", str(simple_ds.parent), str(out)])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "export.json").read_text())["subsets"]["test"]
+    coco = json.loads((simple_ds / "annotations.json").read_text())
+    by_image: dict = {}
+    for a in coco["annotations"]:
+        by_image.setdefault(a["image_id"], []).append(a)
+    blank, real, hit, preds = 0, 0, 0, []
+    for im in coco["images"]:
+        rows = [np.array(x.split(), float) for x in
+                (out / "labels" / "test" / f"{im['id']:07d}.txt").read_text().splitlines()]
+        for row, a in zip(rows, by_image.get(im["id"], []), strict=True):
+            ref = np.array(a["keypoints"], float).reshape(-1, 3)
+            lost = (ref[:, 2] > 0) & (row[5:].reshape(-1, 3) == 0).all(axis=1)
+            real += int((ref[:, 2] > 0).sum())
+            blank += int(lost.sum())
+            hit += bool(lost.any())
+            kp = ref.copy()
+            kp[:, :2] += 1e-6
+            kp[lost] = 0
+            preds.append({"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0,
+                          "bbox": a["bbox"], "keypoints": kp.reshape(-1).tolist()})
+    assert summary["keypoints"] == real and summary["keypoints_not_labelled"] == blank
+    assert summary["objects_with_keypoints_not_labelled"] == hit
+    assert summary["objects"] == len(coco["annotations"])
+    assert blank > 0  # Simple's end centres: some lie outside the image
+    ceiling = score_records(preds, data=simple_ds)["metrics"]["AP_kp"]
+    assert summary["ap_kp_of_the_labels"] == pytest.approx(ceiling, abs=0.01) and ceiling < 100
+    assert "keypoints lie outside the image" in r.output
+
+
 def test_yolo_pose_keypoints_off_the_image_are_unlabelled():
     from graspme_bench.export.yolo import pose_line
 

@@ -136,10 +136,50 @@ def seg_line(a: dict, w: int, h: int) -> str:
                     [f"{_n(x / w)} {_n(y / h)}" for x, y in poly])
 
 
-def _export(data: Path, out: Path, line, task: str) -> Path:
+def read_pose_labels(path: Path, image_id: int, w: int, h: int) -> list[dict]:
+    """A pose label file read back as predictions (score 1), as a model that learnt the labels
+    exactly would predict: class + 1 is the category id, the box back to [x, y, w, h] pixels, a
+    keypoint written `0 0 0` back at (0, 0)."""
+    out = []
+    for line in Path(path).read_text().splitlines():
+        v = [float(x) for x in line.split()]
+        cx, cy, bw, bh = v[1] * w, v[2] * h, v[3] * w, v[4] * h
+        kp = np.array(v[5:], dtype=np.float64).reshape(-1, 3) * [w, h, 1]
+        out.append({"image_id": image_id, "category_id": int(v[0]) + 1, "score": 1.0,
+                    "bbox": [cx - bw / 2, cy - bh / 2, bw, bh], "keypoints": kp.reshape(-1).tolist()})
+    return out
+
+
+def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
+    """What the pose labels of a subset cannot carry: the keypoints that exist (v > 0) but lie
+    outside the image, which Ultralytics cannot label, and the AP_kp that the labels read back
+    score (the ceiling of a model that learns them exactly: what it never sees it cannot place)."""
+    from graspme_bench.score.coco import evaluate
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    existing = dropped = objects_dropped = 0
+    sizes = {im["id"]: (im["width"], im["height"]) for im in coco["images"]}
+    for a in coco["annotations"]:
+        w, h = sizes[a["image_id"]]
+        kp = np.asarray(a["keypoints"], dtype=np.float64).reshape(-1, 3)
+        real = kp[:, 2] > 0
+        out = real & ~((kp[:, 0] >= 0) & (kp[:, 0] < w) & (kp[:, 1] >= 0) & (kp[:, 1] < h))
+        existing += int(real.sum())
+        dropped += int(out.sum())
+        objects_dropped += bool(out.any())
+    records = [r for im in coco["images"] for r in read_pose_labels(
+        labels_dir / f"{im['id']:07d}.txt", im["id"], im["width"], im["height"])]
+    ceiling = evaluate(load_ground_truth(subset_dir), records, "keypoints", False)[0] if records else None
+    return {"objects": len(coco["annotations"]), "keypoints": existing, "keypoints_not_labelled": dropped,
+            "objects_with_keypoints_not_labelled": objects_dropped,
+            "ap_kp_of_the_labels": None if ceiling is None else round(ceiling, 2)}
+
+
+def _export(data: Path, out: Path, line, task: str, log=lambda m: None) -> Path:
     view = open_dataset(data)
     data, out, meta = view.root, Path(out), view.meta
     cats = None
+    summary: dict = {}
     for subset in view.subsets:
         coco = json.loads((data / subset / ANNOTATIONS).read_bytes())
         cats = coco["categories"]
@@ -152,6 +192,13 @@ def _export(data: Path, out: Path, line, task: str) -> Path:
             lines = [line(a, im["width"], im["height"]) for a in by_image.get(im["id"], [])]
             write_bytes_atomic(out / "labels" / subset / f"{stem}.txt",
                                "".join(f"{x}\n" for x in lines).encode(), durable=False)
+        if task == "pose":
+            s = summary[subset] = pose_summary(data / subset, out / "labels" / subset, coco)
+            log(f"{subset}: {s['keypoints_not_labelled']:,} of {s['keypoints']:,} keypoints lie outside "
+                f"the image and cannot be labelled for Ultralytics "
+                f"({s['objects_with_keypoints_not_labelled']:,} of {s['objects']:,} objects); the labels "
+                f"read back score AP_kp {s['ap_kp_of_the_labels']} (the ceiling of a model that learns "
+                f"them exactly)")
     yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}, benchmark "
             f"{meta.get('benchmark_version')}), exported for Ultralytics {task}", f"path: {out.resolve()}"]
     for subset in ("train", "val", "test"):
@@ -165,13 +212,18 @@ def _export(data: Path, out: Path, line, task: str) -> Path:
                  f"kpt_oks_sigmas: [{', '.join(f'{sigma:g}' for _ in range(k))}]", "kpt_names:"]
         for i, c in enumerate(cats):
             yaml += [f"  {i}:"] + [f"    - {n}" for n in c["keypoints"]]
+    if summary:
+        from graspme_bench.io import write_json_atomic
+
+        write_json_atomic(out / "export.json", {"task": task, "subsets": summary})
     path = out / "data.yaml"
     write_bytes_atomic(path, ("\n".join(yaml) + "\n").encode())
     return path
 
 
-def export_yolo_pose(data: Path, out: Path) -> Path:
-    return _export(data, out, pose_line, "pose")
+def export_yolo_pose(data: Path, out: Path, log=lambda m: None) -> Path:
+    """The pose export; also OUT/export.json, per subset what the labels cannot carry."""
+    return _export(data, out, pose_line, "pose", log)
 
 
 def export_yolo_seg(data: Path, out: Path) -> Path:
