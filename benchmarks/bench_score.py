@@ -8,7 +8,8 @@ ground truth, the rest anywhere), with masks and keypoints. It times our whole `
 (reading and validating the file included, every metric of the report) and, in the same run,
 pycocotools' COCOeval for bbox, segm and keypoints alone (from the parsed files), each in a
 fresh process so that each peak memory is its own. The last line is one JSON object:
-`score_s`, `pycocotools_s`, `ratio` (target <= 0.6 since metric 1.2) and `peak_rss_mb` (of score; target <= 2500).
+`score_s`, `pycocotools_s`, `ratio` (target <= 0.6 since metric 1.2) and `peak_rss_mb` (of score;
+target <= 2500).
 """
 
 from __future__ import annotations

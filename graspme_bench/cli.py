@@ -623,7 +623,12 @@ def _output_folder(out: Path) -> None:
 @export.command("yolo-pose")
 @click.argument("data", type=click.Path(file_okay=False, path_type=Path))
 @click.argument("out", type=click.Path(file_okay=False, path_type=Path))
-def export_yolo(data, out) -> None:
+@click.option("--keypoint-order", type=click.Choice(["as-labelled", "canonical"]), default="as-labelled",
+              show_default=True,
+              help="canonical: the reversible types (simple objects, can, apple) listed from the end further "
+                   "left in the image, ties the upper one, for a pose loss without symmetry; the scorer "
+                   "reads the labels' own order (docs/TRAINING.md).")
+def export_yolo(data, out, keypoint_order) -> None:
     """An Ultralytics pose dataset (images, labels, data.yaml with kpt_oks_sigmas and kpt_names)
     from dataset folder DATA. Keypoints outside the image and padding are written 0 0 0, as
     Ultralytics expects (docs/FORMAT.md, "Exports"): it prints, and writes to OUT/export.json,
@@ -632,7 +637,7 @@ def export_yolo(data, out) -> None:
     from graspme_bench.export.yolo import export_yolo_pose
 
     _output_folder(out)
-    path = export_yolo_pose(data, out, log=lambda m: click.echo(m, err=True))
+    path = export_yolo_pose(data, out, log=lambda m: click.echo(m, err=True), keypoint_order=keypoint_order)
     click.echo(f"wrote {path} (and export.json: what the labels cannot carry); train with: "
                f"yolo pose train data={out}/data.yaml")
 

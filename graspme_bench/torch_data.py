@@ -43,9 +43,15 @@ except ImportError:  # pragma: no cover - exercised where torch is absent
 
 
 class GraspmeDataset(torch.utils.data.Dataset):
-    def __init__(self, subset_dir: str | Path, class_agnostic: bool = False, transforms=None):
+    def __init__(self, subset_dir: str | Path, class_agnostic: bool = False, transforms=None,
+                 keypoint_order: str = "as-labelled"):
+        """keypoint_order: "as-labelled", or "canonical" (reversible types: kp1 the end further
+        left, ties the upper; applied after the transforms: graspme_bench/keypoint_order.py)."""
+        from graspme_bench.keypoint_order import check_order
+
         self.dir = Path(subset_dir)
         self.transforms = transforms
+        self.keypoint_order = check_order(keypoint_order)
         try:
             coco = json.loads((self.dir / ANNOTATIONS).read_bytes())
         except OSError:
@@ -54,6 +60,9 @@ class GraspmeDataset(torch.utils.data.Dataset):
         self.categories = coco["categories"]
         self.num_keypoints = len(coco["categories"][0]["keypoints"])
         self.class_agnostic = class_agnostic
+        from graspme_bench.keypoint_order import reversible_ids
+
+        self._reversible = reversible_ids(coco["categories"])
         self._anns: dict[int, list] = {}
         for a in coco["annotations"]:
             self._anns.setdefault(a["image_id"], []).append(a)
@@ -88,6 +97,14 @@ class GraspmeDataset(torch.utils.data.Dataset):
         }
         if self.transforms is not None:
             image, target = apply_transforms(self.transforms, image, target)
+        if self.keypoint_order == "canonical":
+            from graspme_bench.keypoint_order import canonical
+
+            kp = target["keypoints"].numpy().astype(np.float64)
+            for j, a in enumerate(anns):
+                if a["category_id"] in self._reversible:
+                    kp[j] = canonical(kp[j])
+            target["keypoints"] = torch.from_numpy(kp.astype(np.float32))
         return image, target
 
 

@@ -104,6 +104,28 @@ def test_yolo_pose_export_says_what_its_labels_cannot_carry(tmp_path, simple_ds)
     assert "keypoints lie outside the image" in r.output
 
 
+def test_yolo_pose_canonical_order_lists_the_left_end_first(tmp_path, simple_ds):
+    """--keypoint-order canonical on Simple (every type reversible, K = 2): in each label with
+    both ends labelled the first lies left of the second, the ends are the labels' own, and
+    flip_idx swaps them so that Ultralytics' horizontal flip keeps the order."""
+    out, plain = tmp_path / "canon", tmp_path / "plain"
+    for folder, extra in ((out, ["--keypoint-order", "canonical"]), (plain, [])):
+        r = CliRunner().invoke(cli, ["export", "yolo-pose", str(simple_ds.parent), str(folder), *extra])
+        assert r.exit_code == 0, r.output
+    assert "flip_idx: [1, 0]" in (out / "data.yaml").read_text()
+    assert "flip_idx: [0, 1]" in (plain / "data.yaml").read_text()
+    reordered = 0
+    for f in sorted((out / "labels" / "test").iterdir()):
+        theirs = (plain / "labels" / "test" / f.name).read_text().splitlines()
+        for a, b in zip(f.read_text().splitlines(), theirs, strict=True):
+            ka, kb = (np.array(x.split()[5:], float).reshape(-1, 3) for x in (a, b))
+            if (ka[:, 2] > 0).all():
+                assert ka[0, 0] <= ka[1, 0]
+            assert sorted(map(tuple, ka.tolist())) == sorted(map(tuple, kb.tolist()))
+            reordered += not np.array_equal(ka, kb)
+    assert reordered > 0  # some labels list the visible right end first
+
+
 def test_yolo_pose_keypoints_off_the_image_are_unlabelled():
     from graspme_bench.export.yolo import pose_line
 

@@ -93,3 +93,44 @@ def test_transforms_move_keypoints_with_masks(part_ds):
                 checked += 1
         demoted += int(((before == 2) & (t["keypoints"][..., 2] == 1)).sum())
     assert checked > 20 and demoted > 0  # the crop pushed some visible keypoints off the image
+
+
+def test_canonical_order_reverses_only_a_reversible_types_existing_keypoints():
+    from graspme_bench.keypoint_order import canonical
+
+    kp = np.array([[50.0, 10, 2], [20, 30, 1], [0, 0, 0]])  # last existing end further left
+    assert canonical(kp).tolist() == [[20, 30, 1], [50, 10, 2], [0, 0, 0]]  # flags travel, padding stays
+    assert canonical(canonical(kp)).tolist() == canonical(kp).tolist()
+    tie = np.array([[20.0, 40, 2], [20.00001, 10, 2]])  # the same x within 1e-4: the upper end first
+    assert canonical(tie)[0].tolist() == [20.00001, 10, 2]
+    assert canonical(np.array([[5.0, 5, 2], [0, 0, 0]])).tolist() == [[5, 5, 2], [0, 0, 0]]
+
+
+@pytest.mark.parametrize("kind", ["flip", "rotate and crop"])
+def test_canonical_order_holds_after_the_transforms(simple_ds, kind):
+    """Every Simple object (all reversible) has kp1 at its left end after a horizontal flip, or a
+    rotation by 35 degrees and a crop, though the flip puts the labels' left end on the right;
+    the keypoints themselves are those of the as-labelled dataset under the same transform."""
+    import torch
+    from torchvision.transforms import v2
+
+    from graspme_bench.torch_data import GraspmeDataset
+
+    t = v2.RandomHorizontalFlip(p=1.0) if kind == "flip" else \
+        v2.Compose([v2.RandomRotation(degrees=(35, 35)), v2.CenterCrop(100)])
+    plain = GraspmeDataset(simple_ds, transforms=t)
+    canon = GraspmeDataset(simple_ds, transforms=t, keypoint_order="canonical")
+    swapped = 0
+    for i in range(len(plain)):
+        torch.manual_seed(i)
+        _, a = plain[i]
+        torch.manual_seed(i)
+        _, b = canon[i]
+        for ka, kb in zip(a["keypoints"].numpy(), b["keypoints"].numpy(), strict=True):
+            left = kb[0, 0] < kb[1, 0] - 1e-4 or (abs(kb[0, 0] - kb[1, 0]) <= 1e-4 and kb[0, 1] <= kb[1, 1])
+            assert left, kb
+            assert sorted(map(tuple, ka.tolist())) == sorted(map(tuple, kb.tolist()))
+            swapped += not np.array_equal(ka, kb)
+    assert swapped > 0  # the transform did put some labelled left ends on the right
+    with pytest.raises(Exception, match="keypoint order"):
+        GraspmeDataset(simple_ds, keypoint_order="sorted")

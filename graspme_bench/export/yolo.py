@@ -49,12 +49,17 @@ def _n(v: float) -> str:
     return f"{min(max(v, 0.0), 1.0):.9f}"
 
 
-def pose_line(a: dict, w: int, h: int) -> str:
-    """One object's Ultralytics pose label line."""
+def pose_line(a: dict, w: int, h: int, reversible: frozenset = frozenset()) -> str:
+    """One object's Ultralytics pose label line; a category in `reversible` gets the canonical
+    keypoint order (graspme_bench/keypoint_order.py)."""
     x, y, bw, bh = a["bbox"]
     box = ((x + bw / 2) / w, (y + bh / 2) / h, bw / w, bh / h)
     parts = [str(a["category_id"] - 1)] + [_n(v) for v in box]
     kp = a["keypoints"]
+    if a["category_id"] in reversible:
+        from graspme_bench.keypoint_order import canonical
+
+        kp = canonical(np.asarray(kp, dtype=np.float64).reshape(-1, 3)).reshape(-1).tolist()
     for i in range(0, len(kp), 3):
         u, v, f = kp[i], kp[i + 1], int(kp[i + 2])
         if f > 0 and 0 <= u < w and 0 <= v < h:
@@ -129,8 +134,8 @@ def _outlines(mask: np.ndarray) -> list[np.ndarray]:
     return loops
 
 
-def seg_line(a: dict, w: int, h: int) -> str:
-    """One object's Ultralytics segmentation label line."""
+def seg_line(a: dict, w: int, h: int, reversible: frozenset = frozenset()) -> str:
+    """One object's Ultralytics segmentation label line (no keypoints: `reversible` unused)."""
     poly = mask_polygon(mask_utils.decode(a["segmentation"]))
     return " ".join([str(a["category_id"] - 1)] +
                     [f"{_n(x / w)} {_n(y / h)}" for x, y in poly])
@@ -175,7 +180,37 @@ def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
             "ap_kp_of_the_labels": None if ceiling is None else round(ceiling, 2)}
 
 
-def _export(data: Path, out: Path, line, task: str, log=lambda m: None) -> Path:
+def _data_yaml(out: Path, meta: dict, subsets, cats: list[dict], task: str, keypoint_order: str) -> list[str]:
+    yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}, benchmark "
+            f"{meta.get('benchmark_version')}), exported for Ultralytics {task}", f"path: {out.resolve()}"]
+    for subset in ("train", "val", "test"):
+        if subset in subsets:
+            yaml.append(f"{subset}: images/{subset}")
+    yaml += ["names:"] + [f"  {i}: {c['name']}" for i, c in enumerate(cats)]
+    if task == "pose":
+        k = len(cats[0]["keypoints"])
+        sigma = float(meta.get("oks_sigma", 0.05))
+        flip = list(range(k))
+        if keypoint_order == "canonical":
+            from graspme_bench.keypoint_order import reversible_ids
+
+            if len(reversible_ids(cats)) == len(cats) and k == 2:
+                # every type reversible with 2 keypoints (Simple): swapping them on a horizontal
+                # flip keeps kp1 the left end
+                flip = [1, 0]
+                yaml.append("# keypoint order: canonical; flip_idx swaps the ends so a flip keeps it")
+            else:
+                yaml.append("# keypoint order: canonical for the reversible types; one flip_idx cannot "
+                            "reorder them per class: train with fliplr=0.0")
+        yaml += [f"kpt_shape: [{k}, 3]", f"flip_idx: [{', '.join(str(i) for i in flip)}]",
+                 f"kpt_oks_sigmas: [{', '.join(f'{sigma:g}' for _ in range(k))}]", "kpt_names:"]
+        for i, c in enumerate(cats):
+            yaml += [f"  {i}:"] + [f"    - {n}" for n in c["keypoints"]]
+    return yaml
+
+
+def _export(data: Path, out: Path, line, task: str, log=lambda m: None,
+            keypoint_order: str = "as-labelled") -> Path:
     view = open_dataset(data)
     data, out, meta = view.root, Path(out), view.meta
     cats = None
@@ -186,10 +221,15 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None) -> Path:
         by_image: dict[int, list[dict]] = {}
         for a in coco["annotations"]:  # once: the export is linear in the number of scenes
             by_image.setdefault(a["image_id"], []).append(a)
+        rev: frozenset = frozenset()
+        if keypoint_order == "canonical":
+            from graspme_bench.keypoint_order import reversible_ids
+
+            rev = frozenset(reversible_ids(cats))
         for im in coco["images"]:
             stem = f"{im['id']:07d}"  # named by COCO image id: int(stem) is the image_id to score
             _link_or_copy(data / subset / im["file_name"], out / "images" / subset / f"{stem}.png")
-            lines = [line(a, im["width"], im["height"]) for a in by_image.get(im["id"], [])]
+            lines = [line(a, im["width"], im["height"], rev) for a in by_image.get(im["id"], [])]
             write_bytes_atomic(out / "labels" / subset / f"{stem}.txt",
                                "".join(f"{x}\n" for x in lines).encode(), durable=False)
         if task == "pose":
@@ -199,19 +239,7 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None) -> Path:
                 f"({s['objects_with_keypoints_not_labelled']:,} of {s['objects']:,} objects); the labels "
                 f"read back score AP_kp {s['ap_kp_of_the_labels']} (the ceiling of a model that learns "
                 f"them exactly)")
-    yaml = [f"# graspme-bench {meta['split']} (seed {meta['seed']}, benchmark "
-            f"{meta.get('benchmark_version')}), exported for Ultralytics {task}", f"path: {out.resolve()}"]
-    for subset in ("train", "val", "test"):
-        if subset in view.subsets:
-            yaml.append(f"{subset}: images/{subset}")
-    yaml += ["names:"] + [f"  {i}: {c['name']}" for i, c in enumerate(cats)]
-    if task == "pose":
-        k = len(cats[0]["keypoints"])
-        sigma = float(meta.get("oks_sigma", 0.05))
-        yaml += [f"kpt_shape: [{k}, 3]", f"flip_idx: [{', '.join(str(i) for i in range(k))}]",
-                 f"kpt_oks_sigmas: [{', '.join(f'{sigma:g}' for _ in range(k))}]", "kpt_names:"]
-        for i, c in enumerate(cats):
-            yaml += [f"  {i}:"] + [f"    - {n}" for n in c["keypoints"]]
+    yaml = _data_yaml(out, meta, view.subsets, cats, task, keypoint_order)
     if summary:
         from graspme_bench.io import write_json_atomic
 
@@ -221,9 +249,13 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None) -> Path:
     return path
 
 
-def export_yolo_pose(data: Path, out: Path, log=lambda m: None) -> Path:
-    """The pose export; also OUT/export.json, per subset what the labels cannot carry."""
-    return _export(data, out, pose_line, "pose", log)
+def export_yolo_pose(data: Path, out: Path, log=lambda m: None,
+                     keypoint_order: str = "as-labelled") -> Path:
+    """The pose export; also OUT/export.json, per subset what the labels cannot carry.
+    keypoint_order "canonical": reversible types listed left end first (keypoint_order.py)."""
+    from graspme_bench.keypoint_order import check_order
+
+    return _export(data, out, pose_line, "pose", log, check_order(keypoint_order))
 
 
 def export_yolo_seg(data: Path, out: Path) -> Path:
