@@ -602,6 +602,54 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     click.echo(f"wrote {output} ({len(ids)} image(s))")
 
 
+# -- convert ---------------------------------------------------------------------------------
+
+
+@cli.group()
+def convert() -> None:
+    """Other tools' prediction files into predictions `score` takes."""
+
+
+@convert.command("ultralytics")
+@click.argument("predictions", type=click.Path(dir_okay=False, path_type=Path), required=False)
+@click.option("--seg", "seg_json", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="A `yolo segment val ... save_json=True` predictions.json of the same images: its masks "
+                   "join the pose detections of the same category with box IoU >= 0.5.")
+@click.option("--names", "data_yaml", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The data.yaml the model was trained with (its names map class indices to our "
+                   "categories).")
+@click.option("--data", type=click.Path(file_okay=False, path_type=Path), required=True,
+              help="The subset the predictions are of: a subset folder, or a dataset folder with --subset.")
+@click.option("--subset", default=None, help="train, val or test (with a dataset folder).")
+@click.option("--index-base", type=click.Choice(["auto", "0", "1"]), default="auto", show_default=True,
+              help="Whether the file's category_id counts classes from 0 (Ultralytics 8.x on a dataset that "
+                   "is not COCO) or from 1; auto: from 0 unless an id equal to the number of classes "
+                   "shows 1, refused when the ids fit neither.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The predictions file to write.")
+def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_base, output) -> None:
+    """Ultralytics' own predictions.json (`yolo pose val ... save_json=True`: PREDICTIONS; and/or a
+    segment model's, --seg) into graspme-bench predictions: categories by name through the
+    data.yaml, v = 2 for each type's keypoints and 0 for padding, masks merged per object."""
+    import json as _json
+
+    from graspme_bench.convert.from_ultralytics import convert as run
+    from graspme_bench.convert.from_ultralytics import read_names
+    from graspme_bench.io import dumps, write_bytes_atomic
+
+    if predictions is None and seg_json is None:
+        raise click.UsageError("give a pose predictions.json, a --seg one, or both")
+    sdir = open_subset(data, subset)
+    _writable(output)
+    coco = _json.loads((sdir / "annotations.json").read_bytes())
+    preds, counts = run(predictions, read_names(data_yaml), coco["categories"],
+                        {im["id"] for im in coco["images"]}, seg_json, index_base)
+    write_bytes_atomic(output, dumps(preds))
+    click.echo(f"wrote {len(preds)} predictions to {output} ({counts['pose']} pose detections, "
+               f"{counts['segment']} masks, {counts['merged']} merged); score with: graspme-bench "
+               f"score {output} --data {sdir}", err=True)
+
+
 # -- export ----------------------------------------------------------------------------------
 
 

@@ -1,0 +1,1 @@
+"""Other tools' prediction files into graspme-bench predictions (what `score` takes)."""
