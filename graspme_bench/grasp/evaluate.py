@@ -183,11 +183,11 @@ def _summary(trials: list[dict], rng: np.random.Generator) -> dict:
     n = len(trials)
     held = sum(t["held"] for t in trials)
     lo, hi = object_bootstrap(trials, rng)
-    return {"trials": n, "held": held, "success": round(held / n, 4) if n else None,
+    return {"trials": n, "held": held, "success": round(held / n, 6) if n else None,
             "objects": len({(t["image_id"], t["annotation_id"]) for t in trials}),
             "ci95": [round(lo, 4), round(hi, 4)],
-            "collided": round(sum(t["collided"] for t in trials) / n, 4) if n else None,
-            "no_surface": round(sum(bool(t.get("no_surface")) for t in trials) / n, 4) if n else None}
+            "collided": round(sum(t["collided"] for t in trials) / n, 6) if n else None,
+            "no_surface": round(sum(bool(t.get("no_surface")) for t in trials) / n, 6) if n else None}
 
 
 def summarize(trials: list[dict], categories: dict[int, dict], seed: int = 0) -> dict:
@@ -298,7 +298,8 @@ def table(report: dict) -> str:
             if not s["trials"]:
                 continue
             lo, hi = s["ci95"]
-            lines.append(f"{name:<14} {m:<13} {s['objects']:>7} {s['trials']:>7} {100 * s['success']:>7.1f} "
+            held = 100 * s["held"] / s["trials"]
+            lines.append(f"{name:<14} {m:<13} {s['objects']:>7} {s['trials']:>7} {held:>7.1f} "
                          f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f} "
                          f"{100 * s['no_surface']:>13.1f}")
     return "\n".join(lines)
