@@ -65,17 +65,19 @@ def generate_split(split: str, *, seed: int = 0, subsets: tuple[str, ...] = (), 
 
 
 def score_predictions(predictions, *, data: str | Path | None = None, subset: str | None = None,
-          split: str | None = None, seed: int | None = None, class_agnostic: bool = False) -> dict:
+          split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
+          score_min: float = 0.5) -> dict:
     """The score report of `predictions`: a path to a predictions file, or the records (or the
     wrapper object) in memory. The ground truth: `data` (a dataset folder with `subset`, or a
-    subset folder), or the official `split`/`subset`/`seed`."""
+    subset folder), or the official `split`/`subset`/`seed`. `score_min`: the operating point of
+    the report's `operating_point` figures (docs/METRICS.md)."""
     from graspme_bench.score.api import score_file, score_records
 
     if isinstance(predictions, (str, Path)):
         return score_file(Path(predictions), data=data, subset=subset, split=split, seed=seed,
-                          class_agnostic=class_agnostic)
+                          class_agnostic=class_agnostic, score_min=score_min)
     return score_records(predictions, data=data, subset=subset, split=split, seed=seed,
-                         class_agnostic=class_agnostic)
+                         class_agnostic=class_agnostic, score_min=score_min)
 
 
 def verify_dataset(root: str | Path, sample: int = 3, seed: int = 0):

@@ -882,6 +882,12 @@ EXAMPLES = [
     ("show", "graspme-bench show data/part/test --images 0-3 --preds preds.json -o fig.png"),
     ("show", "graspme-bench show data/part --subset test --image 17 --view depth -o depth.png"),
     ("export yolo-pose", "graspme-bench export yolo-pose data/part data/part-yolo"),
+    ("export yolo-pose", "graspme-bench export yolo-pose data/simple data/simple-yolo "
+                         "--keypoint-order canonical"),
+    ("convert ultralytics", "yolo pose val model=best.pt data=data/part-yolo/data.yaml split=test "
+                            "save_json=True"),
+    ("convert ultralytics", "graspme-bench convert ultralytics runs/pose/val/predictions.json "
+                            "--names data/part-yolo/data.yaml --data data/part/test -o preds.json"),
     ("export yolo-pose", "yolo pose train data=data/part-yolo/data.yaml model=yolov8n-pose.yaml"),
     ("export yolo-seg", "graspme-bench export yolo-seg data/part data/part-yolo-seg"),
     ("export yolo-seg", "yolo segment train data=data/part-yolo-seg/data.yaml model=yolov8n-seg.yaml"),

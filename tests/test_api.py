@@ -23,6 +23,8 @@ def test_round_trip_in_python(tmp_path):
     from_file = gb.score_predictions(path, data=sdir)
     assert from_file["metrics"] == in_memory["metrics"]
     assert from_file["predictions"]["sha256"] == in_memory["predictions"]["sha256"]  # same bytes
+    strict = gb.score_predictions(path, data=sdir, score_min=1.0)["operating_point"]
+    assert strict["score_min"] == 1.0 and strict["detections"] == sum(p["score"] >= 1.0 for p in preds)
     assert gb.verify_dataset(root, sample=1).ok
     assert "part" in gb.split_names() and gb.get_split("part").num_keypoints == 10
     assert "mug" in gb.load_catalog()

@@ -39,3 +39,25 @@ def test_learning_rate_schedule():
     assert w.lr_factor(100) == 1.0 and abs(w.lr_factor(375) - 0.1) < 1e-12
     ramp = [w.lr_factor(i) for i in range(101)]
     assert ramp == sorted(ramp)
+
+
+def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
+    """backbone_norm and keypoint_head (the fitting study's knobs): every Table I config keeps
+    trainable BatchNorm and the 8 x 512 keypoint head; "group" puts GroupNorm in the backbone,
+    and the head has the channels asked for, its predictor reading the last."""
+    import torch
+
+    from graspme_bench.baselines.maskrcnn.config import load_configs
+    from graspme_bench.baselines.maskrcnn.model import build_model
+
+    for cfg in load_configs().values():
+        assert cfg.backbone_norm == "batch" and cfg.keypoint_head == (512,) * 8, cfg.name
+    cfg = load_configs()["R50-S-M-40"].with_overrides(backbone_norm="group", keypoint_head=(64, 64),
+                                                      image_size=64)
+    model = build_model(cfg, num_classes=2, num_keypoints=2)
+    body = model.backbone.body
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in body.modules())
+    assert sum(isinstance(m, torch.nn.GroupNorm) for m in body.modules()) > 50
+    convs = [m for m in model.roi_heads.keypoint_head.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [64, 64]
+    assert model.roi_heads.keypoint_predictor.kps_score_lowres.in_channels == 64

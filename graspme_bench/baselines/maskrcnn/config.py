@@ -11,6 +11,7 @@ from graspme_bench.errors import GraspmeError
 
 _FILE = Path(__file__).with_name("configs.toml")
 AUGMENTATIONS = ("flip", "lighting", "saturation", "brightness", "contrast")
+NORMS = ("batch", "group")
 
 
 @dataclass(frozen=True)
@@ -37,6 +38,12 @@ class MaskRCNNConfig:
     warmup_iterations: int = 0
     # Gradient-norm clipping (0: off): from-scratch training's early gradients are large.
     clip_grad_norm: float = 10.0
+    # The backbone's normalization: "batch" (trainable BatchNorm, evaluated with its running
+    # statistics) or "group" (GroupNorm, 32 groups: the same in training and evaluation, whatever
+    # the batch size; He et al.'s from-scratch recipe).
+    backbone_norm: str = "batch"
+    # The keypoint head's 3 x 3 convs (their channels): torchvision's and the paper's 8 x 512.
+    keypoint_head: tuple[int, ...] = (512,) * 8
 
     def lr_factor(self, it: int) -> float:
         """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""
@@ -71,6 +78,9 @@ def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
             raise GraspmeError(f"{path}: [{name}]: {e}") from None
         if cfg.backbone not in ("resnet50", "resnet101") or set(cfg.augmentations) - set(AUGMENTATIONS):
             raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
+        if cfg.backbone_norm not in NORMS or not cfg.keypoint_head:
+            raise GraspmeError(f"{path}: [{name}]: backbone_norm must be one of {', '.join(NORMS)} and "
+                               f"keypoint_head a non-empty list of channels")
         out[name] = cfg
     return out
 

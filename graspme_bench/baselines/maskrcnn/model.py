@@ -41,8 +41,9 @@ class KeypointHeadGN(nn.Sequential):
 
 def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) -> MaskRCNN:
     """Mask R-CNN + keypoint head. num_classes counts the background (2 when class-agnostic)."""
-    backbone = resnet_fpn_backbone(backbone_name=cfg.backbone, weights=None,
-                                   norm_layer=torch.nn.BatchNorm2d, trainable_layers=5)
+    norm = torch.nn.BatchNorm2d if cfg.backbone_norm == "batch" else _group_norm
+    backbone = resnet_fpn_backbone(backbone_name=cfg.backbone, weights=None, norm_layer=norm,
+                                   trainable_layers=5)
     mask_head = MaskRCNNHeads(backbone.out_channels, [256, 256, 256, 256], 1, norm_layer=_group_norm)
     model = MaskRCNN(backbone, num_classes=num_classes, min_size=cfg.image_size, max_size=cfg.image_size,
                      rpn_batch_size_per_image=cfg.rpn_batch_size_per_image,
@@ -50,6 +51,6 @@ def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) ->
                      mask_head=mask_head)
     model.roi_heads.keypoint_roi_pool = MultiScaleRoIAlign(["0", "1", "2", "3"], output_size=14,
                                                            sampling_ratio=2)
-    model.roi_heads.keypoint_head = KeypointHeadGN(backbone.out_channels, tuple([512] * 8))
-    model.roi_heads.keypoint_predictor = KeypointRCNNPredictor(512, num_keypoints)
+    model.roi_heads.keypoint_head = KeypointHeadGN(backbone.out_channels, tuple(cfg.keypoint_head))
+    model.roi_heads.keypoint_predictor = KeypointRCNNPredictor(cfg.keypoint_head[-1], num_keypoints)
     return model
