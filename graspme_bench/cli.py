@@ -622,9 +622,9 @@ def convert() -> None:
               help="The subset the predictions are of: a subset folder, or a dataset folder with --subset.")
 @click.option("--subset", default=None, help="train, val or test (with a dataset folder).")
 @click.option("--index-base", type=click.Choice(["auto", "0", "1"]), default="auto", show_default=True,
-              help="Whether the file's category_id counts classes from 0 (Ultralytics 8.x on a dataset that "
-                   "is not COCO) or from 1; auto: from 0 unless an id equal to the number of classes "
-                   "shows 1, refused when the ids fit neither.")
+              help="Whether the file's category_id counts classes from 1 (Ultralytics 8.4 on a dataset that "
+                   "is not COCO) or from 0 (older versions); auto: from 1 unless an id 0 shows 0, refused "
+                   "when the ids fit neither.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The predictions file to write.")
 def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_base, output) -> None:

@@ -1,6 +1,7 @@
 """`graspme-bench convert ultralytics`: Ultralytics' save_json predictions back to ours, checked by
-scoring: a results file made from the ground truth the way Ultralytics writes one (class
-indices from 0, the keypoints' third value a confidence, masks from a second model) scores 100."""
+scoring: a results file made from the ground truth the way Ultralytics writes one (class index
++ 1 as 8.4.190 does, or the index itself as older versions did; the keypoints' third value a
+confidence; masks from a second model) scores 100."""
 
 import json
 
@@ -53,15 +54,23 @@ def test_a_perfect_ultralytics_file_converts_to_a_perfect_score(part_root, yolo,
     m = score_file(out, data=part_root / "test", log=lambda x: None)["metrics"]
     for key in ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "IoU_clip", "IoU_full", "matched"):
         assert m[key] == pytest.approx(100.0, abs=0.01), key
-    # the same file counting classes from 1 (told so): the same predictions
+    # the same file counting classes from 1, as Ultralytics 8.4 writes it (read off the ids by
+    # default, told so too): the same predictions; also without the last class in it
     (tmp_path / "one").mkdir()
     pose1, seg1 = _ultralytics_files(part_root, tmp_path / "one", 1)
-    out1 = tmp_path / "preds1.json"
-    r = CliRunner().invoke(cli, ["convert", "ultralytics", str(pose1), "--seg", str(seg1), "--names",
-                                 str(yolo / "data.yaml"), "--data", str(part_root / "test"), "-o", str(out1),
-                                 "--index-base", "1"])
-    assert r.exit_code == 0, r.output
-    assert json.loads(out1.read_text()) == preds
+    rows = json.loads(pose1.read_text())
+    top = max(r["category_id"] for r in rows)
+    without_top = tmp_path / "one" / "without_top.json"
+    without_top.write_text(json.dumps([r for r in rows if r["category_id"] != top]))
+    no_masks = [{k: v for k, v in p.items() if k != "segmentation"} for p in preds]
+    for i, (f, extra, want) in enumerate([
+            (pose1, ["--seg", str(seg1)], preds), (pose1, ["--seg", str(seg1), "--index-base", "1"], preds),
+            (without_top, [], [p for p in no_masks if p["category_id"] != top])]):
+        out1 = tmp_path / f"preds1-{i}.json"
+        r = CliRunner().invoke(cli, ["convert", "ultralytics", str(f), "--names", str(yolo / "data.yaml"),
+                                     "--data", str(part_root / "test"), "-o", str(out1), *extra])
+        assert r.exit_code == 0, r.output
+        assert json.loads(out1.read_text()) == want, (f, extra)
 
 
 def test_what_cannot_be_converted_gets_one_line(part_root, yolo, tmp_path):

@@ -2,12 +2,13 @@
 into graspme-bench predictions, for `graspme-bench convert ultralytics`.
 
 What Ultralytics writes, per detection: `image_id` (int(stem) of the image file: our exports
-name every image by its COCO image id), `category_id` (the class index: 0-based in 8.x for a
-dataset that is not COCO, 1-based in some versions), `bbox` [x, y, w, h] pixels, `score`,
-`keypoints` [x, y, conf] x K (pose) and `segmentation` (an RLE, segment). What changes here:
+name every image by its COCO image id), `category_id` (the class index + 1 in 8.4 for a dataset
+that is not COCO, checked on 8.4.190's output; the class index itself in some older versions),
+`bbox` [x, y, w, h] pixels, `score`, `keypoints` [x, y, conf] x K (pose) and `segmentation`
+(an RLE, segment). What changes here:
 - the category: class index -> the data.yaml's name -> the subset's category of that name (a
-  name the subset does not have is refused). Indices count from 0 unless told otherwise or an
-  id equal to the number of classes shows they count from 1; ids that fit neither are refused;
+  name the subset does not have is refused). Ids count from 1 unless told otherwise or an id 0
+  shows they count from 0; ids that fit neither are refused;
 - the keypoints' third value: Ultralytics' confidence becomes v = 2 for the type's own
   keypoints and 0 for its padding (IoU_full reads v; OKS ignores it);
 - a pose file and a segment file of the same images are merged: each segment detection's mask
@@ -77,7 +78,7 @@ def _index_base(records: list[dict], n: int, base: str, path: Path) -> int:
                            f"data.yaml (another model's file?)")
     if ids and (min(ids) < 0 or max(ids) > n):
         raise GraspmeError(f"{path}: category ids outside 0..{n} for {n} classes")
-    return 1 if n in ids else 0  # Ultralytics 8.x counts from 0; an id n can only count from 1
+    return 0 if 0 in ids else 1  # Ultralytics 8.4 counts from 1; an id 0 can only count from 0
 
 
 def _box_iou(a, b) -> float:
