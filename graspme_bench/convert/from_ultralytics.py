@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.errors import GraspmeError
+from graspme_bench.score.manifold import box_iou
 
 MERGE_IOU = 0.5
 
@@ -81,14 +82,6 @@ def _index_base(records: list[dict], n: int, base: str, path: Path) -> int:
     return 0 if 0 in ids else 1  # Ultralytics 8.4 counts from 1; an id 0 can only count from 0
 
 
-def _box_iou(a, b) -> float:
-    ax1, ay1, bx1, by1 = a[0] + a[2], a[1] + a[3], b[0] + b[2], b[1] + b[3]
-    iw, ih = min(ax1, bx1) - max(a[0], b[0]), min(ay1, by1) - max(a[1], b[1])
-    inter = max(iw, 0.0) * max(ih, 0.0)
-    union = a[2] * a[3] + b[2] * b[3] - inter
-    return inter / union if union > 0 else 0.0
-
-
 def _detections(path: Path | None, field: str, names: list[str], by_name: dict[str, dict], num_kp: int,
                 image_ids: set[int], index_base: str) -> list[dict]:
     """One file's detections as ours (`field`: "keypoints" for pose, "segmentation" for segment)."""
@@ -132,8 +125,11 @@ def _merge(poses: list[dict], segs: list[dict]) -> int:
     merged = 0
     for p in sorted(poses, key=lambda r: -r["score"]):
         best, best_iou = None, MERGE_IOU
-        for j in by_key.get((p["image_id"], p["category_id"]), []):
-            if not taken[j] and (iou := _box_iou(p["bbox"], segs[j]["bbox"])) >= best_iou:
+        js = by_key.get((p["image_id"], p["category_id"]), [])
+        ious = box_iou(np.array([p["bbox"]], dtype=np.float64),
+                       np.array([segs[j]["bbox"] for j in js], dtype=np.float64).reshape(-1, 4))[0]
+        for j, iou in zip(js, ious.tolist(), strict=True):
+            if not taken[j] and iou >= best_iou:
                 best, best_iou = j, iou
         if best is not None:
             taken[best] = True

@@ -33,6 +33,7 @@ from pycocotools import mask as mask_utils
 
 from graspme_bench.dataset.layout import ANNOTATIONS, open_dataset
 from graspme_bench.io import write_bytes_atomic
+from graspme_bench.keypoint_order import canonical, check_order, reversible_ids
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
@@ -57,8 +58,6 @@ def pose_line(a: dict, w: int, h: int, reversible: frozenset = frozenset()) -> s
     parts = [str(a["category_id"] - 1)] + [_n(v) for v in box]
     kp = a["keypoints"]
     if a["category_id"] in reversible:
-        from graspme_bench.keypoint_order import canonical
-
         kp = canonical(np.asarray(kp, dtype=np.float64).reshape(-1, 3)).reshape(-1).tolist()
     for i in range(0, len(kp), 3):
         u, v, f = kp[i], kp[i + 1], int(kp[i + 2])
@@ -192,8 +191,6 @@ def _data_yaml(out: Path, meta: dict, subsets, cats: list[dict], task: str, keyp
         sigma = float(meta.get("oks_sigma", 0.05))
         flip = list(range(k))
         if keypoint_order == "canonical":
-            from graspme_bench.keypoint_order import reversible_ids
-
             if len(reversible_ids(cats)) == len(cats) and k == 2:
                 # every type reversible with 2 keypoints (Simple): swapping them on a horizontal
                 # flip keeps kp1 the left end
@@ -223,8 +220,6 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None,
             by_image.setdefault(a["image_id"], []).append(a)
         rev: frozenset = frozenset()
         if keypoint_order == "canonical":
-            from graspme_bench.keypoint_order import reversible_ids
-
             rev = frozenset(reversible_ids(cats))
         for im in coco["images"]:
             stem = f"{im['id']:07d}"  # named by COCO image id: int(stem) is the image_id to score
@@ -253,8 +248,6 @@ def export_yolo_pose(data: Path, out: Path, log=lambda m: None,
                      keypoint_order: str = "as-labelled") -> Path:
     """The pose export; also OUT/export.json, per subset what the labels cannot carry.
     keypoint_order "canonical": reversible types listed left end first (keypoint_order.py)."""
-    from graspme_bench.keypoint_order import check_order
-
     return _export(data, out, pose_line, "pose", log, check_order(keypoint_order))
 
 

@@ -109,9 +109,6 @@ class _SymmetricOks:
 
     perms_of_gt: dict[int, list[list[int]]]
 
-    def _gt_dt(self, imgId, catId):  # noqa: N803
-        return self._gts[imgId, catId], self._dts[imgId, catId]
-
     def computeOks(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
         p = self.params
         gts, dts = self._gt_dt(imgId, catId)
@@ -139,34 +136,39 @@ class _SymmetricOks:
         return ious
 
 
-class SymmetricCOCOeval(_SymmetricOks, COCOeval):
-    def __init__(self, *args, perms_of_gt, **kwargs):
-        COCOeval.__init__(self, *args, **kwargs)
-        self.perms_of_gt = perms_of_gt
+class _Plain:
+    """No similarity of its own: COCO's."""
 
 
-def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms):
+def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, sigmas=None):
+    """COCOeval of `iou_type` (faster-coco-eval's or pycocotools') with `mixin` first among its
+    bases: how AP_kp_sym and AP_manifold replace `computeOks` and keep the rest of COCO's
+    evaluation. The mixin reads an image's (ground truth, detections) through `_gt_dt`."""
     if backend == "faster":
         from faster_coco_eval import COCOeval_faster
 
-        kw = {"kpt_oks_sigmas": sigmas} if sigmas is not None else {}
-        quiet = {"print_function": lambda *a, **k: None}
-        if perms is None:
-            return COCOeval_faster(coco_gt, coco_dt, iou_type, **quiet, **kw)
-
-        class FasterSymmetric(_SymmetricOks, COCOeval_faster):
+        class Faster(mixin, COCOeval_faster):
             def _gt_dt(self, imgId, catId):  # noqa: N803
                 return self.gt_dataset.get(imgId, catId), self.dt_dataset.get(imgId, catId)
 
-        E = FasterSymmetric(coco_gt, coco_dt, iou_type, **quiet, **kw)
-        E.perms_of_gt = perms
-        return E
-    if perms is not None:
-        E = SymmetricCOCOeval(coco_gt, coco_dt, iou_type, perms_of_gt=perms)
-    else:
-        E = COCOeval(coco_gt, coco_dt, iou_type)
+        kw = {"kpt_oks_sigmas": sigmas} if sigmas is not None else {}
+        return Faster(coco_gt, coco_dt, iou_type, print_function=lambda *a, **k: None, **kw)
+
+    class Reference(mixin, COCOeval):
+        def _gt_dt(self, imgId, catId):  # noqa: N803
+            return self._gts[imgId, catId], self._dts[imgId, catId]
+
+    E = Reference(coco_gt, coco_dt, iou_type)
     if sigmas is not None:
         E.params.kpt_oks_sigmas = np.asarray(sigmas)
+    return E
+
+
+def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms):
+    mixin = _Plain if perms is None else _SymmetricOks
+    E = with_similarity(mixin, backend, coco_gt, coco_dt, iou_type, sigmas)
+    if perms is not None:
+        E.perms_of_gt = perms
     return E
 
 

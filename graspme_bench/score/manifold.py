@@ -56,7 +56,7 @@ def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width:
     return manifold_ious(gt_pts, [pred_pts], manifold, width, limit)[0]
 
 
-def _box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[D, 4] x [G, 4] xywh boxes -> IoU [D, G]."""
     ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
     bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
@@ -101,7 +101,7 @@ def match(gt: GroundTruth, records: list[dict], class_agnostic: bool) -> list[Pa
                                             [g["segmentation"] for g in gts], [0] * len(gts))
         with_box = [i for i, p in enumerate(preds) if "segmentation" not in p and "bbox" in p]
         if with_box:
-            sim[with_box] = _box_iou(np.array([preds[i]["bbox"] for i in with_box]),
+            sim[with_box] = box_iou(np.array([preds[i]["bbox"] for i in with_box]),
                                      np.array([g["bbox"] for g in gts], float))
         for i, p in enumerate(preds):
             if "segmentation" not in p and "bbox" not in p:

@@ -30,9 +30,6 @@ class _ManifoldSimilarity:
 
     gt_info: dict[int, tuple[np.ndarray, str, float, float]]  # ann id -> points, manifold, width, limit
 
-    def _gt_dt(self, imgId, catId):  # noqa: N803
-        return self._gts[imgId, catId], self._dts[imgId, catId]
-
     def computeOks(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
         gts, dts = self._gt_dt(imgId, catId)
         inds = np.argsort([-d["score"] for d in dts], kind="mergesort")
@@ -76,21 +73,7 @@ def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]
 
 
 def _evaluator(backend: str, coco_gt, coco_dt, info):
-    if backend == "faster":
-        from faster_coco_eval import COCOeval_faster
-
-        class FasterManifold(_ManifoldSimilarity, COCOeval_faster):
-            def _gt_dt(self, imgId, catId):  # noqa: N803
-                return self.gt_dataset.get(imgId, catId), self.dt_dataset.get(imgId, catId)
-
-        E = FasterManifold(coco_gt, coco_dt, "keypoints", print_function=lambda *a, **k: None)
-    else:
-        from pycocotools.cocoeval import COCOeval
-
-        class Manifold(_ManifoldSimilarity, COCOeval):
-            pass
-
-        E = Manifold(coco_gt, coco_dt, "keypoints")
+    E = coco.with_similarity(_ManifoldSimilarity, backend, coco_gt, coco_dt, "keypoints")
     E.gt_info = info
     E.params.maxDets = [MAX_DETS]
     return E
