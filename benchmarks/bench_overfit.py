@@ -4,7 +4,7 @@ and scores the model on those same scenes (class-agnostic, as the M configs).
 
     python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 500]
         [--config R50-S-M-40] [--lr 0.01] [--warmup 50] [--roi-samples 16] [--batch-size 2]
-        [--backbone-norm batch|group] [--keypoint-head 512x8] [--image-size 128] [--root DIR]
+        [--backbone-norm batch|group] [--keypoint-head 8x512] [--image-size 128] [--root DIR]
 
 Targets on the memorised scenes (issue 29), each split in under 30 minutes on 2 cores:
 AP_bb >= 90, AP_segm >= 80, AP_kp_sym >= 60, IoU_clip >= 60, mDist <= 5 px. One JSON line per
@@ -24,11 +24,6 @@ from graspme_bench.baselines.maskrcnn.config import get_config
 from graspme_bench.generate import Request, generate
 
 
-def _head(text: str) -> tuple[int, ...]:
-    channels, _, times = text.partition("x")
-    return (int(channels),) * int(times or 1)
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--splits", nargs="+", default=["simple", "part"])
@@ -41,9 +36,10 @@ def main() -> None:
     ap.add_argument("--roi-samples", type=int, default=16)
     ap.add_argument("--batch-size", type=int, default=2)
     ap.add_argument("--backbone-norm", default="batch", choices=["batch", "group"])
-    ap.add_argument("--keypoint-head", default="512x8", help="CxN: N convs of C channels")
+    ap.add_argument("--keypoint-head", default="8x512", help="COUNTxCHANNELS: the head's convs")
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
+    from graspme_bench.baselines.maskrcnn.plugin import parse_head
     from graspme_bench.baselines.maskrcnn.predict import predict
     from graspme_bench.baselines.maskrcnn.train import train
     from graspme_bench.score.api import score_records
@@ -60,7 +56,7 @@ def main() -> None:
                 iterations=args.iterations, image_size=args.image_size, batch_size=args.batch_size,
                 lr=args.lr, warmup_iterations=args.warmup, box_batch_size_per_image=args.roi_samples,
                 checkpoint_every=args.iterations, backbone_norm=args.backbone_norm,
-                keypoint_head=_head(args.keypoint_head))
+                keypoint_head=parse_head(args.keypoint_head))
             t0 = time.perf_counter()
             final = train(cfg, data, root / f"run-{split}", log=lambda m: print(m, flush=True))
             seconds = time.perf_counter() - t0

@@ -13,9 +13,9 @@ pytest.importorskip("torchvision")
 
 def _tiny(iterations, **kw):
     # 32 ROI samples per image (not 128): the mask and keypoint heads, most of a CPU iteration,
-    # run on a quarter of them.
+    # run on a quarter of them; a keypoint head of 2 x 64 convs (not 8 x 512).
     over = {"iterations": iterations, "image_size": 128, "batch_size": 2, "checkpoint_every": 2,
-            "box_batch_size_per_image": 32, **kw}
+            "box_batch_size_per_image": 32, "keypoint_head": (64, 64), **kw}
     return get_config("R50-P-M-40").with_overrides(**over)
 
 
@@ -42,6 +42,112 @@ def test_two_iterations_write_the_final_model(two_iterations):
     assert meta["config"]["iterations"] == 2 and len(meta["data_sha256"]) == 64
     ck = torch.load(final, weights_only=True)
     assert ck["num_keypoints"] == 10 and ck["num_classes"] == 2
+    assert not (final.parent / "last.pt").exists()  # the finished run keeps no optimiser state
+
+
+def test_the_same_command_on_a_finished_run_trains_nothing(two_iterations, part_root):
+    from graspme_bench.baselines.maskrcnn.train import train
+
+    before = two_iterations.read_bytes()
+    logs = []
+    assert train(_tiny(2), part_root / "test", two_iterations.parent, log=logs.append) == two_iterations
+    assert two_iterations.read_bytes() == before and any("nothing to do" in m for m in logs)
+    with pytest.raises(Exception, match="another config"):
+        train(_tiny(3), part_root / "test", two_iterations.parent, log=lambda m: None)
+
+
+def _train_argv(part_root, run, iterations):
+    return ["baseline", "train", "maskrcnn", "--config", "R50-P-M-40", "--data", str(part_root / "test"),
+            "--iterations", str(iterations), "--image-size", "128", "--batch-size", "2",
+            "--roi-samples", "32", "--keypoint-head", "2x64", "--checkpoint-every", "1000",
+            "--out", str(run)]
+
+
+def test_sigterm_saves_a_checkpoint_and_the_same_command_resumes(tmp_path, part_root):
+    """A scheduler's SIGTERM mid-run: the iteration in flight ends, last.pt holds it, exit 143
+    with the one line; the same command resumes and ends with the weights of a run never stopped
+    (the checkpoint is taken between iterations, not in the middle of one)."""
+    import signal
+    import subprocess
+    import sys
+
+    from graspme_bench.baselines.maskrcnn.train import train
+
+    n = 8
+    run = tmp_path / "stopped"
+    cmd = [sys.executable, "-m", "graspme_bench", *_train_argv(part_root, run, n)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    lines = []
+    for line in proc.stderr:  # one line per iteration (n < 20)
+        lines.append(line)
+        if "iteration 2/" in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=300) == 128 + signal.SIGTERM, rest
+    assert "Traceback" not in rest and "run the same command again to resume" in rest, rest
+    ck = torch.load(run / "last.pt", weights_only=True)
+    assert 2 <= ck["iteration"] < n and not (run / "model_final.pt").exists()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and f"resuming R50-P-M-40 at iteration {ck['iteration']}" in r.stderr, r.stderr
+    cfg = _tiny(n, checkpoint_every=1000)
+    whole = train(cfg, part_root / "test", tmp_path / "whole", log=lambda m: None)
+    assert _equal(_weights(whole), _weights(run / "model_final.pt"))
+
+
+def test_init_loads_the_tensors_that_fit_and_names_the_fresh_ones(tmp_path):
+    """A state dict laid out as torchvision's COCO keypoint R-CNN (made here: no download; COCO's
+    17 keypoints and 91 classes, the mask head's pre-0.13 names): the backbone, RPN, box head and
+    keypoint head convs load (its i-th keypoint conv into our i-th), the predictors for our K
+    keypoints and classes stay fresh."""
+    from torchvision.models.detection import keypointrcnn_resnet50_fpn
+
+    from graspme_bench.baselines.maskrcnn.model import build_model
+    from graspme_bench.baselines.maskrcnn.train import load_init
+
+    torch.manual_seed(1)
+    coco = keypointrcnn_resnet50_fpn(weights=None, weights_backbone=None, num_keypoints=17).state_dict()
+    coco["roi_heads.mask_head.mask_fcn2.weight"] = torch.randn(256, 256, 3, 3)
+    f = tmp_path / "keypointrcnn_coco.pth"
+    torch.save(coco, f)
+    cfg = get_config("R50-P-M-40")  # the paper's 8 x 512 keypoint head: torchvision's
+    model = build_model(cfg, num_classes=2, num_keypoints=10)
+    before = {k: v.clone() for k, v in model.state_dict().items()}
+    loaded, fresh = load_init(model, f)
+    ours = model.state_dict()
+    assert set(loaded) | set(fresh) == set(ours) and not set(loaded) & set(fresh)
+    for k in ("backbone.body.layer3.2.conv2.weight", "backbone.body.bn1.running_var",
+              "backbone.fpn.layer_blocks.0.0.weight", "rpn.head.conv.0.0.weight",
+              "roi_heads.box_head.fc6.weight", "roi_heads.keypoint_head.0.weight"):
+        assert k in loaded and torch.equal(ours[k], coco[k]), k
+    for i in range(8):  # torchvision: conv i at 2i (ReLU between); ours at 3i (GroupNorm, ReLU)
+        assert torch.equal(ours[f"roi_heads.keypoint_head.{3 * i}.weight"],
+                           coco[f"roi_heads.keypoint_head.{2 * i}.weight"])
+    assert torch.equal(ours["roi_heads.mask_head.1.0.weight"], coco["roi_heads.mask_head.mask_fcn2.weight"])
+    for k in ("roi_heads.keypoint_predictor.kps_score_lowres.weight",
+              "roi_heads.box_predictor.cls_score.weight", "roi_heads.mask_predictor.mask_fcn_logits.weight"):
+        assert k in fresh and torch.equal(ours[k], before[k]), k
+
+
+def test_init_from_a_run_on_the_command_line(tmp_path, part_root, two_iterations):
+    """--init with one of our own runs loads every tensor and says so; a file that is not a
+    state dict gets one line."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "graspme_bench", *_train_argv(part_root, tmp_path / "ft", 1),
+            "--init", str(two_iterations)]
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    n = len(torch.load(two_iterations, weights_only=True)["model"])
+    assert r.returncode == 0 and f"loaded {n} of {n} tensors" in r.stderr, r.stderr
+    assert "fresh: 0 (none)" in r.stderr
+    junk = tmp_path / "junk.pt"
+    junk.write_text("[]")
+    argv[argv.index("--out") + 1] = str(tmp_path / "ft2")
+    argv[-1] = str(junk)
+    r = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    lines = [x for x in r.stderr.splitlines() if x.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "--init" in lines[0], r.stderr
 
 
 def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root):

@@ -7,10 +7,17 @@ TABLE_I = ["R50-S-M-40", "R50-S-C-40", "R50-S-M-80", "R101-S-M-40", "R101-S-M-80
            "R50-C-C-40", "R50-C-M-80", "R101-C-M-40", "R101-C-M-80", "R50-P-M-40", "R50-P-M-80"]
 
 
+CPU = ["R50-S-M-cpu", "R50-P-M-cpu"]
+
+
+def _table_i():
+    return {n: c for n, c in load_configs().items() if n in TABLE_I}
+
+
 def test_the_configs_of_table_i():
     cfgs = load_configs()
-    assert list(cfgs) == TABLE_I
-    for name, c in cfgs.items():
+    assert list(cfgs) == TABLE_I + CPU  # the paper's, then the CPU ones, named as such
+    for name, c in _table_i().items():
         backbone, data, mode, k = name.split("-")
         assert c.backbone == {"R50": "resnet50", "R101": "resnet101"}[backbone]
         assert c.split == {"S": "simple", "C": "complex", "P": "part"}[data]
@@ -50,8 +57,11 @@ def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
     from graspme_bench.baselines.maskrcnn.config import load_configs
     from graspme_bench.baselines.maskrcnn.model import build_model
 
-    for cfg in load_configs().values():
+    for cfg in _table_i().values():
         assert cfg.backbone_norm == "batch" and cfg.keypoint_head == (512,) * 8, cfg.name
+    for name in CPU:  # the CPU recipe: the lighter head, a warm-up, 192 px
+        cfg = load_configs()[name]
+        assert cfg.keypoint_head == (256,) * 4 and cfg.warmup_iterations == 100 and cfg.image_size == 192
     cfg = load_configs()["R50-S-M-40"].with_overrides(backbone_norm="group", keypoint_head=(64, 64),
                                                       image_size=64)
     model = build_model(cfg, num_classes=2, num_keypoints=2)

@@ -241,6 +241,19 @@ MUTATIONS = [
     ("the palm raised without the margin", "graspme_bench/grasp/geometry.py",
      "    rise = underside + FREE_MARGIN - float(below[under].min())",
      "    rise = underside - float(below[under].min())", "tests/test_grasp.py -k palm"),
+    ("training: the DataLoader seeds from the global RNG (a resumed run drifts)",
+     "graspme_bench/baselines/maskrcnn/train.py", "generator=torch.Generator().manual_seed(cfg.seed))", ")",
+     "tests/test_maskrcnn.py -k sigterm"),
+    ("training: a signal stops at once, no checkpoint", "graspme_bench/baselines/maskrcnn/train.py",
+     "            self.old = {s: signal.signal(s, self._hold) for s in self.SIGNALS}", "            pass",
+     "tests/test_maskrcnn.py -k sigterm"),
+    ("--init: torchvision's keypoint convs not mapped to ours", "graspme_bench/baselines/maskrcnn/train.py",
+     'return f"{kp_head}{3 * (int(parts[2]) // 2)}.{parts[3]}"', "return name",
+     "tests/test_maskrcnn.py -k init_loads"),
+    ("--init: a tensor of another shape loaded", "graspme_bench/baselines/maskrcnn/train.py",
+     "if k in ours and ours[k].shape == t.shape\n", "if k in ours\n", "tests/test_maskrcnn.py -k init_loads"),
+    ("--init: COCO's predictors loaded where the shapes fit", "graspme_bench/baselines/maskrcnn/train.py",
+     "and (ours_run or not k.startswith(_PREDICTORS))]", "]", "tests/test_maskrcnn.py -k init_loads"),
 ]
 
 

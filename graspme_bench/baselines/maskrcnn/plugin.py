@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from graspme_bench.baselines.options import Option
-from graspme_bench.errors import MissingDependency
+from graspme_bench.errors import MissingDependency, OptionError
 
 
 def require_torch() -> None:
@@ -45,9 +45,19 @@ class MaskRCNNBaseline:
         Option("roi_samples", int, help="Override the ROI samples per image (128); a quarter are "
                "positives, and the mask and keypoint heads run on those: the bulk of a CPU iteration.",
                min=4, max=4096),
+        Option("keypoint_head", str, help="Override the keypoint head's convs as COUNTxCHANNELS "
+               "(the paper's 8x512; the CPU configs' 4x256)."),
+        Option("init", Path, help="Start from the tensors of a local file whose names and shapes fit "
+               "(torchvision's COCO keypointrcnn_resnet50_fpn state dict, or RUN/model_final.pt); "
+               "the predictors for this split's classes and keypoints start fresh."),
+        Option("keep_every", int, 0, "Also keep the weights every N iterations (RUN/model_N.pt), for a "
+               "learning curve; 0: only the final ones.", min=0),
+        Option("amp", bool, False, "Mixed precision (bfloat16 autocast; CUDA only)."),
+        Option("loader_workers", int, 0, "Processes decoding the next batches ahead (no byte changes; "
+               "0: in the training process).", min=0, max=64),
         Option("device", str, "cpu", "cpu or cuda."),
-        Option("out", Path, help="Run folder (default: runs/<config>); a killed run resumes from its "
-               "last checkpoint."),
+        Option("out", Path, help="Run folder (default: runs/<config>); a stopped run (Ctrl-C, SIGTERM: "
+               "a checkpoint is saved first) resumes from its last checkpoint."),
     )
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
@@ -65,11 +75,28 @@ class MaskRCNNBaseline:
             iterations=options["iterations"], image_size=options["image_size"],
             batch_size=options["batch_size"], checkpoint_every=options["checkpoint_every"],
             lr=options["lr"], warmup_iterations=options["warmup"],
-            box_batch_size_per_image=options["roi_samples"])
+            box_batch_size_per_image=options["roi_samples"],
+            keypoint_head=parse_head(options["keypoint_head"]))
         require_torch()
         from graspme_bench.baselines.maskrcnn.train import train
 
-        return train(cfg, data, options["out"] or Path("runs") / cfg.name, device=options["device"], log=log)
+        return train(cfg, data, options["out"] or Path("runs") / cfg.name, device=options["device"], log=log,
+                     init=options["init"], amp=options["amp"], keep_every=options["keep_every"],
+                     loader_workers=options["loader_workers"])
+
+
+def parse_head(text: str | None) -> tuple[int, ...] | None:
+    """'4x256' -> (256, 256, 256, 256)."""
+    if text is None:
+        return None
+    try:
+        count, channels = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        count = channels = 0
+    if not (1 <= count <= 16 and channels >= 32 and channels % 32 == 0):
+        raise OptionError(f"--keypoint-head {text!r}: COUNTxCHANNELS, 1-16 convs of a multiple of 32 "
+                          f"channels (GroupNorm 32), e.g. 4x256")
+    return (channels,) * count
 
 
 plugin = MaskRCNNBaseline()
