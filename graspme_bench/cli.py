@@ -780,12 +780,15 @@ def leaderboard() -> None:
 @click.option("--method", required=True, help="The method's name as it should appear.")
 @click.option("--url", default="", help="Link to the paper or code.")
 @click.option("--config", default="", help="Configuration, in a few words.")
+@click.option("--floor", "floor", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The score report of random keypoints in this method's own boxes (`baseline run "
+                   "random --boxes PREDS`, scored alike): kept in the entry as the floor it must beat.")
 @_root_option
-def leaderboard_add(report, method, url, config, root) -> None:
+def leaderboard_add(report, method, url, config, floor, root) -> None:
     """Add the score REPORT (graspme-bench score --json) as an entry."""
     from graspme_bench import leaderboard as lb
 
-    click.echo(f"wrote {lb.add(report, method, url, config, root)}")
+    click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor)}")
 
 
 @leaderboard.command("render")

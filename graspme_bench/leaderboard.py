@@ -52,10 +52,14 @@ BASELINE_ENTRIES = (
 )
 
 
+# Optional fields, covered by the digest where present: how to remake the predictions, the
+# floor (random keypoints in the entry's own boxes, scored alike), the run's timings.
+OPTIONAL_KEYS = ("reproduce", "floor", "timings")
+
+
 def _digest(entry: dict) -> str:
     body = {k: entry[k] for k in ENTRY_KEYS}
-    if "reproduce" in entry:  # optional; covered by the digest where present
-        body["reproduce"] = entry["reproduce"]
+    body.update({k: entry[k] for k in OPTIONAL_KEYS if k in entry})
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -64,7 +68,10 @@ def slug(text: str) -> str:
 
 
 def make_entry(report: dict, method: str, url: str = "", config: str = "",
-               date: str | None = None, reproduce: dict | None = None) -> dict:
+               date: str | None = None, reproduce: dict | None = None, floor: dict | None = None,
+               timings: dict | None = None) -> dict:
+    """A leaderboard entry for a score report. `floor`: the report of random keypoints in this
+    method's own boxes (`baseline run random --boxes PREDS`), scored alike; kept as its metrics."""
     ds = report.get("dataset", {})
     if not method.strip():
         raise GraspmeError("the method name must not be empty")
@@ -76,19 +83,44 @@ def make_entry(report: dict, method: str, url: str = "", config: str = "",
              "predictions_sha256": report.get("predictions", {}).get("sha256"), "report": report}
     if reproduce is not None:
         entry["reproduce"] = reproduce
+    if floor is not None:
+        entry["floor"] = floor_of(floor, report)
+    if timings is not None:
+        entry["timings"] = timings
     entry["entry_sha256"] = _digest(entry)
     return entry
 
 
-def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None) -> Path:
+def floor_of(floor_report: dict, report: dict) -> dict:
+    """The entry's `floor` field from the random-in-its-boxes report: refused unless scored on the
+    same ground truth and alike (class-agnostic or not)."""
+    def truth(r: dict):
+        return r.get("dataset", {}).get("annotations_sha256"), r.get("class_agnostic")
+
+    same = truth(floor_report) == truth(report)
+    if not same or "metrics" not in floor_report:
+        raise GraspmeError("the floor report is not scored on the same ground truth and alike "
+                           "(class-agnostic or not) as the entry's")
+    return {"method": "Random (in this entry's boxes)", "metrics": floor_report["metrics"],
+            "predictions_sha256": floor_report.get("predictions", {}).get("sha256")}
+
+
+def _read_report(path: Path) -> dict:
     try:
-        report = json.loads(Path(report_path).read_bytes())
+        report = json.loads(Path(path).read_bytes())
     except (OSError, ValueError):
         report = None
     if not isinstance(report, dict) or not isinstance(report.get("dataset"), dict):
-        raise GraspmeError(f"{report_path} is not a score report: add the report that "
+        raise GraspmeError(f"{path} is not a score report: add the report that "
                            f"`graspme-bench score PREDS ... --json REPORT` writes, not a predictions file")
-    entry = make_entry(report, method, url, config)
+    return report
+
+
+def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None,
+        floor_path: Path | None = None) -> Path:
+    report = _read_report(report_path)
+    floor = _read_report(floor_path) if floor_path is not None else None
+    entry = make_entry(report, method, url, config, floor=floor)
     problems = check_entry(entry, official_digests(root))
     if problems:
         raise GraspmeError(f"not added: {problems[0]}")
@@ -289,6 +321,11 @@ def render(root: Path | None = None) -> Path:
             name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
             lines.append(f"| {name} | {e['subset']} | " + " | ".join(_fmt(m, k) for k, _ in COLUMNS)
                          + f" | {e['config'] or '-'} | {e['date']} |")
+            if "floor" in e:  # the fair floor, just under the method it is the floor of
+                f = e["floor"]["metrics"]
+                lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | "
+                             + " | ".join(_fmt(f, k) for k, _ in COLUMNS)
+                             + f" | `baseline run random --boxes` on its predictions | {e['date']} |")
         chart = root / f"{split}.png"
         write_bytes_atomic(chart, _bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]

@@ -207,3 +207,32 @@ def test_rescoring_on_an_incomplete_subset_says_so_and_how_to_make_it(part_root)
     problems = lb.rescore_entry(entry, part_root / "test")
     assert len(problems) == 1 and "holds 7 of the 4,000 scenes" in problems[0]
     assert "graspme-bench generate --split part --seed 0 --subset test" in problems[0]
+
+
+def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_path, part_ds):
+    """`leaderboard add --floor`: the random-in-its-boxes report, kept (covered by the digest) and
+    shown right under its method; a floor scored on other ground truth or unlike is refused."""
+    root, reports = board
+    runner = CliRunner()
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle",
+                            "--root", str(root), "--floor", str(reports["random"])])
+    assert r.exit_code == 0, r.output
+    (path, entry), = lb.load_entries(root)
+    floor = json.loads(reports["random"].read_text())
+    assert entry["floor"]["metrics"] == floor["metrics"]
+    assert entry["floor"]["predictions_sha256"] == floor["predictions"]["sha256"]
+    assert lb.check_entry(entry, lb.official_digests(root)) == []
+    tampered = dict(entry, floor=dict(entry["floor"], metrics=dict(floor["metrics"], AP_kp=99.0)))
+    assert "entry_sha256" in lb.check_entry(tampered, lb.official_digests(root))[0]
+    lb.render(root)
+    rows = [x for x in (root / "README.md").read_text().splitlines() if x.startswith("| ")]
+    i = next(k for k, x in enumerate(rows) if x.startswith("| Oracle"))
+    assert rows[i + 1].startswith("| ↳ random keypoints in its boxes")
+    cells = [c.strip() for c in rows[i + 1].split("|")]
+    assert cells[3:3 + len(lb.COLUMNS)] == [lb._fmt(floor["metrics"], k) for k, _ in lb.COLUMNS]
+    unlike = json.loads(reports["random"].read_text())
+    unlike["class_agnostic"] = not unlike.get("class_agnostic")
+    (tmp_path / "unlike.json").write_text(json.dumps(unlike))
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle 2",
+                            "--root", str(root), "--floor", str(tmp_path / "unlike.json")])
+    assert r.exit_code == 2 and "floor" in r.output
