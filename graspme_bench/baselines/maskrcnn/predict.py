@@ -32,7 +32,7 @@ def load_model(checkpoint: Path, device: str = "cpu"):
 @torch.no_grad()
 def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2, *,
             max_detections: int = 100, score_min: float = 0.05, proposals: int = 1000,
-            progress: bool = False) -> list[dict]:
+            progress: bool = False, loader_workers: int = 0, limit: int | None = None) -> list[dict]:
     """Top `max_detections` per image scoring at least `score_min`, from the best `proposals` RPN
     boxes. On a CPU the keypoint head's cost grows with the detections kept (8 convs of 512
     channels on each ROI, about 7 GFLOP), the box head's with the proposals."""
@@ -49,9 +49,13 @@ def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size:
                            f"{ds.num_keypoints}")
     first_cat = ds.categories[0]["id"]
     out = []
-    bar = Progress(len(ds), "maskrcnn", unit="images", enabled=progress)
-    for s in range(0, len(ds), batch_size):
-        items = [ds[i] for i in range(s, min(s + batch_size, len(ds)))]
+    images = ds if limit is None else torch.utils.data.Subset(ds, range(min(limit, len(ds))))  # a speed probe
+    bar = Progress(len(images), "maskrcnn", unit="images", enabled=progress)
+    # loader_workers: processes decoding the next images while the model runs (a GPU's case)
+    batches = torch.utils.data.DataLoader(images, batch_size=batch_size, shuffle=False,
+                                          num_workers=loader_workers, collate_fn=list,
+                                          generator=torch.Generator().manual_seed(0))
+    for items in batches:
         results = model([x[0].to(device) for x in items])
         for (_, t), r in zip(items, results, strict=True):
             masks = (r["masks"][:, 0] > 0.5).cpu().numpy().astype(np.uint8)
