@@ -108,6 +108,7 @@ def test_init_loads_the_tensors_that_fit_and_names_the_fresh_ones(tmp_path):
     torch.manual_seed(1)
     coco = keypointrcnn_resnet50_fpn(weights=None, weights_backbone=None, num_keypoints=17).state_dict()
     coco["roi_heads.mask_head.mask_fcn2.weight"] = torch.randn(256, 256, 3, 3)
+    coco["rpn.head.cls_logits.weight"] = torch.randn(5, 256, 1, 1)  # 5 anchors a place, ours 3
     f = tmp_path / "keypointrcnn_coco.pth"
     torch.save(coco, f)
     cfg = get_config("R50-P-M-40")  # the paper's 8 x 512 keypoint head: torchvision's
@@ -124,7 +125,7 @@ def test_init_loads_the_tensors_that_fit_and_names_the_fresh_ones(tmp_path):
         assert torch.equal(ours[f"roi_heads.keypoint_head.{3 * i}.weight"],
                            coco[f"roi_heads.keypoint_head.{2 * i}.weight"])
     assert torch.equal(ours["roi_heads.mask_head.1.0.weight"], coco["roi_heads.mask_head.mask_fcn2.weight"])
-    for k in ("roi_heads.keypoint_predictor.kps_score_lowres.weight",
+    for k in ("roi_heads.keypoint_predictor.kps_score_lowres.weight", "rpn.head.cls_logits.weight",
               "roi_heads.box_predictor.cls_score.weight", "roi_heads.mask_predictor.mask_fcn_logits.weight"):
         assert k in fresh and torch.equal(ours[k], before[k]), k
 

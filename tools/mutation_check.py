@@ -254,6 +254,12 @@ MUTATIONS = [
      "if k in ours and ours[k].shape == t.shape\n", "if k in ours\n", "tests/test_maskrcnn.py -k init_loads"),
     ("--init: COCO's predictors loaded where the shapes fit", "graspme_bench/baselines/maskrcnn/train.py",
      "and (ours_run or not k.startswith(_PREDICTORS))]", "]", "tests/test_maskrcnn.py -k init_loads"),
+    ("ultralytics plugin: class index without the +1 save_json adds",
+     "graspme_bench/baselines/ultralytics_yolo.py", '"category_id": int(cls[j]) + 1,',
+     '"category_id": int(cls[j]),', "tests/test_ultralytics_plugin.py"),
+    ("ultralytics plugin: bbox as x1 y1 x2 y2", "graspme_bench/baselines/ultralytics_yolo.py",
+     "round(x2 - x1, 2), round(y2 - y1, 2)]}", "round(x2, 2), round(y2, 2)]}",
+     "tests/test_ultralytics_plugin.py"),
 ]
 
 

@@ -82,12 +82,14 @@ def _index_base(records: list[dict], n: int, base: str, path: Path) -> int:
     return 0 if 0 in ids else 1  # Ultralytics 8.4 counts from 1; an id 0 can only count from 0
 
 
-def _detections(path: Path | None, field: str, names: list[str], by_name: dict[str, dict], num_kp: int,
-                image_ids: set[int], index_base: str) -> list[dict]:
+def _detections(path: Path | list[dict] | None, field: str, names: list[str], by_name: dict[str, dict],
+                num_kp: int, image_ids: set[int], index_base: str) -> list[dict]:
     """One file's detections as ours (`field`: "keypoints" for pose, "segmentation" for segment)."""
     if path is None:
         return []
-    raw = _load(path)
+    raw = path if isinstance(path, list) else _load(path)  # a file, or records made in memory
+    if isinstance(path, list):
+        path = f"the model's {field} detections"  # how the messages below name them
     base = _index_base(raw, len(names), index_base, path) if raw else 0
     out = []
     for i, r in enumerate(raw):
@@ -139,9 +141,11 @@ def _merge(poses: list[dict], segs: list[dict]) -> int:
     return merged
 
 
-def convert(pose_json: Path | None, names: list[str], categories: list[dict], image_ids: set[int],
-            seg_json: Path | None = None, index_base: str = "auto") -> tuple[list[dict], dict]:
-    """The predictions, and counts of what was done."""
+def convert(pose_json: Path | list[dict] | None, names: list[str], categories: list[dict],
+            image_ids: set[int], seg_json: Path | list[dict] | None = None,
+            index_base: str = "auto") -> tuple[list[dict], dict]:
+    """The predictions, and counts of what was done. pose_json / seg_json: a file Ultralytics
+    wrote, or the same records in memory (the `ultralytics` baseline plugin's)."""
     by_name = {c["name"]: c for c in categories}
     unknown = [n for n in names if n not in by_name]
     if unknown:
