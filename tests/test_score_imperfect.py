@@ -540,3 +540,53 @@ def test_the_operating_point_is_the_file_cut_at_score_min(tmp_path, part_ds, sco
     more = _score(tmp_path, preds + junk, part_ds, score_min=score_min)["operating_point"]["metrics"]
     assert more == op["metrics"]
     assert rep["metrics"]["matched"] >= op["metrics"]["matched"]
+
+
+def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypatch):
+    """The prefilter that spares rasterizing far detections is exact: over random pairs (lines
+    and surfaces, widths 3-16, near and far) no pair with an IoU >= 0.5 is skipped, and on noisy
+    predictions AP_manifold is the same with the prefilter switched off."""
+    from graspme_bench.score import manifold_ap
+    from graspme_bench.score.api import load_predictions
+    from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.region import patch, patch_iou
+
+    rng = np.random.default_rng(7)
+    skipped = 0
+    for n in range(1500):
+        k = int(rng.integers(1, 6))
+        manifold = "surface" if n % 3 == 0 else "line"
+        width = float(rng.integers(3, 17))
+        g = rng.uniform(0, 80, (k, 2))
+        d = g + rng.normal(0, [0.5, 2, 6, 20][n % 4], (k, 2))
+        gp = patch(g, manifold, width, 512)
+        near = manifold_ap._may_reach_half(d[None], g, width, gp.area)[0]
+        iou = patch_iou(gp, patch(d, manifold, width, 512))
+        assert near or iou < 0.5, (g, d, manifold, width, iou)
+        skipped += not near
+    assert skipped > 100  # it does spare work
+    # the tightest case: a filled square shifted until its IoU is near 0.5 (the bound within a
+    # few points of the true intersection)
+    square = np.array([[10.0, 10], [50, 10], [50, 50], [10, 50]])
+    tight = 0
+    for dx in np.linspace(8, 16, 17):
+        shifted = square + [dx, dx / 2]
+        gp = patch(square, "surface", 4.0, 512)
+        iou = patch_iou(gp, patch(shifted, "surface", 4.0, 512))
+        assert manifold_ap._may_reach_half(shifted[None], square, 4.0, gp.area)[0] or iou < 0.5
+        tight += 0.5 <= iou < 0.6
+    assert tight >= 3
+    ds = request.getfixturevalue("part_ds")
+    gt = load_ground_truth(ds)
+    path = ds.parent / "noisy-prefilter.json"
+    path.write_text(json.dumps(_noisy(ds, seed=5)))
+    try:
+        records = load_predictions(path, gt).records
+    finally:
+        path.unlink()
+    for agnostic in (False, True):
+        with_filter = manifold_ap.ap_manifold(gt, records, agnostic)
+        with monkeypatch.context() as m:
+            m.setattr(manifold_ap, "_may_reach_half", lambda dets, *a: np.ones(len(dets), bool))
+            without = manifold_ap.ap_manifold(gt, records, agnostic)
+        assert 0 < without[0] < 100 and with_filter == without

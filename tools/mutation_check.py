@@ -221,8 +221,8 @@ MUTATIONS = [
      'op_pairs = [(p, v) for p, v in zip(pairs, metrics, strict=True) if p.pred["score"] >= score_min]',
      "op_pairs = list(zip(pairs, metrics, strict=True))", "tests/test_score_imperfect.py -k operating"),
     ("AP_manifold's similarity from all K predicted keypoints, not the first k",
-     "graspme_bench/score/manifold_ap.py", "                mine = np.clip(kp[:k], -limit, 2 * limit)",
-     "                mine = np.clip(kp, -limit, 2 * limit)", "tests/test_score_imperfect.py -k ap_manifold"),
+     "graspme_bench/score/manifold_ap.py", "            mine = np.clip(kps[:, :k], -limit, 2 * limit)",
+     "            mine = np.clip(kps, -limit, 2 * limit)", "tests/test_score_imperfect.py -k ap_manifold"),
     ("canonical order: the right end first", "graspme_bench/keypoint_order.py",
      "    if k >= 2 and _key(kp[k - 1]) < _key(kp[0]):", "    if k >= 2 and _key(kp[k - 1]) > _key(kp[0]):",
      "tests/test_torch_data.py tests/test_export.py -k canonical"),
@@ -260,6 +260,10 @@ MUTATIONS = [
     ("ultralytics plugin: bbox as x1 y1 x2 y2", "graspme_bench/baselines/ultralytics_yolo.py",
      "round(x2 - x1, 2), round(y2 - y1, 2)]}", "round(x2, 2), round(y2, 2)]}",
      "tests/test_ultralytics_plugin.py"),
+    ("AP_manifold's prefilter: the whole ground truth asked to fit the boxes' overlap",
+     "graspme_bench/score/manifold_ap.py",
+     "    return bound >= 0.5 * gt_area", "    return bound >= gt_area",
+     "tests/test_score_imperfect.py -k skips_only"),
 ]
 
 

@@ -37,7 +37,7 @@ class _ManifoldSimilarity:
         if len(gts) == 0 or len(dts) == 0:
             return []
         ious = np.zeros((len(dts), len(gts)))
-        kps = [np.asarray(d["keypoints"], dtype=np.float64).reshape(-1, 3)[:, :2] for d in dts]
+        kps = np.array([np.asarray(d["keypoints"], dtype=np.float64).reshape(-1, 3)[:, :2] for d in dts])
         made: dict[tuple[int, int, str, float], Patch] = {}  # a detection's patch per (k, manifold, width)
         for j, g in enumerate(gts):
             info = self.gt_info.get(g["id"])
@@ -46,16 +46,28 @@ class _ManifoldSimilarity:
             pts, manifold, width, limit = info
             k = len(pts)
             gp = patch(pts, manifold, width, limit)
-            lo, hi = pts.min(axis=0) - width, pts.max(axis=0) + width
-            for i, kp in enumerate(kps):
-                mine = np.clip(kp[:k], -limit, 2 * limit)
-                if (mine.max(axis=0) < lo).any() or (mine.min(axis=0) > hi).any():
-                    continue  # the regions cannot meet
-                key = (i, k, manifold, width)
+            mine = np.clip(kps[:, :k], -limit, 2 * limit)  # [D, k, 2], as patch() clips them
+            near = _may_reach_half(mine, np.clip(pts, -limit, 2 * limit), width, gp.area)
+            for i in np.flatnonzero(near):
+                key = (int(i), k, manifold, width)
                 if key not in made:
-                    made[key] = patch(mine, manifold, width, limit)
+                    made[key] = patch(mine[i], manifold, width, limit)
                 ious[i, j] = patch_iou(gp, made[key])
         return ious
+
+
+def _may_reach_half(dets: np.ndarray, gt: np.ndarray, width: float, gt_area: float) -> np.ndarray:
+    """Which detections' regions ([D, k, 2] points) can have an IoU >= 0.5 with the ground
+    truth's (its points [k, 2], coverage `gt_area`). COCOeval's thresholds start at 0.5, so an
+    IoU below it matches at none and counts as 0: skipping those is exact. A pixel is covered
+    only within width / 2 + 0.5 of a polyline, so the intersection lies in the two point boxes
+    widened by that much, and holds at most (Lx + 1)(Ly + 1) pixel centres; IoU <= I / gt_area."""
+    reach = width / 2 + 0.5
+    lo = np.maximum(dets.min(axis=1), gt.min(axis=0)) - reach
+    hi = np.minimum(dets.max(axis=1), gt.max(axis=0)) + reach
+    span = hi - lo
+    bound = np.where((span > 0).all(axis=1), np.prod(np.floor(np.clip(span, 0, None)) + 1, axis=1), 0.0)
+    return bound >= 0.5 * gt_area
 
 
 def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]:
