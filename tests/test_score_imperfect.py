@@ -503,20 +503,26 @@ def test_ap_manifold_per_class_and_class_agnostic(tmp_path):
     assert _score(tmp_path, [pred], ds, class_agnostic=True)["metrics"]["AP_manifold"] == pytest.approx(100.0)
 
 
-@pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
-def test_ap_manifold_is_the_same_with_either_coco_backend(request, which):
+def _noisy_records(ds, seed):
+    """The ground truth of subset `ds` and noisy predictions of it, read as the scorer reads a file."""
     from graspme_bench.score.api import load_predictions
     from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(ds)
+    path = ds.parent / f"noisy-{seed}.json"
+    path.write_text(json.dumps(_noisy(ds, seed=seed)))
+    try:
+        return gt, load_predictions(path, gt).records
+    finally:
+        path.unlink()
+
+
+@pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
+def test_ap_manifold_is_the_same_with_either_coco_backend(request, which):
     from graspme_bench.score.manifold_ap import ap_manifold
 
     ds = request.getfixturevalue(which)
-    gt = load_ground_truth(ds)
-    path = ds.parent / f"noisy-{which}.json"
-    path.write_text(json.dumps(_noisy(ds, seed=3)))
-    try:
-        records = load_predictions(path, gt).records
-    finally:
-        path.unlink()
+    gt, records = _noisy_records(ds, seed=3)
     for agnostic in (False, True):
         fast, per_fast = ap_manifold(gt, records, agnostic, "faster")
         ref, per_ref = ap_manifold(gt, records, agnostic, "pycocotools")
@@ -547,8 +553,6 @@ def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypat
     and surfaces, widths 3-16, near and far) no pair with an IoU >= 0.5 is skipped, and on noisy
     predictions AP_manifold is the same with the prefilter switched off."""
     from graspme_bench.score import manifold_ap
-    from graspme_bench.score.api import load_predictions
-    from graspme_bench.score.groundtruth import load_ground_truth
     from graspme_bench.score.region import patch, patch_iou
 
     rng = np.random.default_rng(7)
@@ -576,14 +580,7 @@ def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypat
         assert manifold_ap._may_reach_half(shifted[None], square, 4.0, gp.area)[0] or iou < 0.5
         tight += 0.5 <= iou < 0.6
     assert tight >= 3
-    ds = request.getfixturevalue("part_ds")
-    gt = load_ground_truth(ds)
-    path = ds.parent / "noisy-prefilter.json"
-    path.write_text(json.dumps(_noisy(ds, seed=5)))
-    try:
-        records = load_predictions(path, gt).records
-    finally:
-        path.unlink()
+    gt, records = _noisy_records(request.getfixturevalue("part_ds"), seed=5)
     for agnostic in (False, True):
         with_filter = manifold_ap.ap_manifold(gt, records, agnostic)
         with monkeypatch.context() as m:
