@@ -71,8 +71,6 @@ def test_sigterm_saves_a_checkpoint_and_the_same_command_resumes(tmp_path, part_
     import subprocess
     import sys
 
-    from graspme_bench.baselines.maskrcnn.train import train
-
     n = 8
     run = tmp_path / "stopped"
     cmd = [sys.executable, "-m", "graspme_bench", *_train_argv(part_root, run, n)]
@@ -90,9 +88,12 @@ def test_sigterm_saves_a_checkpoint_and_the_same_command_resumes(tmp_path, part_
     assert 2 <= ck["iteration"] < n and not (run / "model_final.pt").exists()
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0 and f"resuming R50-P-M-40 at iteration {ck['iteration']}" in r.stderr, r.stderr
-    cfg = _tiny(n, checkpoint_every=1000)
-    whole = train(cfg, part_root / "test", tmp_path / "whole", log=lambda m: None)
-    assert _equal(_weights(whole), _weights(run / "model_final.pt"))
+    # the same command never stopped, in a process like the stopped one's (same environment,
+    # same threads: a CPU's float sums depend on how many threads share them)
+    whole = tmp_path / "whole"
+    r = subprocess.run([*cmd[:-1], str(whole)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert _equal(_weights(whole / "model_final.pt"), _weights(run / "model_final.pt"))
 
 
 def test_init_loads_the_tensors_that_fit_and_names_the_fresh_ones(tmp_path):
