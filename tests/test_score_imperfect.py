@@ -564,7 +564,7 @@ def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypat
         g = rng.uniform(0, 80, (k, 2))
         d = g + rng.normal(0, [0.5, 2, 6, 20][n % 4], (k, 2))
         gp = patch(g, manifold, width, 512)
-        near = manifold_ap._may_reach_half(d[None], g, width, gp.area)[0]
+        near = manifold_ap._may_reach_half(d[None], gp, width)[0]
         iou = patch_iou(gp, patch(d, manifold, width, 512))
         assert near or iou < 0.5, (g, d, manifold, width, iou)
         skipped += not near
@@ -577,7 +577,7 @@ def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypat
         shifted = square + [dx, dx / 2]
         gp = patch(square, "surface", 4.0, 512)
         iou = patch_iou(gp, patch(shifted, "surface", 4.0, 512))
-        assert manifold_ap._may_reach_half(shifted[None], square, 4.0, gp.area)[0] or iou < 0.5
+        assert manifold_ap._may_reach_half(shifted[None], gp, 4.0)[0] or iou < 0.5
         tight += 0.5 <= iou < 0.6
     assert tight >= 3
     gt, records = _noisy_records(request.getfixturevalue("part_ds"), seed=5)

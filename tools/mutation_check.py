@@ -260,9 +260,9 @@ MUTATIONS = [
     ("ultralytics plugin: bbox as x1 y1 x2 y2", "graspme_bench/baselines/ultralytics_yolo.py",
      "round(x2 - x1, 2), round(y2 - y1, 2)]}", "round(x2, 2), round(y2, 2)]}",
      "tests/test_ultralytics_plugin.py"),
-    ("AP_manifold's prefilter: the whole ground truth asked to fit the boxes' overlap",
+    ("AP_manifold's prefilter: the whole ground truth asked to lie in the detection's box",
      "graspme_bench/score/manifold_ap.py",
-     "    return bound >= 0.5 * gt_area", "    return bound >= gt_area",
+     "    return inside >= (0.5 - 1e-9) * gp.area", "    return inside >= gp.area",
      "tests/test_score_imperfect.py -k skips_only"),
 ]
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+from dataclasses import dataclass
 
 import numpy as np
 from pycocotools import mask as mask_utils
@@ -172,27 +173,52 @@ def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms):
     return E
 
 
-def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
-             symmetric: bool = False, backend: str | None = None) -> tuple[float | None, dict]:
-    """AP@[.5:.95] in percent (None when no record carries what `iou_type` needs) and the AP
-    of each category (by ground-truth category id; {} when class-agnostic)."""
+@dataclass
+class Inputs:
+    """What COCOeval reads for one task: the ground truth (a copy, class-agnostic or not) and the
+    detections as COCO objects. The keypoint evaluations (AP_kp, AP_kp_sym, AP_manifold) share
+    one: COCOeval marks the same flags on it each time, and building it costs as much as an
+    evaluation's matching."""
+
+    dataset: dict
+    coco_gt: object
+    coco_dt: object
+
+
+def inputs(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
+           backend: str | None = None) -> Inputs | None:
+    """The COCO objects for `iou_type` (None when no record carries what it needs)."""
     backend = backend_name(backend)
     field = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
     dts = [{"image_id": r["image_id"], "score": r["score"], field: r[field],
             "category_id": AGNOSTIC_ID if class_agnostic else r["category_id"]}
            for r in records if field in r]
     if not dts:
-        return None, {}
+        return None
     dataset = gt_dataset(gt, class_agnostic)
-    coco_gt = _coco(dataset, backend)
+    with contextlib.redirect_stdout(io.StringIO()):
+        coco_gt = _coco(dataset, backend)
+        coco_dt = _load_results(coco_gt, dts, iou_type, backend)
+    return Inputs(dataset, coco_gt, coco_dt)
+
+
+def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
+             symmetric: bool = False, backend: str | None = None,
+             given: Inputs | None = None) -> tuple[float | None, dict]:
+    """AP@[.5:.95] in percent (None when no record carries what `iou_type` needs) and the AP
+    of each category (by ground-truth category id; {} when class-agnostic). `given`: the
+    inputs(...) of these records, made already."""
+    backend = backend_name(backend)
+    made = given or inputs(gt, records, iou_type, class_agnostic, backend)
+    if made is None:
+        return None, {}
     perms = None
     if symmetric:
         perms = {a["id"]: gt.permutations(a.get("_type", a["category_id"]))
-                 for a in dataset["annotations"]}
+                 for a in made.dataset["annotations"]}
     sigmas = np.full(gt.num_keypoints, gt.oks_sigma) if iou_type == "keypoints" else None
     with contextlib.redirect_stdout(io.StringIO()):
-        coco_dt = _load_results(coco_gt, dts, iou_type, backend)
-        E = _evaluator(backend, coco_gt, coco_dt, iou_type, sigmas, perms)
+        E = _evaluator(backend, made.coco_gt, made.coco_dt, iou_type, sigmas, perms)
         E.evaluate()
         E.accumulate()
         E.summarize()

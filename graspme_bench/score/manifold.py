@@ -26,7 +26,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
-from graspme_bench.score.region import patch, patch_iou
+from graspme_bench.score.region import Patch, patch, patch_iou
 
 MATCH_THRESHOLD = 0.5
 
@@ -119,30 +119,44 @@ def match(gt: GroundTruth, records: list[dict], class_agnostic: bool) -> list[Pa
     return pairs
 
 
-def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
-    """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints."""
+def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A pair's manifolds: the ground truth's k existing keypoints [k, 2], the prediction's first
+    k ("clip") and its keypoints but those it flags absent ("full"; all K if fewer than 2 remain)."""
+    kg = np.asarray(gt_ann["keypoints"], float).reshape(-1, 3)
+    k = int((kg[:, 2] > 0).sum())
+    kp3 = np.asarray(pred["keypoints"], float).reshape(-1, 3)
+    flagged = kp3[:, 2] != 0
+    full = kp3[flagged, :2] if flagged.sum() >= 2 else kp3[:, :2]
+    return kg[:k, :2], kp3[:k, :2], full
+
+
+def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray, manifold: str, width: float, limit: float,
+              clip_patch: Patch | None = None) -> tuple[float, float]:
+    """IoU_clip and IoU_full of a pair against the ground truth's patch `gp` (the clip manifold's
+    patch when it was made already)."""
+    iou_clip = patch_iou(gp, clip_patch or patch(clip, manifold, width, limit))
+    if len(full) == len(clip) and np.array_equal(full, clip):
+        return iou_clip, iou_clip
+    return iou_clip, patch_iou(gp, patch(full, manifold, width, limit))
+
+
+def pair_metrics(gt: GroundTruth, pair: Pair, ious: tuple[float, float] | None = None) -> dict | None:
+    """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints;
+    `ious`: its (IoU_clip, IoU_full) when computed already (by AP_manifold's pass)."""
     if "keypoints" not in pair.pred:
         return None
-    cat = gt.categories[pair.category_id]
-    kg = np.asarray(pair.gt["keypoints"], float).reshape(-1, 3)
-    k = int((kg[:, 2] > 0).sum())
-    kp3 = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)
-    kp = kp3[:, :2]
-    full = kp[kp3[:, 2] != 0] if (kp3[:, 2] != 0).sum() >= 2 else kp
-    g = kg[:k, :2]
-    w = line_width(pair.gt["bbox"])
-    image = gt.images[pair.gt["image_id"]]
-    limit = float(max(image["width"], image["height"]))
-    manifold = cat.get("manifold", "line")
-    dist = np.linalg.norm(kp[:k] - g, axis=1).mean()
+    g, clip, full = pair_points(pair.gt, pair.pred)
+    kp = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:, :2]
+    dist = np.linalg.norm(clip - g, axis=1).mean()
     dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
                    for perm in gt.permutations(pair.category_id))
-    if len(full) == k and np.array_equal(full, kp[:k]):
-        iou_clip = iou_full = manifold_iou(g, full, manifold, w, limit)
-    else:
-        iou_clip, iou_full = manifold_ious(g, [kp[:k], full], manifold, w, limit)
-    return {"iou_clip": iou_clip, "iou_full": iou_full,
-            "dist": float(dist), "dist_sym": float(dist_sym)}
+    if ious is None:
+        image = gt.images[pair.gt["image_id"]]
+        limit = float(max(image["width"], image["height"]))
+        manifold = gt.categories[pair.category_id].get("manifold", "line")
+        w = line_width(pair.gt["bbox"])
+        ious = ious_of_pair(patch(g, manifold, w, limit), clip, full, manifold, w, limit)
+    return {"iou_clip": ious[0], "iou_full": ious[1], "dist": float(dist), "dist_sym": float(dist_sym)}
 
 
 def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[int, float] | None]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from graspme_bench.score import coco
 from graspme_bench.score.groundtruth import GroundTruth
-from graspme_bench.score.manifold import line_width
+from graspme_bench.score.manifold import Pair, ious_of_pair, line_width, pair_points
 from graspme_bench.score.region import Patch, patch, patch_iou
 
 MAX_DETS = 100
@@ -29,6 +29,9 @@ class _ManifoldSimilarity:
     """computeOks replaced by the manifold IoU of every detection with every ground truth."""
 
     gt_info: dict[int, tuple[np.ndarray, str, float, float]]  # ann id -> points, manifold, width, limit
+    # the matched pairs whose IoUs are wanted (ann id -> (dt id, record)), and those IoUs
+    pairs: dict[int, tuple[int, dict]]
+    pair_results: dict[int, tuple[float, float]]
 
     def computeOks(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
         gts, dts = self._gt_dt(imgId, catId)
@@ -47,27 +50,40 @@ class _ManifoldSimilarity:
             k = len(pts)
             gp = patch(pts, manifold, width, limit)
             mine = np.clip(kps[:, :k], -limit, 2 * limit)  # [D, k, 2], as patch() clips them
-            near = _may_reach_half(mine, np.clip(pts, -limit, 2 * limit), width, gp.area)
+            near = _may_reach_half(mine, gp, width)
             for i in np.flatnonzero(near):
                 key = (int(i), k, manifold, width)
                 if key not in made:
                     made[key] = patch(mine[i], manifold, width, limit)
                 ious[i, j] = patch_iou(gp, made[key])
+            if g["id"] in self.pairs:  # the matched pair's IoUs while its patches are at hand
+                dt_id, rec = self.pairs[g["id"]]
+                i = next((i for i, d in enumerate(dts) if d["id"] == dt_id), None)
+                _, clip, full = pair_points(g, rec)
+                self.pair_results[g["id"]] = ious_of_pair(gp, clip, full, manifold, width, limit,
+                                                    made.get((i, k, manifold, width)))
         return ious
 
 
-def _may_reach_half(dets: np.ndarray, gt: np.ndarray, width: float, gt_area: float) -> np.ndarray:
+def _may_reach_half(dets: np.ndarray, gp: Patch, width: float) -> np.ndarray:
     """Which detections' regions ([D, k, 2] points) can have an IoU >= 0.5 with the ground
-    truth's (its points [k, 2], coverage `gt_area`). COCOeval's thresholds start at 0.5, so an
-    IoU below it matches at none and counts as 0: skipping those is exact. A pixel is covered
-    only within width / 2 + 0.5 of a polyline, so the intersection lies in the two point boxes
-    widened by that much, and holds at most (Lx + 1)(Ly + 1) pixel centres; IoU <= I / gt_area."""
+    truth's patch `gp`. COCOeval's thresholds start at 0.5, so an IoU below it matches at none
+    and counts as 0: skipping those is exact. A detection covers no pixel farther than
+    width / 2 + 0.5 from its points' box, so the intersection is at most the ground truth's
+    coverage inside that widened box (a summed-area table gives it), and the union at least
+    the ground truth's area: IoU <= that coverage / the ground truth's area."""
     reach = width / 2 + 0.5
-    lo = np.maximum(dets.min(axis=1), gt.min(axis=0)) - reach
-    hi = np.minimum(dets.max(axis=1), gt.max(axis=0)) + reach
-    span = hi - lo
-    bound = np.where((span > 0).all(axis=1), np.prod(np.floor(np.clip(span, 0, None)) + 1, axis=1), 0.0)
-    return bound >= 0.5 * gt_area
+    h, w = gp.cover.shape
+    table = np.zeros((h + 1, w + 1))
+    table[1:, 1:] = gp.cover.cumsum(0).cumsum(1)
+    # pixel columns [x0, x1) and rows [y0, y1) of the patch that the detection may cover
+    x0 = np.clip(np.floor(dets[:, :, 0].min(axis=1) - reach).astype(np.int64) - gp.x0, 0, w)
+    x1 = np.clip(np.ceil(dets[:, :, 0].max(axis=1) + reach).astype(np.int64) + 1 - gp.x0, 0, w)
+    y0 = np.clip(np.floor(dets[:, :, 1].min(axis=1) - reach).astype(np.int64) - gp.y0, 0, h)
+    y1 = np.clip(np.ceil(dets[:, :, 1].max(axis=1) + reach).astype(np.int64) + 1 - gp.y0, 0, h)
+    inside = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
+    # a margin for the sums' rounding: an IoU of exactly 0.5 is matched at 0.5
+    return inside >= (0.5 - 1e-9) * gp.area
 
 
 def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]:
@@ -84,30 +100,34 @@ def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]
     return out
 
 
-def _evaluator(backend: str, coco_gt, coco_dt, info):
+def _evaluator(backend: str, coco_gt, coco_dt, info, pairs):
     E = coco.with_similarity(_ManifoldSimilarity, backend, coco_gt, coco_dt, "keypoints")
-    E.gt_info = info
+    E.gt_info, E.pairs, E.pair_results = info, pairs, {}
     E.params.maxDets = [MAX_DETS]
     return E
 
 
 def ap_manifold(gt: GroundTruth, records: list[dict], class_agnostic: bool,
-                backend: str | None = None) -> tuple[float | None, dict]:
+                backend: str | None = None, pairs: list[Pair] = (),
+                pair_ious: dict | None = None, given: coco.Inputs | None = None) -> tuple[float | None, dict]:
     """AP_manifold in percent (None when no record has keypoints) and per category (by
-    ground-truth category id; {} when class-agnostic)."""
+    ground-truth category id; {} when class-agnostic). `pair_ious`, if given, is filled with
+    (IoU_clip, IoU_full) of the matched `pairs` (by ground-truth id) whose patches this pass
+    made anyway: each manifold is rasterized once for both. `given`: the keypoints' coco.inputs,
+    made already."""
     backend = coco.backend_name(backend)
-    dts = [{"image_id": r["image_id"], "score": r["score"], "keypoints": r["keypoints"],
-            "category_id": coco.AGNOSTIC_ID if class_agnostic else r["category_id"]}
-           for r in records if "keypoints" in r]
-    if not dts:
+    made = given or coco.inputs(gt, records, "keypoints", class_agnostic, backend)
+    if made is None:
         return None, {}
-    dataset = coco.gt_dataset(gt, class_agnostic)
+    # the detections as COCO holds them: numbered from 1 in the order of the records with keypoints
+    dt_id = {id(r): n + 1 for n, r in enumerate(r for r in records if "keypoints" in r)}
+    wanted = {p.gt["id"]: (dt_id[id(p.pred)], p.pred) for p in pairs if id(p.pred) in dt_id}
     with contextlib.redirect_stdout(io.StringIO()):
-        coco_gt = coco._coco(dataset, backend)
-        coco_dt = coco._load_results(coco_gt, dts, "keypoints", backend)
-        E = _evaluator(backend, coco_gt, coco_dt, _gt_info(gt))
+        E = _evaluator(backend, made.coco_gt, made.coco_dt, _gt_info(gt), wanted)
         E.evaluate()
         E.accumulate()
+    if pair_ious is not None:
+        pair_ious.update(E.pair_results)
     prec = np.asarray(E.eval["precision"])[:, :, :, 0, -1]  # [T, R, K], area "all", 100 detections
     ap = float(np.mean(prec[prec > -1]) * 100) if (prec > -1).any() else 0.0
     per_cat = {}

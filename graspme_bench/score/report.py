@@ -64,11 +64,14 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         notes.append("no predictions: every AP is 0")
         m.update(AP_bb=0.0, AP_segm=0.0, AP_kp=0.0, AP_kp_sym=0.0)
         per_ap: dict[str, dict] = {}
+        kp_inputs = None
     else:
         m["AP_bb"], ap_bb = coco.evaluate(gt, _with_boxes(records), "bbox", class_agnostic)
         m["AP_segm"], ap_segm = coco.evaluate(gt, records, "segm", class_agnostic)
-        m["AP_kp"], ap_kp = coco.evaluate(gt, records, "keypoints", class_agnostic)
-        m["AP_kp_sym"], ap_kps = coco.evaluate(gt, records, "keypoints", class_agnostic, symmetric=True)
+        kp_inputs = coco.inputs(gt, records, "keypoints", class_agnostic)
+        m["AP_kp"], ap_kp = coco.evaluate(gt, records, "keypoints", class_agnostic, given=kp_inputs)
+        m["AP_kp_sym"], ap_kps = coco.evaluate(gt, records, "keypoints", class_agnostic, symmetric=True,
+                                               given=kp_inputs)
         per_ap = {"AP_bb": ap_bb, "AP_segm": ap_segm, "AP_kp": ap_kp, "AP_kp_sym": ap_kps}
         if not has["bbox"] and not has["segmentation"]:
             notes.append("AP_bb is null: no prediction has a bbox or a mask")
@@ -77,16 +80,18 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         if not has["keypoints"]:
             notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
-    m["AP_manifold"], per_ap["AP_manifold"] = (ap_manifold(gt, records, class_agnostic) if records
-                                               else (0.0, {}))
+    pairs = manifold.match(gt, records, class_agnostic)
+    ious: dict[int, tuple[float, float]] = {}  # the pairs' IoUs, from AP_manifold's rasterization
+    m["AP_manifold"], per_ap["AP_manifold"] = (ap_manifold(gt, records, class_agnostic, pairs=pairs,
+                                                           pair_ious=ious, given=kp_inputs)
+                                               if records else (0.0, {}))
     gt_boxes = boxes_from_ground_truth(gt, records)
     if gt_boxes:
         m["AP_bb"] = None
         per_ap["AP_bb"] = {}
         notes.append("the boxes are the ground truth's (no masks): AP_bb is not the method's and is "
                      "left out (-); the keypoint and manifold figures are those of keypoints in true boxes")
-    pairs = manifold.match(gt, records, class_agnostic)
-    metrics = [manifold.pair_metrics(gt, p) for p in pairs]
+    metrics = [manifold.pair_metrics(gt, p, ious.get(p.gt["id"])) for p in pairs]
     values = [(p.category_id, v) for p, v in zip(pairs, metrics, strict=True) if v is not None]
     terms = manifold.closest_set_distances(gt, records)
     nearest = [t for t in terms if t is not None]

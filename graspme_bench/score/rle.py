@@ -37,9 +37,10 @@ def _counts_ok(strings: list[bytes], areas: list[int]) -> np.ndarray:
     if not ok.any():
         return ok
     buf = np.frombuffer(b"".join(strings), dtype=np.uint8)
-    seg = np.repeat(np.arange(n), lengths)
     # the 64-character alphabet, and a last character that ends a run (no 0x20 bit)
-    ok &= np.bincount(seg, weights=(buf < 48) | (buf > 48 + 63), minlength=n) == 0
+    outside = (buf < 48) | (buf > 48 + 63)
+    if outside.any():
+        ok &= np.bincount(np.repeat(np.arange(n), lengths), weights=outside, minlength=n) == 0
     last = np.cumsum(lengths)[ok] - 1
     ok[np.flatnonzero(ok)[(buf[last] - 48) & 0x20 != 0]] = False
     keep = np.flatnonzero(ok)
@@ -59,7 +60,7 @@ def _runs_cover(strings: list[bytes], areas: list[int]) -> np.ndarray:
     starts = np.empty(nruns, dtype=np.int32)
     starts[0], starts[1:] = 0, end_idx[:-1] + 1
     run_len = end_idx - starts + 1
-    run_seg = np.searchsorted(np.cumsum(lengths), end_idx, side="right").astype(np.int32)
+    run_seg = np.repeat(np.arange(n, dtype=np.int32), lengths)[end_idx]  # each run's mask
     ok[run_seg[run_len > MAX_CHUNKS]] = False
     pos = np.arange(len(v), dtype=np.int32) - np.repeat(starts, run_len)
     np.minimum(pos, MAX_CHUNKS - 1, out=pos)
@@ -77,7 +78,10 @@ def _runs_cover(strings: list[bytes], areas: list[int]) -> np.ndarray:
         # run m >= 3 adds the run two before it: cumulative sums along each mask and parity
         vals = counts[sel]
         cs = np.cumsum(vals)
-        start = np.searchsorted(run_seg[sel], run_seg[sel])
+        seg = run_seg[sel]
+        first = np.ones(len(sel), dtype=bool)
+        first[1:] = seg[1:] != seg[:-1]
+        start = np.maximum.accumulate(np.where(first, np.arange(len(sel)), 0))  # of its chain
         counts[sel] = cs - (cs[start] - vals[start])
     ok[run_seg[counts < 0]] = False
     totals = np.bincount(run_seg, weights=counts, minlength=n)

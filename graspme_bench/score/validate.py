@@ -42,12 +42,12 @@ def _reject_constant(name: str):
     raise PredictionsError(f"not valid JSON: {name} is not a number JSON allows")
 
 
-def _no_duplicates(pairs):
-    out = {}
-    for k, v in pairs:
-        if k in out:
-            raise PredictionsError(f"not valid JSON: duplicate key {k!r} in an object")
-        out[k] = v
+def _no_duplicates(pairs: list):
+    out = dict(pairs)
+    if len(out) != len(pairs):  # rare: find the key to name it
+        seen = set()
+        k = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise PredictionsError(f"not valid JSON: duplicate key {k!r} in an object")
     return out
 
 
@@ -217,6 +217,13 @@ def _check_numbers(items: list[tuple[int, list]], length: int, shape_msg: str, v
 
 
 def _check_rle(seg, image: dict, where: str) -> dict:
+    # the common case first, in as few steps as it takes (100,000 masks a file)
+    if type(seg) is dict and len(seg) == 2:
+        size, counts = seg.get("size"), seg.get("counts")
+        if (type(size) is list and len(size) == 2 and type(size[0]) is int and type(size[1]) is int
+                and size[0] == image["height"] and size[1] == image["width"]
+                and type(counts) is str and counts.isascii()):
+            return {"size": size, "counts": counts}
     if not isinstance(seg, dict) or set(seg) != {"size", "counts"}:
         raise PredictionsError(f"{where}: segmentation must be an RLE object {{\"size\": [h, w], "
                                f"\"counts\": ...}} (polygons are not accepted)")
