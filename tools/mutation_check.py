@@ -262,8 +262,15 @@ MUTATIONS = [
      "tests/test_ultralytics_plugin.py"),
     ("AP_manifold's prefilter: the whole ground truth asked to lie in the detection's box",
      "graspme_bench/score/manifold_ap.py",
-     "    return inside >= (0.5 - 1e-9) * gp.area", "    return inside >= gp.area",
+     "        near[i] = inside >= need", "        near[i] = inside >= gp.area",
      "tests/test_score_imperfect.py -k skips_only"),
+    ("AP_manifold's prefilter: a detection's box not widened by the line's reach on the right",
+     "graspme_bench/score/manifold_ap.py",
+     "x1 = np.clip(np.ceil(hi[:, 0] + reach)", "x1 = np.clip(np.ceil(hi[:, 0])",
+     "tests/test_score_imperfect.py -k skips_only"),
+    ("manifold region: a segment's distance clipped to [0, 1] at the top only",
+     "graspme_bench/score/region.py",
+     "            np.maximum(t, 0.0, out=t)", "            pass", "tests/test_score.py"),
 ]
 
 

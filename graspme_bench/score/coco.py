@@ -84,8 +84,7 @@ def _load_results(coco_gt, dts: list[dict], iou_type: str, backend: str):
         for i, (d, a) in enumerate(zip(dts, areas, strict=True)):
             d.update(area=a, id=i + 1, iscrowd=0)
     elif iou_type == "segm":
-        rles = [{"size": d["segmentation"]["size"], "counts": d["segmentation"]["counts"].encode()}
-                for d in dts]
+        rles = [d["segmentation"] for d in dts]  # pycocotools reads str counts as they are
         # in chunks: pycocotools' batch calls overflow a uint8 counter past 255 masks
         areas, boxes = [], []
         for s in range(0, n, 255):

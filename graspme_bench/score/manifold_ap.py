@@ -74,16 +74,22 @@ def _may_reach_half(dets: np.ndarray, gp: Patch, width: float) -> np.ndarray:
     the ground truth's area: IoU <= that coverage / the ground truth's area."""
     reach = width / 2 + 0.5
     h, w = gp.cover.shape
-    table = np.zeros((h + 1, w + 1))
-    table[1:, 1:] = gp.cover.cumsum(0).cumsum(1)
     # pixel columns [x0, x1) and rows [y0, y1) of the patch that the detection may cover
-    x0 = np.clip(np.floor(dets[:, :, 0].min(axis=1) - reach).astype(np.int64) - gp.x0, 0, w)
-    x1 = np.clip(np.ceil(dets[:, :, 0].max(axis=1) + reach).astype(np.int64) + 1 - gp.x0, 0, w)
-    y0 = np.clip(np.floor(dets[:, :, 1].min(axis=1) - reach).astype(np.int64) - gp.y0, 0, h)
-    y1 = np.clip(np.ceil(dets[:, :, 1].max(axis=1) + reach).astype(np.int64) + 1 - gp.y0, 0, h)
-    inside = table[y1, x1] - table[y0, x1] - table[y1, x0] + table[y0, x0]
+    lo, hi = dets.min(axis=1), dets.max(axis=1)
+    x0 = np.clip(np.floor(lo[:, 0] - reach).astype(np.int64) - gp.x0, 0, w)
+    x1 = np.clip(np.ceil(hi[:, 0] + reach).astype(np.int64) + 1 - gp.x0, 0, w)
+    y0 = np.clip(np.floor(lo[:, 1] - reach).astype(np.int64) - gp.y0, 0, h)
+    y1 = np.clip(np.ceil(hi[:, 1] + reach).astype(np.int64) + 1 - gp.y0, 0, h)
     # a margin for the sums' rounding: an IoU of exactly 0.5 is matched at 0.5
-    return inside >= (0.5 - 1e-9) * gp.area
+    need = (0.5 - 1e-9) * gp.area
+    near = (x1 - x0) * (y1 - y0) >= need  # each pixel's coverage is at most 1
+    if near.any():
+        table = np.zeros((h + 1, w + 1))
+        table[1:, 1:] = gp.cover.cumsum(0).cumsum(1)
+        i = np.flatnonzero(near)
+        inside = table[y1[i], x1[i]] - table[y0[i], x1[i]] - table[y1[i], x0[i]] + table[y0[i], x0[i]]
+        near[i] = inside >= need
+    return near
 
 
 def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]:

@@ -10,6 +10,7 @@ on the rectangle where they overlap.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,21 +47,40 @@ def rasterize(points: np.ndarray, manifold: str, width: float, origin: tuple[int
     reach = r + 0.5  # beyond it a pixel is not covered at all
     closed = manifold == "surface" and len(pts) > 2
     segs = _segments(pts, closed) if len(pts) > 1 else [(pts[0], pts[0])]
-    for a, b in segs:
-        x0 = max(int(np.floor(min(a[0], b[0]) - reach)), 0)
-        y0 = max(int(np.floor(min(a[1], b[1]) - reach)), 0)
-        x1 = min(int(np.ceil(max(a[0], b[0]) + reach)) + 1, w)
-        y1 = min(int(np.ceil(max(a[1], b[1]) + reach)) + 1, h)
+    # Python floats for the per-segment scalars (numpy's scalars cost ~10x more per operation);
+    # the same IEEE arithmetic, in the same order, as the array expression
+    # clip(0.5 + r - |p - a - clip(((p - a) . d) / |d|^2, 0, 1) d|, 0, 1)
+    for (ax, ay), (bx, by) in (((float(a[0]), float(a[1])), (float(b[0]), float(b[1]))) for a, b in segs):
+        x0 = max(math.floor(min(ax, bx) - reach), 0)
+        y0 = max(math.floor(min(ay, by) - reach), 0)
+        x1 = min(math.ceil(max(ax, bx) + reach) + 1, w)
+        y1 = min(math.ceil(max(ay, by) + reach) + 1, h)
         if x0 >= x1 or y0 >= y1:
             continue
-        px = np.arange(x0, x1, dtype=np.float64)[None, :] + 0.5 - a[0]
-        py = np.arange(y0, y1, dtype=np.float64)[:, None] + 0.5 - a[1]
-        dx, dy = b[0] - a[0], b[1] - a[1]
+        px = np.arange(x0, x1, dtype=np.float64)[None, :] + 0.5 - ax
+        py = np.arange(y0, y1, dtype=np.float64)[:, None] + 0.5 - ay
+        dx, dy = bx - ax, by - ay
         length2 = dx * dx + dy * dy
-        t = np.clip((px * dx + py * dy) / length2, 0.0, 1.0) if length2 > 0 else np.zeros((1, 1))
-        ex, ey = px - t * dx, py - t * dy
-        c = np.clip(0.5 + r - np.sqrt(ex * ex + ey * ey), 0.0, 1.0)
-        np.maximum(cover[y0:y1, x0:x1], c, out=cover[y0:y1, x0:x1])
+        if length2 > 0:
+            t = px * dx + py * dy
+            t /= length2
+            np.maximum(t, 0.0, out=t)  # clip to [0, 1], as ufuncs (np.clip's wrapper costs more)
+            np.minimum(t, 1.0, out=t)
+            ex = t * dx
+            np.subtract(px, ex, out=ex)
+            t *= dy
+            np.subtract(py, t, out=t)
+            ey = t
+        else:  # a point: the distance to a
+            ex, ey = np.repeat(px, y1 - y0, axis=0), py.copy()
+        ex *= ex
+        ey *= ey
+        ex += ey
+        np.sqrt(ex, out=ex)
+        np.subtract(0.5 + r, ex, out=ex)
+        np.maximum(ex, 0.0, out=ex)
+        np.minimum(ex, 1.0, out=ex)
+        np.maximum(cover[y0:y1, x0:x1], ex, out=cover[y0:y1, x0:x1])
     if closed:
         inside = np.zeros((h, w), dtype=bool)
         cx = np.arange(w, dtype=np.float64) + 0.5
