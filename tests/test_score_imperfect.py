@@ -587,3 +587,29 @@ def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypat
             m.setattr(manifold_ap, "_may_reach_half", lambda dets, *a: np.ones(len(dets), bool))
             without = manifold_ap.ap_manifold(gt, records, agnostic)
         assert 0 < without[0] < 100 and with_filter == without
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_pair_ious_taken_from_ap_manifold_equal_fresh_ones(part_ds, agnostic):
+    """The matched pairs' IoU_clip and IoU_full, taken from AP_manifold's pass (its patches
+    reused), equal those computed from scratch for each pair, to the bit."""
+    from graspme_bench.score import manifold
+    from graspme_bench.score.manifold_ap import ap_manifold
+
+    gt, records = _noisy_records(part_ds, seed=6)
+    for r in records[::2]:  # every other one with its padding flagged present: IoU_full != IoU_clip
+        kp = np.asarray(r["keypoints"], float).reshape(-1, 3)
+        kp[:, 2] = 1
+        r["keypoints"] = kp.reshape(-1).tolist()
+    pairs = manifold.match(gt, records, agnostic)
+    ious: dict = {}
+    ap_manifold(gt, records, agnostic, pairs=pairs, pair_ious=ious)
+    with_kp = [p for p in pairs if "keypoints" in p.pred]
+    assert len(with_kp) > 10 and len(ious) >= 0.9 * len(with_kp)
+    differ = 0
+    for p in with_kp:
+        fresh = manifold.pair_metrics(gt, p)
+        if p.gt["id"] in ious:
+            assert ious[p.gt["id"]] == (fresh["iou_clip"], fresh["iou_full"]), p.gt["id"]
+            differ += fresh["iou_clip"] != fresh["iou_full"]
+    assert differ > 5
