@@ -219,3 +219,47 @@ def test_a_file_that_is_not_a_checkpoint_gets_one_line(tmp_path, part_root):
         assert r.returncode == 2 and "Traceback" not in r.stderr, (f, r.stderr)
         assert len(lines) == 1 and str(f) in lines[0], (f, r.stderr)
     assert not (tmp_path / "p.json").exists()
+
+
+def test_norm_stats_auto_takes_image_statistics_for_small_batches_only():
+    from graspme_bench.baselines.maskrcnn.predict import norm_stats_for
+
+    assert norm_stats_for(get_config("R50-P-M-40")) == "running"  # Table I: 10 images a batch
+    assert norm_stats_for(get_config("R50-P-M-cpu")) == "image"  # 2 images a batch
+    assert norm_stats_for(get_config("R50-P-M-cpu").with_overrides(backbone_norm="group")) == "running"
+    assert norm_stats_for(get_config("R50-P-M-40"), "image") == "image"
+
+
+def test_image_statistics_are_each_images_own():
+    """A BatchNorm switched to image statistics normalises an image by its own per-channel mean
+    and variance (computed here independently), whatever its running buffers hold."""
+    from graspme_bench.baselines.maskrcnn.predict import use_image_statistics
+
+    bn = torch.nn.BatchNorm2d(4)
+    with torch.no_grad():
+        bn.running_mean.fill_(5.0)
+        bn.running_var.fill_(9.0)
+        bn.weight.copy_(torch.tensor([1.0, 2.0, 0.5, -1.0]))
+        bn.bias.copy_(torch.tensor([0.0, 1.0, -1.0, 3.0]))
+    model = torch.nn.Sequential(bn).eval()
+    assert use_image_statistics(model) == 1
+    x = torch.randn(1, 4, 6, 7) * 3 + 2
+    mean = x.mean(dim=(2, 3), keepdim=True)
+    var = ((x - mean) ** 2).mean(dim=(2, 3), keepdim=True)
+    want = (x - mean) / torch.sqrt(var + bn.eps) * bn.weight.view(1, -1, 1, 1) + bn.bias.view(1, -1, 1, 1)
+    with torch.no_grad():
+        assert torch.allclose(model(x), want, atol=1e-5)
+        assert torch.equal(model(x), model(x))  # nothing is updated by a forward pass
+
+
+def test_image_statistics_predictions_do_not_depend_on_the_batch(part_root, two_iterations):
+    """With image statistics each image is its own forward pass: batched by 1 or by 3, the same
+    predictions; and they are not those of the running statistics."""
+    from graspme_bench.baselines.maskrcnn.predict import predict
+
+    kw = {"score_min": 0.0, "max_detections": 5, "proposals": 50, "limit": 3}
+    one = predict(two_iterations, part_root / "test", batch_size=1, norm_stats="image", **kw)
+    three = predict(two_iterations, part_root / "test", batch_size=3, norm_stats="image", **kw)
+    running = predict(two_iterations, part_root / "test", batch_size=3, norm_stats="running", **kw)
+    assert len(one) == 15 and one == three
+    assert running != one

@@ -31,6 +31,11 @@ class MaskRCNNBaseline:
                "box_score_thresh).", min=0.0, max=1.0),
         Option("proposals", int, 1000, "RPN proposals kept after NMS per image (the box head runs "
                "on each).", min=1, max=10000),
+        Option("norm_stats", str, "auto", "What the backbone's BatchNorm normalises with: `running` "
+               "(the statistics gathered in training), `image` (each image's own, one image a "
+               "forward pass), or `auto`: image for a model trained on fewer than 8 images a batch "
+               "(whose running statistics mislead it), else running.",
+               choices=("auto", "running", "image")),
     )
     train_options = (
         Option("config", str, help="A config of `baseline configs` (the paper's Table I).", required=True),
@@ -66,7 +71,7 @@ class MaskRCNNBaseline:
 
         return predict(options["checkpoint"], Path(subset_dir), options["device"], options["batch_size"],
                        max_detections=options["max_detections"], score_min=options["score_min"],
-                       proposals=options["proposals"], progress=True)
+                       proposals=options["proposals"], norm_stats=options["norm_stats"], progress=True)
 
     def train(self, data: Path, options: dict, log: Callable[[str], None]) -> Path:
         from graspme_bench.baselines.maskrcnn.config import get_config

@@ -29,16 +29,48 @@ def load_model(checkpoint: Path, device: str = "cpu"):
     return model.to(device).eval(), cfg, ck
 
 
+# Trained on batches this small, BatchNorm's running statistics mislead the model at test time
+# (docs/TRAINING.md: on 50 Part val scenes AP_bb 11.0 with them, 31.3 with each image's own)
+IMAGE_STATS_BELOW_BATCH = 8
+NORM_STATS = ("auto", "running", "image")
+
+
+def norm_stats_for(cfg: MaskRCNNConfig, choice: str = "auto") -> str:
+    """`running` or `image`: what the backbone's BatchNorm normalises with at test time."""
+    if choice not in NORM_STATS:
+        raise GraspmeError(f"norm_stats must be one of {', '.join(NORM_STATS)}, not {choice!r}")
+    if choice != "auto":
+        return choice
+    return "image" if cfg.backbone_norm == "batch" and cfg.batch_size < IMAGE_STATS_BELOW_BATCH else "running"
+
+
+def use_image_statistics(model: torch.nn.Module) -> int:
+    """Make every BatchNorm normalise with the statistics of the batch it sees (one image at a
+    time in predict) instead of its running ones, and leave those untouched; returns how many.
+    torch's BatchNorm does so when it has no running buffers."""
+    n = 0
+    for m in model.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.running_mean = m.running_var = m.num_batches_tracked = None
+            m.track_running_stats = False
+            n += 1
+    return n
+
+
 @torch.no_grad()
 def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size: int = 2, *,
             max_detections: int = 100, score_min: float = 0.05, proposals: int = 1000,
-            progress: bool = False, loader_workers: int = 0, limit: int | None = None) -> list[dict]:
+            progress: bool = False, loader_workers: int = 0, limit: int | None = None,
+            norm_stats: str = "auto") -> list[dict]:
     """Top `max_detections` per image scoring at least `score_min`, from the best `proposals` RPN
     boxes. On a CPU the keypoint head's cost grows with the detections kept (8 convs of 512
-    channels on each ROI, about 7 GFLOP), the box head's with the proposals."""
+    channels on each ROI, about 7 GFLOP), the box head's with the proposals. `norm_stats`
+    (norm_stats_for): with `image` each image is its own forward pass, so that its predictions
+    do not depend on the images batched with it."""
     from graspme_bench.progress import Progress
 
     model, cfg, ck = load_model(checkpoint, device)
+    per_image = norm_stats_for(cfg, norm_stats) == "image" and use_image_statistics(model) > 0
     model.roi_heads.detections_per_img = max_detections
     model.roi_heads.score_thresh = score_min
     model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps them in this dict
@@ -56,7 +88,8 @@ def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size:
                                           num_workers=loader_workers, collate_fn=list,
                                           generator=torch.Generator().manual_seed(0))
     for items in batches:
-        results = model([x[0].to(device) for x in items])
+        images_in = [x[0].to(device) for x in items]
+        results = [model([x])[0] for x in images_in] if per_image else model(images_in)
         for (_, t), r in zip(items, results, strict=True):
             masks = (r["masks"][:, 0] > 0.5).cpu().numpy().astype(np.uint8)
             for j in range(len(r["scores"])):
