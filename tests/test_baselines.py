@@ -133,7 +133,10 @@ def test_maskrcnn_declares_its_options_once():
     from graspme_bench.baselines.maskrcnn.plugin import plugin
 
     names = [o.name for o in registry.run_options(plugin)]
-    assert names == ["checkpoint", "device", "batch_size", "max_detections", "score_min", "proposals"]
+    assert names == ["checkpoint", "device", "batch_size", "max_detections", "score_min", "proposals",
+                     "norm_stats"]
+    norm = next(o for o in registry.run_options(plugin) if o.name == "norm_stats")
+    assert norm.default == "auto" and norm.choices == ("auto", "running", "image")
     assert registry.trains(plugin) and "config" in [o.name for o in registry.train_options(plugin)]
     assert not registry.trains(registry.get("oracle"))
     with pytest.raises(GraspmeError, match="does not train; these do: maskrcnn"):
