@@ -130,8 +130,8 @@ def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.nd
     return kg[:k, :2], kp3[:k, :2], full
 
 
-def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray, manifold: str, width: float, limit: float,
-              clip_patch: Patch | None = None) -> tuple[float, float]:
+def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray, manifold: str, width: float,
+                 limit: float, clip_patch: Patch | None = None) -> tuple[float, float]:
     """IoU_clip and IoU_full of a pair against the ground truth's patch `gp` (the clip manifold's
     patch when it was made already)."""
     iou_clip = patch_iou(gp, clip_patch or patch(clip, manifold, width, limit))
