@@ -4,7 +4,8 @@ and scores the model on those same scenes (class-agnostic, as the M configs).
 
     python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 500]
         [--config R50-S-M-40] [--lr 0.01] [--warmup 50] [--roi-samples 16] [--batch-size 2]
-        [--backbone-norm batch|group] [--keypoint-head 8x512] [--image-size 128] [--root DIR]
+        [--backbone-norm batch|group] [--keypoint-head 8x512] [--optimizer sgd|adamw]
+        [--image-size 128] [--root DIR]
 
 Targets on the memorised scenes (issue 29), each split in under 30 minutes on 2 cores:
 AP_bb >= 90, AP_segm >= 80, AP_kp_sym >= 60, IoU_clip >= 60, mDist <= 5 px. One JSON line per
@@ -37,6 +38,7 @@ def main() -> None:
     ap.add_argument("--batch-size", type=int, default=2)
     ap.add_argument("--backbone-norm", default="batch", choices=["batch", "group"])
     ap.add_argument("--keypoint-head", default="8x512", help="COUNTxCHANNELS: the head's convs")
+    ap.add_argument("--optimizer", default="sgd", choices=["sgd", "adamw"])
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
     from graspme_bench.baselines.maskrcnn.plugin import parse_head
@@ -56,7 +58,7 @@ def main() -> None:
                 iterations=args.iterations, image_size=args.image_size, batch_size=args.batch_size,
                 lr=args.lr, warmup_iterations=args.warmup, box_batch_size_per_image=args.roi_samples,
                 checkpoint_every=args.iterations, backbone_norm=args.backbone_norm,
-                keypoint_head=parse_head(args.keypoint_head))
+                keypoint_head=parse_head(args.keypoint_head), optimizer=args.optimizer)
             t0 = time.perf_counter()
             final = train(cfg, data, root / f"run-{split}", log=lambda m: print(m, flush=True))
             seconds = time.perf_counter() - t0
@@ -67,7 +69,8 @@ def main() -> None:
                    "mdist": m["mDist"], "iterations": args.iterations, "seconds": round(seconds, 1),
                    "recipe": {k: v for k, v in cfg.to_dict().items()
                               if k in ("name", "lr", "warmup_iterations", "batch_size", "image_size",
-                                       "box_batch_size_per_image", "backbone_norm", "keypoint_head")}}
+                                       "box_batch_size_per_image", "backbone_norm", "keypoint_head",
+                                       "optimizer")}}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(json.dumps(rows))

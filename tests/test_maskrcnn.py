@@ -152,17 +152,19 @@ def test_init_from_a_run_on_the_command_line(tmp_path, part_root, two_iterations
     assert r.returncode == 2 and len(lines) == 1 and "--init" in lines[0], r.stderr
 
 
-def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root):
+@pytest.mark.parametrize("optimizer", ["sgd", "adamw"])
+def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root, optimizer):
     from graspme_bench.baselines.maskrcnn.train import train
 
-    whole = train(_tiny(4), part_root / "test", tmp_path / "a", log=lambda m: None)
-    train(_tiny(4), part_root / "test", tmp_path / "b", log=lambda m: None, stop_after=2)  # killed at 2
+    cfg = _tiny(4, optimizer=optimizer, **({"lr": 3e-4} if optimizer == "adamw" else {}))
+    whole = train(cfg, part_root / "test", tmp_path / "a", log=lambda m: None)
+    train(cfg, part_root / "test", tmp_path / "b", log=lambda m: None, stop_after=2)  # killed at 2
     assert not (tmp_path / "b" / "model_final.pt").exists()
     logs = []
-    resumed = train(_tiny(4), part_root / "test", tmp_path / "b", log=logs.append)
+    resumed = train(cfg, part_root / "test", tmp_path / "b", log=logs.append)
     assert any("resuming" in m for m in logs)
     assert _equal(_weights(whole), _weights(resumed))
-    again = train(_tiny(4), part_root / "test", tmp_path / "c", log=lambda m: None)  # the same command
+    again = train(cfg, part_root / "test", tmp_path / "c", log=lambda m: None)  # the same command
     assert _equal(_weights(whole), _weights(again))
 
 

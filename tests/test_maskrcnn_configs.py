@@ -59,6 +59,7 @@ def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
 
     for cfg in _table_i().values():
         assert cfg.backbone_norm == "batch" and cfg.keypoint_head == (512,) * 8, cfg.name
+        assert cfg.optimizer == "sgd" and cfg.momentum == 0.9, cfg.name
     for name in CPU:  # the CPU recipe: the lighter head, a warm-up, 192 px
         cfg = load_configs()[name]
         assert cfg.keypoint_head == (256,) * 4 and cfg.warmup_iterations == 100 and cfg.image_size == 192
@@ -71,3 +72,28 @@ def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
     convs = [m for m in model.roi_heads.keypoint_head.modules() if isinstance(m, torch.nn.Conv2d)]
     assert [c.out_channels for c in convs] == [64, 64]
     assert model.roi_heads.keypoint_predictor.kps_score_lowres.in_channels == 64
+
+
+def test_the_optimizer_is_the_one_named(tmp_path):
+    import pytest
+
+    torch = pytest.importorskip("torch")
+    from graspme_bench.baselines.maskrcnn.train import make_optimizer
+    from graspme_bench.errors import GraspmeError
+
+    params = [torch.nn.Parameter(torch.zeros(3))]
+    sgd = make_optimizer(get_config("R50-S-M-40"), params)
+    assert type(sgd) is torch.optim.SGD and sgd.defaults["momentum"] == 0.9 and sgd.defaults["lr"] == 0.001
+    adamw = make_optimizer(get_config("R50-S-M-40").with_overrides(optimizer="adamw", lr=3e-4), params)
+    assert type(adamw) is torch.optim.AdamW and adamw.defaults["lr"] == 3e-4
+    assert adamw.defaults["weight_decay"] == 0.0001
+    bad = tmp_path / "configs.toml"
+    bad.write_text('[defaults]\n[X]\nbackbone = "resnet50"\nsplit = "simple"\nclass_agnostic = true\n'
+                   'iterations = 1\nlr_steps = []\nlr = 0.1\nmomentum = 0.9\nweight_decay = 0.0\n'
+                   'batch_size = 1\nrpn_batch_size_per_image = 8\nbox_batch_size_per_image = 8\n'
+                   'image_size = 64\naugmentations_per_batch = 0\naugmentations = []\n'
+                   'checkpoint_every = 1\nseed = 0\noptimizer = "adam"\n')
+    with pytest.raises(GraspmeError, match="optimizer must be one of sgd, adamw"):
+        load_configs(bad)
+    bad.write_text(bad.read_text().replace('"adam"', '"adamw"'))
+    assert load_configs(bad)["X"].optimizer == "adamw"

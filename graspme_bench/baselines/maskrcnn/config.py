@@ -12,6 +12,7 @@ from graspme_bench.errors import GraspmeError
 _FILE = Path(__file__).with_name("configs.toml")
 AUGMENTATIONS = ("flip", "lighting", "saturation", "brightness", "contrast")
 NORMS = ("batch", "group")
+OPTIMIZERS = ("sgd", "adamw")
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,9 @@ class MaskRCNNConfig:
     backbone_norm: str = "batch"
     # The keypoint head's 3 x 3 convs (their channels): torchvision's and the paper's 8 x 512.
     keypoint_head: tuple[int, ...] = (512,) * 8
+    # "sgd" (with momentum: the paper's) or "adamw" (decoupled weight decay; per-parameter step
+    # sizes, which from-scratch runs of a few hundred iterations fit far faster with).
+    optimizer: str = "sgd"
 
     def lr_factor(self, it: int) -> float:
         """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""
@@ -78,6 +82,8 @@ def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
             raise GraspmeError(f"{path}: [{name}]: {e}") from None
         if cfg.backbone not in ("resnet50", "resnet101") or set(cfg.augmentations) - set(AUGMENTATIONS):
             raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
+        if cfg.optimizer not in OPTIMIZERS:
+            raise GraspmeError(f"{path}: [{name}]: optimizer must be one of {', '.join(OPTIMIZERS)}")
         if cfg.backbone_norm not in NORMS or not cfg.keypoint_head:
             raise GraspmeError(f"{path}: [{name}]: backbone_norm must be one of {', '.join(NORMS)} and "
                                f"keypoint_head a non-empty list of channels")

@@ -52,6 +52,8 @@ class MaskRCNNBaseline:
                min=4, max=4096),
         Option("keypoint_head", str, help="Override the keypoint head's convs as COUNTxCHANNELS "
                "(the paper's 8x512; the CPU configs' 4x256)."),
+        Option("optimizer", str, help="Override the config's: sgd (momentum 0.9, the paper's) or adamw "
+               "(from-scratch short runs; pair it with an lr near 0.0003).", choices=("sgd", "adamw")),
         Option("init", Path, help="Start from the tensors of a local file whose names and shapes fit "
                "(torchvision's COCO keypointrcnn_resnet50_fpn state dict, or RUN/model_final.pt); "
                "the predictors for this split's classes and keypoints start fresh."),
@@ -81,7 +83,7 @@ class MaskRCNNBaseline:
             batch_size=options["batch_size"], checkpoint_every=options["checkpoint_every"],
             lr=options["lr"], warmup_iterations=options["warmup"],
             box_batch_size_per_image=options["roi_samples"],
-            keypoint_head=parse_head(options["keypoint_head"]))
+            keypoint_head=parse_head(options["keypoint_head"]), optimizer=options["optimizer"])
         require_torch()
         from graspme_bench.baselines.maskrcnn.train import train
 

@@ -213,6 +213,12 @@ def _start(model, opt, sched, last: Path, init: Path | None, cfg: MaskRCNNConfig
     return 0, hashlib.sha256(Path(init).read_bytes()).hexdigest()
 
 
+def make_optimizer(cfg: MaskRCNNConfig, params: list) -> torch.optim.Optimizer:
+    if cfg.optimizer == "adamw":
+        return torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+
+
 def _to(targets, device):
     return [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
 
@@ -241,7 +247,7 @@ def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
     torch.use_deterministic_algorithms(True, warn_only=True)
     model = build_model(cfg, num_classes=ds.num_classes, num_keypoints=ds.num_keypoints).to(device)
     params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.SGD(params, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    opt = make_optimizer(cfg, params)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, cfg.lr_factor)
     start, init_digest = _start(model, opt, sched, last, init, cfg, data_digest, device, log)
     model.train()
