@@ -5,7 +5,7 @@ and scores the model on those same scenes (class-agnostic, as the M configs).
     python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 500]
         [--config R50-S-M-40] [--lr 0.01] [--warmup 50] [--roi-samples 16] [--batch-size 2]
         [--backbone-norm batch|group] [--keypoint-head 8x512] [--optimizer sgd|adamw]
-        [--image-size 128] [--root DIR]
+        [--anchors default|scaled] [--image-size 128] [--root DIR]
 
 Targets on the memorised scenes (issue 29), each split in under 30 minutes on 2 cores:
 AP_bb >= 90, AP_segm >= 80, AP_kp_sym >= 60, IoU_clip >= 60, mDist <= 5 px. One JSON line per
@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--backbone-norm", default="batch", choices=["batch", "group"])
     ap.add_argument("--keypoint-head", default="8x512", help="COUNTxCHANNELS: the head's convs")
     ap.add_argument("--optimizer", default="sgd", choices=["sgd", "adamw"])
+    ap.add_argument("--anchors", default="default", choices=["default", "scaled"],
+                    help="the RPN's anchor sizes: torchvision's (32-512) or scaled to --image-size")
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
     from graspme_bench.baselines.maskrcnn.plugin import parse_head
@@ -59,6 +61,8 @@ def main() -> None:
                 lr=args.lr, warmup_iterations=args.warmup, box_batch_size_per_image=args.roi_samples,
                 checkpoint_every=args.iterations, backbone_norm=args.backbone_norm,
                 keypoint_head=parse_head(args.keypoint_head), optimizer=args.optimizer)
+            if args.anchors == "scaled":
+                cfg = cfg.with_overrides(anchor_sizes=cfg.scaled_anchors())
             t0 = time.perf_counter()
             final = train(cfg, data, root / f"run-{split}", log=lambda m: print(m, flush=True))
             seconds = time.perf_counter() - t0
@@ -70,7 +74,7 @@ def main() -> None:
                    "recipe": {k: v for k, v in cfg.to_dict().items()
                               if k in ("name", "lr", "warmup_iterations", "batch_size", "image_size",
                                        "box_batch_size_per_image", "backbone_norm", "keypoint_head",
-                                       "optimizer")}}
+                                       "optimizer", "anchor_sizes")}}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(json.dumps(rows))

@@ -160,6 +160,11 @@ def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root, o
     whole = train(cfg, part_root / "test", tmp_path / "a", log=lambda m: None)
     train(cfg, part_root / "test", tmp_path / "b", log=lambda m: None, stop_after=2)  # killed at 2
     assert not (tmp_path / "b" / "model_final.pt").exists()
+    # a checkpoint written before the config had anchor_sizes resumes (the field at its default)
+    last = tmp_path / "b" / "last.pt"
+    ck = torch.load(last, weights_only=True)
+    del ck["config"]["anchor_sizes"]
+    torch.save(ck, last)
     logs = []
     resumed = train(cfg, part_root / "test", tmp_path / "b", log=logs.append)
     assert any("resuming" in m for m in logs)

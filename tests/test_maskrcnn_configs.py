@@ -60,6 +60,7 @@ def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
     for cfg in _table_i().values():
         assert cfg.backbone_norm == "batch" and cfg.keypoint_head == (512,) * 8, cfg.name
         assert cfg.optimizer == "sgd" and cfg.momentum == 0.9, cfg.name
+        assert cfg.anchor_sizes == (32, 64, 128, 256, 512) == cfg.scaled_anchors(), cfg.name  # 512 px
     for name in CPU:  # the CPU recipe: the lighter head, a warm-up, 192 px
         cfg = load_configs()[name]
         assert cfg.keypoint_head == (256,) * 4 and cfg.warmup_iterations == 100 and cfg.image_size == 192
@@ -72,6 +73,20 @@ def test_recipe_options_build_what_they_say_and_leave_table_one_alone():
     convs = [m for m in model.roi_heads.keypoint_head.modules() if isinstance(m, torch.nn.Conv2d)]
     assert [c.out_channels for c in convs] == [64, 64]
     assert model.roi_heads.keypoint_predictor.kps_score_lowres.in_channels == 64
+    assert model.rpn.anchor_generator.sizes == ((32,), (64,), (128,), (256,), (512,))
+    small = cfg.with_overrides(image_size=128)
+    assert small.scaled_anchors() == (8, 16, 32, 64, 128)
+    model = build_model(small.with_overrides(anchor_sizes=small.scaled_anchors()), num_classes=2,
+                        num_keypoints=2)
+    assert model.rpn.anchor_generator.sizes == ((8,), (16,), (32,), (64,), (128,))
+    assert model.rpn.head.cls_logits.out_channels == 3  # 3 aspect ratios a level: the weights still fit
+    # the anchors the RPN lays on a 128 px image: the smallest 8 px on a side (at ratio 1)
+    images = torch.zeros(1, 3, 128, 128)
+    from torchvision.models.detection.image_list import ImageList
+    feats = model.backbone(images)
+    anchors = model.rpn.anchor_generator(ImageList(images, [(128, 128)]), list(feats.values()))[0]
+    sides = (anchors[:, 2:] - anchors[:, :2]).prod(dim=1).sqrt()
+    assert abs(sides.min().item() - 8) < 0.5 and abs(sides.max().item() - 128) < 0.5
 
 
 def test_the_optimizer_is_the_one_named(tmp_path):

@@ -48,6 +48,11 @@ class MaskRCNNConfig:
     # "sgd" (with momentum: the paper's) or "adamw" (decoupled weight decay; per-parameter step
     # sizes, which from-scratch runs of a few hundred iterations fit far faster with).
     optimizer: str = "sgd"
+    # The RPN's anchor sizes, one per FPN level (3 aspect ratios each): torchvision's, made for
+    # objects of COCO at 800 px and of the paper's 512 px scenes. At 128 px most objects of a
+    # scene are 12-60 px, smaller than the smallest of them: `scaled_anchors()` scales them
+    # with the image size.
+    anchor_sizes: tuple[int, ...] = (32, 64, 128, 256, 512)
 
     def lr_factor(self, it: int) -> float:
         """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""
@@ -56,6 +61,10 @@ class MaskRCNNConfig:
             a = it / self.warmup_iterations
             f *= 0.001 * (1 - a) + a
         return f
+
+    def scaled_anchors(self) -> tuple[int, ...]:
+        """torchvision's anchor sizes times image_size / 512 (at least 4 px): the same objects' sizes."""
+        return tuple(max(4, round(a * self.image_size / 512)) for a in (32, 64, 128, 256, 512))
 
     def with_overrides(self, **kw) -> MaskRCNNConfig:
         """A copy with the non-None overrides (for small runs), the lr steps scaled with them."""
@@ -67,6 +76,11 @@ class MaskRCNNConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def config_from_dict(d: dict) -> MaskRCNNConfig:
+    """A config from its to_dict() (lists back to tuples); fields it predates keep their defaults."""
+    return MaskRCNNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
 
 
 def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
@@ -82,6 +96,8 @@ def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
             raise GraspmeError(f"{path}: [{name}]: {e}") from None
         if cfg.backbone not in ("resnet50", "resnet101") or set(cfg.augmentations) - set(AUGMENTATIONS):
             raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
+        if len(cfg.anchor_sizes) != 5 or any(type(a) is not int or a < 1 for a in cfg.anchor_sizes):
+            raise GraspmeError(f"{path}: [{name}]: anchor_sizes must be 5 positive integers (one a level)")
         if cfg.optimizer not in OPTIMIZERS:
             raise GraspmeError(f"{path}: [{name}]: optimizer must be one of {', '.join(OPTIMIZERS)}")
         if cfg.backbone_norm not in NORMS or not cfg.keypoint_head:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 from torchvision.models.detection import MaskRCNN
+from torchvision.models.detection.anchor_utils import AnchorGenerator
 from torchvision.models.detection.backbone_utils import resnet_fpn_backbone
 from torchvision.models.detection.keypoint_rcnn import KeypointRCNNPredictor
 from torchvision.models.detection.mask_rcnn import MaskRCNNHeads
@@ -48,7 +49,9 @@ def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) ->
     model = MaskRCNN(backbone, num_classes=num_classes, min_size=cfg.image_size, max_size=cfg.image_size,
                      rpn_batch_size_per_image=cfg.rpn_batch_size_per_image,
                      box_batch_size_per_image=cfg.box_batch_size_per_image, box_detections_per_img=100,
-                     mask_head=mask_head)
+                     mask_head=mask_head,
+                     rpn_anchor_generator=AnchorGenerator(tuple((a,) for a in cfg.anchor_sizes),
+                                                          ((0.5, 1.0, 2.0),) * len(cfg.anchor_sizes)))
     model.roi_heads.keypoint_roi_pool = MultiScaleRoIAlign(["0", "1", "2", "3"], output_size=14,
                                                            sampling_ratio=2)
     model.roi_heads.keypoint_head = KeypointHeadGN(backbone.out_channels, tuple(cfg.keypoint_head))

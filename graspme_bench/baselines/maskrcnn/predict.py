@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from pycocotools import mask as mask_utils
 
-from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
+from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig, config_from_dict
 from graspme_bench.baselines.maskrcnn.model import build_model
 from graspme_bench.errors import GraspmeError
 from graspme_bench.torch_data import GraspmeDataset
@@ -23,7 +23,7 @@ def load_model(checkpoint: Path, device: str = "cpu"):
                            f"({first[:120]})") from None
     if not isinstance(ck, dict) or not {"num_classes", "num_keypoints", "config", "model"} <= ck.keys():
         raise GraspmeError(f"{checkpoint} is not a model_final.pt of graspme-bench baseline train")
-    cfg = MaskRCNNConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ck["config"].items()})
+    cfg = config_from_dict(ck["config"])
     model = build_model(cfg, num_classes=ck["num_classes"], num_keypoints=ck["num_keypoints"])
     model.load_state_dict(ck["model"])
     return model.to(device).eval(), cfg, ck

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig
+from graspme_bench.baselines.maskrcnn.config import MaskRCNNConfig, config_from_dict
 from graspme_bench.baselines.maskrcnn.model import build_model
 from graspme_bench.dataset.layout import annotations_sha256, is_subset, open_subset
 from graspme_bench.errors import GraspmeError
@@ -177,6 +177,17 @@ def _our_name(name: str, theirs: dict) -> str:
     return name
 
 
+def _same_config(saved, cfg: MaskRCNNConfig) -> bool:
+    """Whether a checkpoint's config is `cfg`; a field it predates counts at its default (the
+    run was trained so), so that a run started before a field existed still resumes."""
+    if not isinstance(saved, dict):
+        return False
+    try:
+        return config_from_dict(saved) == cfg
+    except TypeError:  # a field we no longer know
+        return False
+
+
 _OTHER_RUN = "{} holds a run of another config or data; choose another run folder"
 
 
@@ -185,7 +196,7 @@ def _finished(final: Path, last: Path, cfg: MaskRCNNConfig, data_digest: str) ->
     if not final.exists() or last.exists():
         return False
     meta = torch.load(final, map_location="cpu", weights_only=True)
-    if meta.get("config") == cfg.to_dict() and meta.get("data_sha256") == data_digest:
+    if _same_config(meta.get("config"), cfg) and meta.get("data_sha256") == data_digest:
         return True
     raise GraspmeError(_OTHER_RUN.format(final.parent))
 
@@ -196,7 +207,7 @@ def _start(model, opt, sched, last: Path, init: Path | None, cfg: MaskRCNNConfig
     the init file's digest)."""
     if last.exists():
         ck = torch.load(last, map_location=device, weights_only=True)
-        if ck["config"] != cfg.to_dict() or ck["data_sha256"] != data_digest:
+        if not _same_config(ck["config"], cfg) or ck["data_sha256"] != data_digest:
             raise GraspmeError(_OTHER_RUN.format(last.parent))
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
