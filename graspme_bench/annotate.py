@@ -17,6 +17,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from graspme_bench import exact
+from graspme_bench.keypoint_order import reads_backwards
 from graspme_bench.objects import meshes
 from graspme_bench.sim.camera import project
 from graspme_bench.sim.physics import Pose
@@ -133,18 +134,6 @@ def own_view(eye: np.ndarray, points: np.ndarray, inside: np.ndarray, vertices: 
         outside = meshes.winding_numbers(np.concatenate(stretches), vertices, faces) <= 0.5
         blocked[np.unique(np.asarray(owner)[outside])] = True
     return blocked, entry
-
-
-def reads_backwards(uv: np.ndarray, vis: np.ndarray) -> bool:
-    """Whether a reversible type's keypoints [k, 2] (flags [k]) are listed from the end the
-    image puts second: the order must be one a model can read off the image, since the two
-    ends look alike. The first keypoint is the visible end when only one end is (the paper's
-    symmetric swap), else the end further left in the image (smaller x as stored, then smaller y).
-    """
-    first, last = vis[0] == 2, vis[-1] == 2
-    if first != last:
-        return last
-    return (_r(uv[-1, 0]), _r(uv[-1, 1])) < (_r(uv[0, 0]), _r(uv[0, 1]))
 
 
 def skeleton(k: int, manifold: str) -> list[list[int]]:

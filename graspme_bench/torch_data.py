@@ -45,8 +45,10 @@ except ImportError:  # pragma: no cover - exercised where torch is absent
 class GraspmeDataset(torch.utils.data.Dataset):
     def __init__(self, subset_dir: str | Path, class_agnostic: bool = False, transforms=None,
                  keypoint_order: str = "as-labelled"):
-        """keypoint_order: "as-labelled", or "canonical" (reversible types: kp1 the end further
-        left, ties the upper; applied after the transforms: graspme_bench/keypoint_order.py)."""
+        """keypoint_order of the reversible types, restored after the transforms (a flip turns
+        left into right): "as-labelled" (the labels' rule: the visible end first when only one
+        is, else the end further left) or "canonical" (the end further left, ties the upper);
+        graspme_bench/keypoint_order.py. target["reversible"] says which objects it applies to."""
         from graspme_bench.keypoint_order import check_order
 
         self.dir = Path(subset_dir)
@@ -94,16 +96,17 @@ class GraspmeDataset(torch.utils.data.Dataset):
             "keypoints": torch.tensor([a["keypoints"] for a in anns], dtype=torch.float32).reshape(-1, k, 3),
             "image_id": im["id"],
             "area": torch.tensor([a["area"] for a in anns], dtype=torch.float32),
+            # whose keypoints are listed in an order read off the image (keypoint_order.py), to
+            # restore after a transform that moves them
+            "reversible": torch.tensor([a["category_id"] in self._reversible for a in anns],
+                                       dtype=torch.bool),
         }
         if self.transforms is not None:
             image, target = apply_transforms(self.transforms, image, target)
-        if self.keypoint_order == "canonical":
-            from graspme_bench.keypoint_order import canonical
+        if self.transforms is not None or self.keypoint_order == "canonical":
+            from graspme_bench.keypoint_order import reorder
 
-            kp = target["keypoints"].numpy().astype(np.float64)
-            for j, a in enumerate(anns):
-                if a["category_id"] in self._reversible:
-                    kp[j] = canonical(kp[j])
+            kp = reorder(target["keypoints"].numpy(), target["reversible"].tolist(), self.keypoint_order)
             target["keypoints"] = torch.from_numpy(kp.astype(np.float32))
         return image, target
 

@@ -270,3 +270,41 @@ def test_image_statistics_predictions_do_not_depend_on_the_batch(part_root, two_
     running = predict(two_iterations, part_root / "test", batch_size=3, norm_stats="running", **kw)
     assert len(one) == 15 and one == three
     assert running != one
+
+
+def test_the_training_flip_keeps_the_labels_keypoint_order(simple_ds, part_ds):
+    """The training loop's flip (augment) moves every keypoint to x -> W - x (computed here
+    from the dataset's untransformed labels), then lists a reversible object as the labels' rule
+    says of the flipped image (the visible end first when only one is, else the left end;
+    docs/FORMAT.md); other types keep their order (a grasp line has no left and right)."""
+    import numpy as np
+
+    from graspme_bench.baselines.maskrcnn.train import augment
+    from graspme_bench.torch_data import GraspmeDataset
+
+    reversed_ends = kept = 0
+    for d in (simple_ds, part_ds):
+        ds = GraspmeDataset(d, class_agnostic=True)
+        items = [ds[i] for i in range(len(ds))]
+        images, targets = augment([x[0] for x in items], [x[1] for x in items], ["flip"],
+                                  np.random.default_rng(0))
+        for img, (_, before), after in zip(images, items, targets, strict=True):
+            for j, rev in enumerate(before["reversible"].tolist()):
+                r = before["keypoints"][j].numpy().copy()
+                r[:, 0] = img.shape[-1] - r[:, 0]
+                got = after["keypoints"][j].numpy()
+                if not rev:
+                    assert np.allclose(got, r, atol=1e-4)
+                    kept += 1
+                    continue
+                n = int((r[:, 2] > 0).sum())
+                assert np.allclose(got[n:], r[n:], atol=1e-4)  # padding stays
+                assert np.allclose(got[:n], r[:n], atol=1e-4) or np.allclose(got[:n], r[:n][::-1], atol=1e-4)
+                first, last = got[0], got[n - 1]
+                if (first[2] == 2) != (last[2] == 2):
+                    assert first[2] == 2
+                else:
+                    dx = first[0] - last[0]
+                    assert dx < -1e-4 or (abs(dx) <= 1e-4 and first[1] <= last[1])
+                reversed_ends += not np.allclose(got[:n], r[:n], atol=1e-4)
+    assert reversed_ends > 0 and kept > 0

@@ -106,11 +106,17 @@ def test_canonical_order_reverses_only_a_reversible_types_existing_keypoints():
     assert canonical(np.array([[5.0, 5, 2], [0, 0, 0]])).tolist() == [[5, 5, 2], [0, 0, 0]]
 
 
+def _left_first(kp) -> bool:
+    return kp[0, 0] < kp[1, 0] - 1e-4 or (abs(kp[0, 0] - kp[1, 0]) <= 1e-4 and kp[0, 1] <= kp[1, 1])
+
+
 @pytest.mark.parametrize("kind", ["flip", "rotate and crop"])
-def test_canonical_order_holds_after_the_transforms(simple_ds, kind):
-    """Every Simple object (all reversible) has kp1 at its left end after a horizontal flip, or a
-    rotation by 35 degrees and a crop, though the flip puts the labels' left end on the right;
-    the keypoints themselves are those of the as-labelled dataset under the same transform."""
+def test_both_orders_hold_after_the_transforms(simple_ds, kind):
+    """Every Simple object (all reversible) after a horizontal flip, or a rotation by 35 degrees
+    and a crop, is listed as the labels' rule says of the image it is now in (docs/FORMAT.md: the
+    visible end first when only one end is visible, else the left end), or with kp1 at its left
+    end (canonical); the keypoints are the same points, and the flip did turn labelled left
+    ends into right ones (x -> W - x, computed here from the untransformed labels)."""
     import torch
     from torchvision.transforms import v2
 
@@ -118,19 +124,52 @@ def test_canonical_order_holds_after_the_transforms(simple_ds, kind):
 
     t = v2.RandomHorizontalFlip(p=1.0) if kind == "flip" else \
         v2.Compose([v2.RandomRotation(degrees=(35, 35)), v2.CenterCrop(100)])
+    raw = GraspmeDataset(simple_ds)
     plain = GraspmeDataset(simple_ds, transforms=t)
     canon = GraspmeDataset(simple_ds, transforms=t, keypoint_order="canonical")
-    swapped = 0
+    reversed_by_flip = one_end = 0
     for i in range(len(plain)):
         torch.manual_seed(i)
-        _, a = plain[i]
+        img, a = plain[i]
         torch.manual_seed(i)
         _, b = canon[i]
-        for ka, kb in zip(a["keypoints"].numpy(), b["keypoints"].numpy(), strict=True):
-            left = kb[0, 0] < kb[1, 0] - 1e-4 or (abs(kb[0, 0] - kb[1, 0]) <= 1e-4 and kb[0, 1] <= kb[1, 1])
-            assert left, kb
+        assert a["reversible"].all() and len(a["reversible"]) == len(a["keypoints"])
+        for j, (ka, kb) in enumerate(zip(a["keypoints"].numpy(), b["keypoints"].numpy(), strict=True)):
+            assert _left_first(kb), kb
+            seen = ka[:, 2] == 2
+            if seen[0] != seen[1]:
+                assert seen[0], ka  # the visible end first
+                one_end += 1
+            else:
+                assert _left_first(ka), ka
             assert sorted(map(tuple, ka.tolist())) == sorted(map(tuple, kb.tolist()))
-            swapped += not np.array_equal(ka, kb)
-    assert swapped > 0  # the transform did put some labelled left ends on the right
+            if kind == "flip":
+                r = raw[i][1]["keypoints"][j].numpy().copy()
+                r[:, 0] = img.shape[-1] - r[:, 0]
+                assert sorted(map(tuple, r.tolist())) == sorted(map(tuple, ka.tolist()))
+                reversed_by_flip += not np.allclose(r, ka)
+    assert one_end > 0
+    if kind == "flip":
+        assert reversed_by_flip > 0
     with pytest.raises(Exception, match="keypoint order"):
         GraspmeDataset(simple_ds, keypoint_order="sorted")
+
+
+def test_the_labels_rule_is_the_identity_on_the_labels(simple_ds, part_ds):
+    """keypoint_order.labelled, applied to every object of the stored labels, changes nothing:
+    it is the rule the labels were written with."""
+    import json
+
+    from graspme_bench.keypoint_order import labelled, reversible_ids
+
+    for d in (simple_ds, part_ds):
+        coco = json.loads((d / "annotations.json").read_text())
+        rev = reversible_ids(coco["categories"])
+        k = len(coco["categories"][0]["keypoints"])
+        n = 0
+        for a in coco["annotations"]:
+            if a["category_id"] in rev:
+                kp = np.array(a["keypoints"], dtype=np.float64).reshape(k, 3)
+                assert labelled(kp).tolist() == kp.tolist()
+                n += 1
+        assert n > 0 or d == part_ds

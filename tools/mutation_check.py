@@ -285,6 +285,21 @@ MUTATIONS = [
     ("manifold region: a segment's distance clipped to [0, 1] at the top only",
      "graspme_bench/score/region.py",
      "            np.maximum(t, 0.0, out=t)", "            pass", "tests/test_score.py"),
+    ("Mask R-CNN training flip: reversible keypoints left in the flipped order (right end first)",
+     "graspme_bench/baselines/maskrcnn/train.py",
+     '        if "flip" in names and "reversible" in t:', "        if False:",
+     "tests/test_maskrcnn.py -k training_flip"),
+    ("GraspmeDataset: the labels' order not restored after the user's transforms",
+     "graspme_bench/torch_data.py",
+     '        if self.transforms is not None or self.keypoint_order == "canonical":',
+     '        if self.keypoint_order == "canonical":', "tests/test_torch_data.py"),
+    ("Mask R-CNN anchors: the config's sizes ignored (torchvision's 32-512 at any image size)",
+     "graspme_bench/baselines/maskrcnn/model.py",
+     "AnchorGenerator(tuple((a,) for a in cfg.anchor_sizes)",
+     "AnchorGenerator(tuple((a,) for a in (32, 64, 128, 256, 512))",
+     "tests/test_maskrcnn_configs.py"),
+    ("Mask R-CNN: AdamW asked, SGD built", "graspme_bench/baselines/maskrcnn/train.py",
+     'if cfg.optimizer == "adamw":', 'if cfg.optimizer == "adam":', "tests/test_maskrcnn_configs.py"),
 ]
 
 

@@ -37,11 +37,13 @@ def _rng(seed: int, it: int) -> np.random.Generator:
 def augment(images, targets, names, rng):
     """Apply each named augmentation to every image of the batch (its own strength per image),
     with torchvision.transforms.v2, so that a flip moves boxes, masks and keypoints with the
-    image (grasp keypoints have no left and right to swap). The strengths come from `rng` (the
-    iteration's generator): the batch is the same on every run."""
+    image; the reversible types' keypoints are then put back in the labels' order, which is read
+    off the image (after a flip the left end is the right one: keypoint_order.labelled). The
+    strengths come from `rng` (the iteration's generator): the batch is the same on every run."""
     from torchvision import tv_tensors
     from torchvision.transforms import v2
 
+    from graspme_bench.keypoint_order import reorder
     from graspme_bench.torch_data import apply_transforms
 
     def on_image(fn):  # a step that changes the image only (boxes, masks, keypoints pass through)
@@ -64,6 +66,9 @@ def augment(images, targets, names, rng):
                 gain = torch.tensor(rng.uniform(0.85, 1.15, 3), dtype=img.dtype)[:, None, None]
                 steps.append(on_image(lambda x, g=gain: x.as_subclass(torch.Tensor) * g))
         img, t = apply_transforms(v2.Compose(steps), img, dict(t)) if steps else (img, dict(t))
+        if "flip" in names and "reversible" in t:
+            kp = reorder(t["keypoints"].numpy(), t["reversible"].tolist(), "as-labelled")
+            t["keypoints"] = torch.from_numpy(kp.astype(np.float32))
         out_i.append(img)
         out_t.append(t)
     return out_i, out_t
