@@ -4,12 +4,12 @@
         [--minutes 10] [--image-size 128] [--recipes sgd-bn-4x256 adamw-bn-4x256 ...] [--root DIR]
 
 Each recipe starts from R50-P-M-cpu (or R50-S-M-cpu for a Simple --data) and changes one
-thing: the optimizer, the backbone's normalisation, the keypoint head. Each gets the same wall
-time: a 10-iteration probe measures its speed, and it trains for the iterations that fit
---minutes (its lr divided by 10 at three quarters of them, as the CPU configs), on the train
-subset of --data; it is then run on --val (each image normalised by its own statistics, the
-rule of `--norm-stats auto` for 2-image batches) and scored class-agnostic. One JSON line per
-recipe; the last line is the list.
+thing or two: the backbone's normalisation, the keypoint head, the optimizer, the anchors.
+Each gets the same wall time: a 10-iteration probe measures its speed, and it trains for the
+iterations that fit --minutes (its lr divided by 10 at three quarters of them, as the CPU
+configs), on the train subset of --data; it is then run on --val (each image normalised by its
+own statistics, the rule of `--norm-stats auto` for 2-image batches) and scored class-agnostic.
+One JSON line per recipe; the last line is the list.
 """
 
 from __future__ import annotations
@@ -22,12 +22,13 @@ import time
 from pathlib import Path
 
 # name -> overrides of the CPU config (the first is that config itself, at --image-size)
+# ("anchors": "scaled": the RPN's anchor sizes scaled to the image size, MaskRCNNConfig.scaled_anchors)
 RECIPES = {
     "sgd-bn-4x256": {},
-    "adamw-bn-4x256": {"optimizer": "adamw", "lr": 3e-4},
     "sgd-gn-4x256": {"backbone_norm": "group"},
     "sgd-bn-8x512": {"keypoint_head": (512,) * 8},
-    "adamw-bn-8x512": {"optimizer": "adamw", "lr": 3e-4, "keypoint_head": (512,) * 8},
+    "adamw-bn-4x256": {"optimizer": "adamw", "lr": 3e-4},
+    "adamw-bn-4x256-anchors": {"optimizer": "adamw", "lr": 3e-4, "anchors": "scaled"},
 }
 KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "mDist", "mDist_paper",
         "matched")
@@ -55,12 +56,15 @@ def main() -> None:
         root = args.root or Path(tmp)
         for name in args.recipes:
             over = {"image_size": args.image_size, **RECIPES[name]}
+            if over.pop("anchors", None) == "scaled":
+                over["anchor_sizes"] = base.with_overrides(image_size=args.image_size).scaled_anchors()
             probe_dir = root / f"{name}-probe"
             shutil.rmtree(probe_dir, ignore_errors=True)
             t0 = time.perf_counter()
             train(base.with_overrides(**over, warmup_iterations=0), args.data, probe_dir,
                   log=lambda m: None, stop_after=PROBE)
             rate = PROBE / (time.perf_counter() - t0)
+            shutil.rmtree(probe_dir)
             iterations = max(20, int(args.minutes * 60 * rate))
             cfg = base.with_overrides(**over, iterations=iterations,
                                       warmup_iterations=min(base.warmup_iterations, iterations // 10),
