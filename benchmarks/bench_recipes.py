@@ -5,7 +5,7 @@
 
 Each recipe starts from R50-P-M-cpu (or R50-S-M-cpu for a Simple --data) and changes one
 thing or two: the backbone's normalisation, the keypoint head, the optimizer, the anchors.
-Each gets the same wall time: a 10-iteration probe measures its speed, and it trains for the
+Each gets the same wall time: a 12-iteration probe measures its speed, and it trains for the
 iterations that fit --minutes (its lr divided by 10 at three quarters of them, as the CPU
 configs), on the train subset of --data; it is then run on --val (each image normalised by its
 own statistics, the rule of `--norm-stats auto` for 2-image batches) and scored class-agnostic.
@@ -24,7 +24,7 @@ from pathlib import Path
 # name -> overrides of the CPU config (the first is that config itself, at --image-size)
 # ("anchors": "scaled": the RPN's anchor sizes scaled to the image size, MaskRCNNConfig.scaled_anchors)
 RECIPES = {
-    "sgd-bn-4x256": {},
+    "sgd-bn-4x256": {},  # R50-P-M-cpu itself
     "sgd-gn-4x256": {"backbone_norm": "group"},
     "sgd-bn-8x512": {"keypoint_head": (512,) * 8},
     "adamw-bn-4x256": {"optimizer": "adamw", "lr": 3e-4},
@@ -32,7 +32,7 @@ RECIPES = {
 }
 KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "mDist", "mDist_paper",
         "matched")
-PROBE = 10
+PROBE = 12
 
 
 def main() -> None:
@@ -60,15 +60,17 @@ def main() -> None:
                 over["anchor_sizes"] = base.with_overrides(image_size=args.image_size).scaled_anchors()
             probe_dir = root / f"{name}-probe"
             shutil.rmtree(probe_dir, ignore_errors=True)
-            t0 = time.perf_counter()
-            train(base.with_overrides(**over, warmup_iterations=0), args.data, probe_dir,
-                  log=lambda m: None, stop_after=PROBE)
-            rate = PROBE / (time.perf_counter() - t0)
+            probe = base.with_overrides(**over, warmup_iterations=0)
+            train(probe, args.data, probe_dir, log=lambda m: None, stop_after=PROBE // 2)
+            t0 = time.perf_counter()  # the second half, resumed: the speed past the first iterations
+            train(probe, args.data, probe_dir, log=lambda m: None, stop_after=PROBE)
+            rate = (PROBE - PROBE // 2) / (time.perf_counter() - t0)
             shutil.rmtree(probe_dir)
             iterations = max(20, int(args.minutes * 60 * rate))
             cfg = base.with_overrides(**over, iterations=iterations,
                                       warmup_iterations=min(base.warmup_iterations, iterations // 10),
                                       checkpoint_every=max(1, iterations // 4))
+            shutil.rmtree(root / name, ignore_errors=True)  # a fresh run: the budget is the point
             t0 = time.perf_counter()
             final = train(cfg, args.data, root / name, log=lambda m: print(m, flush=True))
             seconds = time.perf_counter() - t0
