@@ -3,9 +3,14 @@ handful of scenes? Trains on the first --scenes train scenes of each split at --
 and scores the model on those same scenes (class-agnostic, as the M configs).
 
     python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 500]
-        [--config R50-S-M-40] [--lr 0.01] [--warmup 50] [--roi-samples 16] [--batch-size 2]
-        [--backbone-norm batch|group] [--keypoint-head 8x512] [--optimizer sgd|adamw]
-        [--anchors default|scaled] [--image-size 128] [--root DIR]
+        [--config R50-S-M-40] [--lr 0.0003] [--warmup 50] [--roi-samples 16] [--batch-size 2]
+        [--backbone-norm batch|group] [--keypoint-head 4x256] [--optimizer adamw|sgd]
+        [--anchors scaled|default] [--image-size 128] [--root DIR]
+
+The defaults are the best recipe measured so far (docs/TRAINING.md): the Table I config's
+model with a 4 x 256 keypoint head, AdamW at 0.0003, the RPN's anchors scaled to the image
+size; `--optimizer sgd --lr 0.01 --anchors default --keypoint-head 8x512` is the paper's model
+with the from-scratch lr.
 
 Targets on the memorised scenes (issue 29), each split in under 30 minutes on 2 cores:
 AP_bb >= 90, AP_segm >= 80, AP_kp_sym >= 60, IoU_clip >= 60, mDist <= 5 px. One JSON line per
@@ -32,14 +37,14 @@ def main() -> None:
     ap.add_argument("--image-size", type=int, default=128)
     ap.add_argument("--iterations", type=int, default=500)
     ap.add_argument("--config", default=None, help="default: R50-S-M-40 for simple, R50-P-M-40 otherwise")
-    ap.add_argument("--lr", type=float, default=0.01)
+    ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--warmup", type=int, default=50)
     ap.add_argument("--roi-samples", type=int, default=16)
     ap.add_argument("--batch-size", type=int, default=2)
     ap.add_argument("--backbone-norm", default="batch", choices=["batch", "group"])
-    ap.add_argument("--keypoint-head", default="8x512", help="COUNTxCHANNELS: the head's convs")
-    ap.add_argument("--optimizer", default="sgd", choices=["sgd", "adamw"])
-    ap.add_argument("--anchors", default="default", choices=["default", "scaled"],
+    ap.add_argument("--keypoint-head", default="4x256", help="COUNTxCHANNELS (Table I: 8x512)")
+    ap.add_argument("--optimizer", default="adamw", choices=["sgd", "adamw"])
+    ap.add_argument("--anchors", default="scaled", choices=["default", "scaled"],
                     help="the RPN's anchor sizes: torchvision's (32-512) or scaled to --image-size")
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
