@@ -5,6 +5,10 @@ held-out subset and scored, class-agnostic.
     python benchmarks/learning_curve.py --run runs/R50-P-M-cpu --data data/curve-part/val \\
         [--png docs/learning_curve_part.png] [--max-detections 10] [--proposals 200]
 
+A run continued from another's final weights (`baseline train maskrcnn --init
+RUN/model_final.pt`) counts its iterations from zero: `--run DIR:OFFSET` adds OFFSET to them
+(`--run runs/R50-P-M-cpu --run runs/R50-P-M-cpu-4000:2400`: one curve of both).
+
 One JSON line per snapshot as it is scored (iterations, AP_manifold, AP_bb, AP_segm, AP_kp,
 AP_kp_sym, IoU_clip, mDist, mDist_paper, matched); the last line is the JSON list. --png draws
 the APs and IoU_clip (0-100) and mDist (px) against the iterations.
@@ -71,7 +75,7 @@ def chart(rows: list[dict], title: str) -> bytes:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run", type=Path, required=True)
+    ap.add_argument("--run", action="append", required=True, help="DIR or DIR:OFFSET; repeatable")
     ap.add_argument("--data", type=Path, required=True, help="a subset folder (held out: val)")
     ap.add_argument("--png", type=Path)
     ap.add_argument("--max-detections", type=int, default=10)
@@ -80,15 +84,20 @@ def main() -> None:
     from graspme_bench.baselines.maskrcnn.predict import predict
     from graspme_bench.score.api import score_records
 
+    runs = []
+    for text in args.run:
+        folder, _, offset = text.partition(":")
+        runs += [(it + int(offset or 0), path) for it, path in snapshots(Path(folder))]
     rows = []
-    for it, path in snapshots(args.run):
+    for it, path in sorted(runs):
         preds = predict(path, args.data, max_detections=args.max_detections, proposals=args.proposals,
                         batch_size=1)
         m = score_records(preds, data=args.data, class_agnostic=True)["metrics"]
         rows.append({"iterations": it, "snapshot": path.name, **{k: m[k] for k in KEYS}})
         print(json.dumps(rows[-1]), flush=True)
     if args.png and rows:
-        title = f"{args.run.name} on {args.data} ({len(rows)} snapshots, class-agnostic)"
+        names = " + ".join(Path(t.partition(":")[0]).name for t in args.run)
+        title = f"{names} on {args.data} ({len(rows)} snapshots, class-agnostic)"
         args.png.write_bytes(chart(rows, title))
     print(json.dumps(rows))
 
