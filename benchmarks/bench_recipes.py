@@ -35,11 +35,26 @@ KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "mD
 PROBE = 12
 
 
+def probe_rate(train, cfg, data: Path, folder: Path) -> float:
+    """Iterations a second of `cfg`, past its first ones: PROBE // 2 iterations, then the
+    rest resumed and timed."""
+    shutil.rmtree(folder, ignore_errors=True)
+    train(cfg, data, folder, log=lambda m: None, stop_after=PROBE // 2)
+    t0 = time.perf_counter()
+    train(cfg, data, folder, log=lambda m: None, stop_after=PROBE)
+    rate = (PROBE - PROBE // 2) / (time.perf_counter() - t0)
+    shutil.rmtree(folder)
+    return rate
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, required=True, help="a dataset folder with a train subset")
     ap.add_argument("--val", type=Path, required=True, help="a held-out subset folder (val)")
     ap.add_argument("--minutes", type=float, default=10.0, help="training wall time of each recipe")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="train each recipe this many iterations instead (no probe): for recipes of "
+                         "the same cost an iteration, on a machine whose load changes")
     ap.add_argument("--image-size", type=int, default=128)
     ap.add_argument("--recipes", nargs="+", default=list(RECIPES), choices=list(RECIPES))
     ap.add_argument("--max-detections", type=int, default=10)
@@ -58,15 +73,8 @@ def main() -> None:
             over = {"image_size": args.image_size, **RECIPES[name]}
             if over.pop("anchors", None) == "scaled":
                 over["anchor_sizes"] = base.with_overrides(image_size=args.image_size).scaled_anchors()
-            probe_dir = root / f"{name}-probe"
-            shutil.rmtree(probe_dir, ignore_errors=True)
-            probe = base.with_overrides(**over, warmup_iterations=0)
-            train(probe, args.data, probe_dir, log=lambda m: None, stop_after=PROBE // 2)
-            t0 = time.perf_counter()  # the second half, resumed: the speed past the first iterations
-            train(probe, args.data, probe_dir, log=lambda m: None, stop_after=PROBE)
-            rate = (PROBE - PROBE // 2) / (time.perf_counter() - t0)
-            shutil.rmtree(probe_dir)
-            iterations = max(20, int(args.minutes * 60 * rate))
+            iterations = args.iterations or max(20, int(args.minutes * 60 * probe_rate(
+                train, base.with_overrides(**over, warmup_iterations=0), args.data, root / f"{name}-probe")))
             cfg = base.with_overrides(**over, iterations=iterations,
                                       warmup_iterations=min(base.warmup_iterations, iterations // 10),
                                       checkpoint_every=max(1, iterations // 4))
