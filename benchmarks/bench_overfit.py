@@ -46,6 +46,8 @@ def main() -> None:
     ap.add_argument("--optimizer", default="adamw", choices=["sgd", "adamw"])
     ap.add_argument("--anchors", default="scaled", choices=["default", "scaled"],
                     help="the RPN's anchor sizes: torchvision's (32-512) or scaled to --image-size")
+    ap.add_argument("--keypoint-box-scale", type=float, default=1.0,
+                    help="the keypoint head's window as a multiple of the box (1: torchvision's)")
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
     from graspme_bench.baselines.maskrcnn.plugin import parse_head
@@ -65,7 +67,8 @@ def main() -> None:
                 iterations=args.iterations, image_size=args.image_size, batch_size=args.batch_size,
                 lr=args.lr, warmup_iterations=args.warmup, box_batch_size_per_image=args.roi_samples,
                 checkpoint_every=args.iterations, backbone_norm=args.backbone_norm,
-                keypoint_head=parse_head(args.keypoint_head), optimizer=args.optimizer)
+                keypoint_head=parse_head(args.keypoint_head), optimizer=args.optimizer,
+                keypoint_box_scale=args.keypoint_box_scale)
             if args.anchors == "scaled":
                 cfg = cfg.with_overrides(anchor_sizes=cfg.scaled_anchors())
             t0 = time.perf_counter()
@@ -79,7 +82,7 @@ def main() -> None:
                    "recipe": {k: v for k, v in cfg.to_dict().items()
                               if k in ("name", "lr", "warmup_iterations", "batch_size", "image_size",
                                        "box_batch_size_per_image", "backbone_norm", "keypoint_head",
-                                       "optimizer", "anchor_sizes")}}
+                                       "optimizer", "anchor_sizes", "keypoint_box_scale")}}
             rows.append(row)
             print(json.dumps(row), flush=True)
     print(json.dumps(rows))

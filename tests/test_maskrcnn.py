@@ -308,3 +308,55 @@ def test_the_training_flip_keeps_the_labels_keypoint_order(simple_ds, part_ds):
                     assert dx < -1e-4 or (abs(dx) <= 1e-4 and first[1] <= last[1])
                 reversed_ends += not np.allclose(got[:n], r[:n], atol=1e-4)
     assert reversed_ends > 0 and kept > 0
+
+
+def _box_scale_model(scale):
+    from graspme_bench.baselines.maskrcnn.model import build_model
+
+    torch.manual_seed(0)
+    cfg = _tiny(1, image_size=64, keypoint_box_scale=scale)
+    return build_model(cfg, num_classes=2, num_keypoints=3)
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0])
+def test_the_keypoint_window_scales_for_the_loss_and_for_predictions(monkeypatch, scale):
+    """A hidden end outside the visible box: torchvision's own target encoding
+    (keypoints_to_heatmap, on the boxes its keypoint loss is handed) drops it in a window of
+    the box and keeps it in one twice its size; predicted keypoints fall in the window scaled
+    alike (random weights: anywhere in it), all inside the box at scale 1."""
+    import torchvision.models.detection.roi_heads as rh
+
+    model = _box_scale_model(scale)
+    seen = []
+    real_loss = rh.keypointrcnn_loss
+
+    def spy(logits, proposals, gt_keypoints, idxs):
+        seen.append([p.detach().clone() for p in proposals])
+        return real_loss(logits, proposals, gt_keypoints, idxs)
+
+    monkeypatch.setattr(rh, "keypointrcnn_loss", spy)
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 20:40, 20:40] = 1
+    kp = torch.tensor([[[30.0, 30.0, 2.0], [46.0, 30.0, 1.0], [0.0, 0.0, 0.0]]])  # kp 2 beyond x = 40
+    target = {"boxes": torch.tensor([[20.0, 20.0, 40.0, 40.0]]), "labels": torch.tensor([1]),
+              "masks": mask, "keypoints": kp}
+    model.train()
+    model([torch.rand(3, 64, 64)], [target])
+    rois = seen[0][0]
+    expected = torch.tensor([[20.0, 20.0, 40.0, 40.0] if scale == 1 else [10.0, 10.0, 50.0, 50.0]])
+    gt_roi = rois[(rois - expected).abs().sum(1) < 1e-4]  # the ground-truth box, which torchvision adds
+    assert len(gt_roi) == 1
+    _, valid = rh.keypoints_to_heatmap(kp[0][None], gt_roi, 56)
+    assert valid[0].tolist() == ([1, 0, 0] if scale == 1 else [1, 1, 0])
+
+    model.eval()
+    model.roi_heads.score_thresh = 0.0
+    with torch.no_grad():
+        out = model([torch.rand(3, 64, 64)])[0]
+    boxes, kps = out["boxes"], out["keypoints"][..., :2]
+    assert len(boxes) > 5
+    centre, half = (boxes[:, :2] + boxes[:, 2:]) / 2, (boxes[:, 2:] - boxes[:, :2]) / 2
+    off = (kps - centre[:, None]).abs() / half[:, None]  # 1 = the box's edge
+    assert (off <= scale + 1e-3).all()
+    outside = (off > 1 + 1e-3).any(-1).float().mean()
+    assert outside == 0 if scale == 1 else outside > 0.3

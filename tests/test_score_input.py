@@ -53,6 +53,7 @@ CASES = [
     ("missing field", lambda g: _edit(g, score=...), "prediction 1: missing field 'score'"),
     ("mistyped id", lambda g: _edit(g, image_id="0"), "prediction 1: image_id must be an integer"),
     ("bool id", lambda g: _edit(g, category_id=True), "prediction 1: category_id must be an integer"),
+    ("bool image id", lambda g: _edit(g, image_id=True), "prediction 1: image_id must be an integer"),
     ("unknown image", lambda g: _edit(g, image_id=999999), "image_id 999999 is not an image"),
     ("unknown category", lambda g: _edit(g, category_id=77), "unknown category_id 77"),
     ("huge score", lambda g: _edit(g, score=0.5).replace("0.5", "1e400"), "score must be a finite number"),

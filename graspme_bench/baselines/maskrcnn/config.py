@@ -53,6 +53,12 @@ class MaskRCNNConfig:
     # scene are 12-60 px, smaller than the smallest of them: `scaled_anchors()` scales them
     # with the image size.
     anchor_sizes: tuple[int, ...] = (32, 64, 128, 256, 512)
+    # The keypoint head's window as a multiple of the box (about its centre): 1, torchvision's
+    # and the paper's. The box is the visible mask's, and a grasp keypoint at a hidden end lies
+    # outside it (18.8 % of Simple's test objects, 8.7 % of Part's, most beyond the image's
+    # edge): torchvision's keypoint loss drops such a keypoint and its heatmap covers the box
+    # only, so the model can neither learn nor predict it. 2 leaves 5.6 % and 3.1 % out of reach.
+    keypoint_box_scale: float = 1.0
 
     def lr_factor(self, it: int) -> float:
         """The lr multiplier after `it` scheduler steps: warm-up, then /10 at each of lr_steps."""
@@ -98,6 +104,8 @@ def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
             raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
         if len(cfg.anchor_sizes) != 5 or any(type(a) is not int or a < 1 for a in cfg.anchor_sizes):
             raise GraspmeError(f"{path}: [{name}]: anchor_sizes must be 5 positive integers (one a level)")
+        if not 1.0 <= cfg.keypoint_box_scale <= 4.0:
+            raise GraspmeError(f"{path}: [{name}]: keypoint_box_scale must be in [1, 4]")
         if cfg.optimizer not in OPTIMIZERS:
             raise GraspmeError(f"{path}: [{name}]: optimizer must be one of {', '.join(OPTIMIZERS)}")
         if cfg.backbone_norm not in NORMS or not cfg.keypoint_head:

@@ -40,6 +40,23 @@ class KeypointHeadGN(nn.Sequential):
         super().__init__(*mods)
 
 
+class ScaledRoIAlign(nn.Module):
+    """The keypoint branch's RoIAlign over each box scaled by `scale` about its centre (not
+    clipped to the image: a hidden end may lie beyond its edge). torchvision's RoIHeads hands the
+    keypoint pool, the keypoint loss and the keypoint inference one list of boxes; the scaled
+    boxes replace that list's items, so that all three work in the same, larger window."""
+
+    def __init__(self, pool: nn.Module, scale: float):
+        super().__init__()
+        self.pool, self.scale = pool, scale
+
+    def forward(self, features, proposals: list[torch.Tensor], image_shapes):
+        for i, b in enumerate(proposals):
+            centre, half = (b[:, :2] + b[:, 2:]) / 2, (b[:, 2:] - b[:, :2]) * (self.scale / 2)
+            proposals[i] = torch.cat([centre - half, centre + half], dim=1)
+        return self.pool(features, proposals, image_shapes)
+
+
 def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) -> MaskRCNN:
     """Mask R-CNN + keypoint head. num_classes counts the background (2 when class-agnostic)."""
     norm = torch.nn.BatchNorm2d if cfg.backbone_norm == "batch" else _group_norm
@@ -52,8 +69,9 @@ def build_model(cfg: MaskRCNNConfig, *, num_classes: int, num_keypoints: int) ->
                      mask_head=mask_head,
                      rpn_anchor_generator=AnchorGenerator(tuple((a,) for a in cfg.anchor_sizes),
                                                           ((0.5, 1.0, 2.0),) * len(cfg.anchor_sizes)))
-    model.roi_heads.keypoint_roi_pool = MultiScaleRoIAlign(["0", "1", "2", "3"], output_size=14,
-                                                           sampling_ratio=2)
+    keypoint_pool = MultiScaleRoIAlign(["0", "1", "2", "3"], output_size=14, sampling_ratio=2)
+    model.roi_heads.keypoint_roi_pool = (keypoint_pool if cfg.keypoint_box_scale == 1.0
+                                         else ScaledRoIAlign(keypoint_pool, cfg.keypoint_box_scale))
     model.roi_heads.keypoint_head = KeypointHeadGN(backbone.out_channels, tuple(cfg.keypoint_head))
     model.roi_heads.keypoint_predictor = KeypointRCNNPredictor(cfg.keypoint_head[-1], num_keypoints)
     return model

@@ -52,6 +52,10 @@ class MaskRCNNBaseline:
                min=4, max=4096),
         Option("keypoint_head", str, help="Override the keypoint head's convs as COUNTxCHANNELS "
                "(the paper's 8x512; the CPU configs' 4x256)."),
+        Option("keypoint_box_scale", float, help="Override: the keypoint head's window as a multiple "
+               "of the box, about its centre (1: torchvision's; a keypoint outside the window can be "
+               "neither learnt nor predicted, and a hidden end often lies outside the visible box: "
+               "try 2).", min=1.0, max=4.0),
         Option("optimizer", str, help="Override the config's: sgd (momentum 0.9, the paper's) or adamw "
                "(from-scratch short runs; pair it with an lr near 0.0003).", choices=("sgd", "adamw")),
         Option("init", Path, help="Start from the tensors of a local file whose names and shapes fit "
@@ -83,7 +87,8 @@ class MaskRCNNBaseline:
             batch_size=options["batch_size"], checkpoint_every=options["checkpoint_every"],
             lr=options["lr"], warmup_iterations=options["warmup"],
             box_batch_size_per_image=options["roi_samples"],
-            keypoint_head=parse_head(options["keypoint_head"]), optimizer=options["optimizer"])
+            keypoint_head=parse_head(options["keypoint_head"]), optimizer=options["optimizer"],
+            keypoint_box_scale=options["keypoint_box_scale"])
         require_torch()
         from graspme_bench.baselines.maskrcnn.train import train
 
