@@ -2,15 +2,15 @@
 handful of scenes? Trains on the first --scenes train scenes of each split at --image-size px
 and scores the model on those same scenes (class-agnostic, as the M configs).
 
-    python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 500]
-        [--config R50-S-M-40] [--lr 0.0003] [--warmup 50] [--roi-samples 16] [--batch-size 2]
+    python benchmarks/bench_overfit.py [--splits simple part] [--scenes 8] [--iterations 1400]
+        [--config R50-S-M-40] [--lr 0.0003] [--warmup 100] [--roi-samples 16] [--batch-size 2]
         [--backbone-norm batch|group] [--keypoint-head 4x256] [--optimizer adamw|sgd]
-        [--anchors scaled|default] [--image-size 128] [--root DIR]
+        [--anchors scaled|default] [--keypoint-box-scale 2] [--image-size 128] [--root DIR]
 
 The defaults are the best recipe measured so far (docs/TRAINING.md): the Table I config's
 model with a 4 x 256 keypoint head, AdamW at 0.0003, the RPN's anchors scaled to the image
-size; `--optimizer sgd --lr 0.01 --anchors default --keypoint-head 8x512` is the paper's model
-with the from-scratch lr.
+size, the keypoint head's window twice the box; `--optimizer sgd --lr 0.01 --anchors default
+--keypoint-head 8x512 --keypoint-box-scale 1` is the paper's model with the from-scratch lr.
 
 Targets on the memorised scenes (issue 29), each split in under 30 minutes on 2 cores:
 AP_bb >= 90, AP_segm >= 80, AP_kp_sym >= 60, IoU_clip >= 60, mDist <= 5 px. One JSON line per
@@ -35,10 +35,10 @@ def main() -> None:
     ap.add_argument("--splits", nargs="+", default=["simple", "part"])
     ap.add_argument("--scenes", type=int, default=8)
     ap.add_argument("--image-size", type=int, default=128)
-    ap.add_argument("--iterations", type=int, default=500)
+    ap.add_argument("--iterations", type=int, default=1400)
     ap.add_argument("--config", default=None, help="default: R50-S-M-40 for simple, R50-P-M-40 otherwise")
     ap.add_argument("--lr", type=float, default=3e-4)
-    ap.add_argument("--warmup", type=int, default=50)
+    ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--roi-samples", type=int, default=16)
     ap.add_argument("--batch-size", type=int, default=2)
     ap.add_argument("--backbone-norm", default="batch", choices=["batch", "group"])
@@ -46,7 +46,7 @@ def main() -> None:
     ap.add_argument("--optimizer", default="adamw", choices=["sgd", "adamw"])
     ap.add_argument("--anchors", default="scaled", choices=["default", "scaled"],
                     help="the RPN's anchor sizes: torchvision's (32-512) or scaled to --image-size")
-    ap.add_argument("--keypoint-box-scale", type=float, default=1.0,
+    ap.add_argument("--keypoint-box-scale", type=float, default=2.0,
                     help="the keypoint head's window as a multiple of the box (1: torchvision's)")
     ap.add_argument("--root", type=Path, default=None, help="keep the scenes and runs here")
     args = ap.parse_args()
