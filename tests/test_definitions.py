@@ -99,6 +99,10 @@ def test_expressions_cannot_run_code(expr):
 def test_expression_arithmetic():
     assert evaluate("2*r + cos(60)", {"r": 0.5}) == pytest.approx(1.5)
     assert evaluate("-length/2", {"length": 0.3}) == pytest.approx(-0.15)
+    # every trigonometric function takes degrees (the definitions' unit for angles)
+    assert evaluate("sin(30)", {}) == pytest.approx(0.5)
+    assert evaluate("tan(45)", {}) == pytest.approx(1.0)
+    assert evaluate("cos(a)", {"a": 180}) == pytest.approx(-1.0)
 
 
 def test_expressions_are_made_once_and_read_the_parameters_each_time():

@@ -220,3 +220,19 @@ def test_per_subset_counts_make_what_each_subset_asks(part_root, tmp_path):
     generate(_req(alone, scenes=3), **QUIET)
     assert tree_digest(out / "test") == tree_digest(alone / "test")
     assert len(json.loads((out / "val" / "annotations.json").read_text())["images"]) == 2
+
+
+def test_the_merge_writes_scenes_in_index_order_whatever_order_they_come_in(part_ds, tmp_path):
+    """Shards finish in any order: the merged files of a subset, written from its records
+    reversed, are the generated ones to the byte."""
+    import json
+
+    from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX
+    from graspme_bench.dataset.writer import read_subset_records, write_subset
+
+    records = read_subset_records(part_ds)
+    assert len(records) >= 2
+    coco = json.loads((part_ds / ANNOTATIONS).read_bytes())
+    write_subset(tmp_path, records[::-1], coco["categories"], coco["info"])
+    for name in (ANNOTATIONS, SCENES_INDEX, OBJECTS_INDEX):
+        assert (tmp_path / name).read_bytes() == (part_ds / name).read_bytes(), name

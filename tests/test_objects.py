@@ -125,6 +125,14 @@ def test_mesh_file_object_loads(tmp_path):
     assert len(inst.pieces) == 6  # mug_col.obj's convex parts
     _, dist, _ = trimesh.proximity.closest_point(_mesh(inst), inst.keypoints)
     assert dist.max() < 1e-3
+    # the mesh's scale applies to its collision parts too: their box is the visual mesh's
+    from graspme_bench.objects.instance import build_instance
+
+    for scale in (0.9, 1.1):
+        inst = build_instance(d, {"scale": scale})
+        parts = np.concatenate(inst.pieces)
+        assert np.allclose(parts.min(0), inst.vertices.min(0), atol=1e-4)
+        assert np.allclose(parts.max(0), inst.vertices.max(0), atol=1e-4)
 
 
 def test_mesh_file_object_with_vhacd(tmp_path):

@@ -254,6 +254,24 @@ def test_manifold_iou_agrees_with_the_supersampled_area():
         checked += 1
 
 
+def test_random_keypoints_lie_in_their_boxes_and_each_image_draws_its_own(part_ds):
+    """The paper's rule, checked on the output: every keypoint inside its box (x within the
+    width, y within the height); and the draws of one image are not another's (each image has
+    a seed of its own: the positions within the box differ)."""
+    import numpy as np
+
+    preds = registry.run(random_baseline, part_ds, {"seed": 0})
+    rel = {}
+    for r in preds:
+        x, y, w, h = r["bbox"]
+        kp = np.asarray(r["keypoints"]).reshape(-1, 3)
+        assert ((kp[:, 0] >= x - 1e-3) & (kp[:, 0] <= x + w + 1e-3)).all(), r
+        assert ((kp[:, 1] >= y - 1e-3) & (kp[:, 1] <= y + h + 1e-3)).all(), r
+        rel.setdefault(r["image_id"], ((kp[:, :2] - [x, y]) / [max(w, 1e-9), max(h, 1e-9)]).round(2))
+    firsts = list(rel.values())
+    assert len(firsts) >= 2 and not any(np.array_equal(firsts[0], f) for f in firsts[1:])
+
+
 def test_random_baseline_far_below_oracle(tmp_path, part_ds):
     r1 = registry.run(random_baseline, part_ds, {"seed": 0})
     r2 = registry.run(random_baseline, part_ds, {"seed": 0})
