@@ -225,8 +225,6 @@ def test_per_subset_counts_make_what_each_subset_asks(part_root, tmp_path):
 def test_the_merge_writes_scenes_in_index_order_whatever_order_they_come_in(part_ds, tmp_path):
     """Shards finish in any order: the merged files of a subset, written from its records
     reversed, are the generated ones to the byte."""
-    import json
-
     from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX
     from graspme_bench.dataset.writer import read_subset_records, write_subset
 

@@ -258,8 +258,6 @@ def test_random_keypoints_lie_in_their_boxes_and_each_image_draws_its_own(part_d
     """The paper's rule, checked on the output: every keypoint inside its box (x within the
     width, y within the height); and the draws of one image are not another's (each image has
     a seed of its own: the positions within the box differ)."""
-    import numpy as np
-
     preds = registry.run(random_baseline, part_ds, {"seed": 0})
     rel = {}
     for r in preds:
