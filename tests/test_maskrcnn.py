@@ -360,3 +360,87 @@ def test_the_keypoint_window_scales_for_the_loss_and_for_predictions(monkeypatch
     assert (off <= scale + 1e-3).all()
     outside = (off > 1 + 1e-3).any(-1).float().mean()
     assert outside == 0 if scale == 1 else outside > 0.3
+
+
+def _shapes(size=64):
+    """Masks of kinds torchvision's conventions get wrong by a pixel: a rectangle, an ellipse, a
+    thin diagonal bar, an L."""
+    import numpy as np
+
+    yy, xx = np.mgrid[:size, :size] + 0.5
+    rect = (xx > 11) & (xx < 31) & (yy > 20) & (yy < 27)
+    ellipse = ((xx - 40) / 14) ** 2 + ((yy - 30) / 6) ** 2 <= 1
+    bar = (np.abs((xx - 8) - (yy - 10)) <= 1.5) & (xx > 8) & (xx < 40)
+    ell = ((xx > 40) & (xx < 44) & (yy > 30) & (yy < 60)) | ((xx > 40) & (xx < 60) & (yy > 56) & (yy < 60))
+    return [torch.tensor(m.astype("float32")) for m in (rect, ellipse, bar, ell)]
+
+
+def _box_of(mask):
+    ys, xs = torch.nonzero(mask, as_tuple=True)  # edges of the mask's pixels: [min, max + 1]
+    return torch.tensor([[xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]], dtype=torch.float32)
+
+
+def _iou(a, b):
+    return float((a & b).sum() / (a | b).sum())
+
+
+def test_a_mask_encoded_as_the_loss_target_and_pasted_back_is_the_mask():
+    """Ground truth masks in their own boxes, made 28 x 28 targets and pasted back, are the masks
+    to the pixel; torchvision's pair (its targets half a pixel off, its paste a pixel wider) is
+    visibly not (IoU 0.84-0.97 here): the defect these conventions fix."""
+    from torchvision.models.detection.roi_heads import paste_masks_in_image, project_masks_on_boxes
+
+    from graspme_bench.baselines.maskrcnn.model import aligned_mask_targets, paste_masks
+
+    ours, theirs = [], []
+    for mask in _shapes():
+        box = _box_of(mask)
+        t = aligned_mask_targets(mask[None], box, torch.zeros(1), 28)
+        ours.append(_iou(paste_masks(t[:, None], box, (64, 64))[0, 0] > 0.5, mask > 0))
+        t = project_masks_on_boxes(mask[None], box, torch.zeros(1), 28)
+        theirs.append(_iou(paste_masks_in_image(t[:, None], box, (64, 64))[0, 0] > 0.5, mask > 0))
+    assert ours == [1.0] * 4
+    assert max(theirs) < 0.98 and sum(theirs) / 4 < 0.92
+
+
+def test_the_model_trains_on_aligned_mask_targets_and_pastes_at_pixel_centres(monkeypatch):
+    """Through the built model: its mask loss is handed the aligned targets (and torchvision's
+    module is as it was after the step), and a mask of ones predicted in a box with fractional
+    edges covers exactly the pixels whose centres lie inside that box."""
+    import torchvision.models.detection.roi_heads as rh
+
+    from graspme_bench.baselines.maskrcnn.model import aligned_mask_targets
+
+    model = _box_scale_model(1.0)
+    theirs = rh.project_masks_on_boxes
+    used = []
+    real_loss = rh.maskrcnn_loss
+
+    def spy(*args):
+        used.append(rh.project_masks_on_boxes)
+        return real_loss(*args)
+
+    monkeypatch.setattr(rh, "maskrcnn_loss", spy)
+    mask = torch.zeros(1, 64, 64, dtype=torch.uint8)
+    mask[0, 20:40, 20:40] = 1
+    target = {"boxes": torch.tensor([[20.0, 20.0, 40.0, 40.0]]), "labels": torch.tensor([1]), "masks": mask,
+              "keypoints": torch.tensor([[[30.0, 30.0, 2.0], [35.0, 30.0, 2.0], [0.0, 0.0, 0.0]]])}
+    model.train()
+    model([torch.rand(3, 64, 64)], [target])
+    assert used == [aligned_mask_targets] and rh.project_masks_on_boxes is theirs
+
+    box = torch.tensor([[10.4, 12.6, 30.2, 21.5]])
+
+    def one_mask(module, args, output):
+        result, losses = output
+        result[0] = {"boxes": box.clone(), "labels": torch.tensor([1]), "scores": torch.tensor([0.9]),
+                     "masks": torch.ones(1, 1, 28, 28), "keypoints": torch.zeros(1, 3, 3)}
+        return result, losses
+
+    model.eval()
+    model.roi_heads.register_forward_hook(one_mask)
+    with torch.no_grad():
+        out = model([torch.rand(3, 64, 64)])[0]
+    expected = torch.zeros(64, 64, dtype=torch.bool)
+    expected[13:21, 10:30] = True  # centres i + 0.5 inside [10.4, 30.2] x [12.6, 21.5]
+    assert torch.equal(out["masks"][0, 0] > 0.5, expected)

@@ -21,6 +21,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
+_MODEL = "graspme_bench/baselines/maskrcnn/model.py"
+_MASK_TESTS = "tests/test_maskrcnn.py -k 'mask_encoded or aligned_mask'"
+
 # (what it breaks, file, old text, new text, tests to run)
 MUTATIONS = [
     ("IoU_full reported as IoU_clip", "graspme_bench/score/report.py",
@@ -356,6 +359,18 @@ MUTATIONS = [
      "        for i, b in enumerate(proposals):\n            centre",
      "        proposals = list(proposals)\n        for i, b in enumerate(proposals):\n            centre",
      "tests/test_maskrcnn.py -k keypoint_window"),
+    ("Mask R-CNN mask targets half a pixel off (torchvision's RoIAlign aligned=False)", _MODEL,
+     "(size, size), 1.0, aligned=True)", "(size, size), 1.0, aligned=False)", _MASK_TESTS),
+    ("Mask R-CNN masks pasted at pixel corners, not centres", _MODEL,
+     "dtype=masks.dtype, device=masks.device) + 0.5 - x0)", "dtype=masks.dtype, device=masks.device) - x0)",
+     _MASK_TESTS),
+    ("Mask R-CNN trains on torchvision's mask targets (its RoIHeads kept)", _MODEL,
+     "    model.roi_heads.__class__ = AlignedMaskRoIHeads\n", "", _MASK_TESTS),
+    ("Mask R-CNN pastes with torchvision's paste (its transform kept)", _MODEL,
+     "    model.transform.__class__ = AlignedPasteTransform\n", "", _MASK_TESTS),
+    ("Mask R-CNN leaves torchvision's target function replaced after a step", _MODEL,
+     "    finally:\n        tv_roi_heads.project_masks_on_boxes = theirs", "    finally:\n        pass",
+     _MASK_TESTS),
 ]
 
 
