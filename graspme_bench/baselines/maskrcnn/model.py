@@ -79,7 +79,8 @@ def aligned_mask_targets(gt_masks: torch.Tensor, boxes: torch.Tensor, matched_id
 
 @contextlib.contextmanager
 def _aligned_targets():
-    # torchvision's mask loss calls its module's project_masks_on_boxes by name
+    # torchvision's mask loss calls its module's project_masks_on_boxes by name; the swap is
+    # process-wide for one training step (torchvision models trained in other threads would see it)
     theirs = tv_roi_heads.project_masks_on_boxes
     tv_roi_heads.project_masks_on_boxes = aligned_mask_targets
     try:
