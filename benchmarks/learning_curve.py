@@ -9,6 +9,10 @@ A run continued from another's final weights (`baseline train maskrcnn --init
 RUN/model_final.pt`) counts its iterations from zero: `--run DIR:OFFSET` adds OFFSET to them
 (`--run runs/R50-P-M-cpu --run runs/R50-P-M-cpu-4000:2400`: one curve of both).
 
+`--rows FILE` (repeatable) takes rows a previous run printed (its saved output: the JSON list of
+its last line) instead of scoring those snapshots again, e.g. to draw the PNG of a run continued
+since (`--rows curve-4000.json --run runs/R50-P-M-cpu-6000:4000`) or with no `--run` at all.
+
 One JSON line per snapshot as it is scored (iterations, AP_manifold, AP_bb, AP_segm, AP_kp,
 AP_kp_sym, IoU_clip, mDist, mDist_paper, matched); the last line is the JSON list. --png draws
 the APs and IoU_clip (0-100) and mDist (px) against the iterations.
@@ -75,29 +79,35 @@ def chart(rows: list[dict], title: str) -> bytes:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--run", action="append", required=True, help="DIR or DIR:OFFSET; repeatable")
+    ap.add_argument("--run", action="append", default=[], help="DIR or DIR:OFFSET; repeatable")
+    ap.add_argument("--rows", action="append", type=Path, default=[],
+                    help="a previous run's saved output (its last line: the JSON list); repeatable")
     ap.add_argument("--data", type=Path, required=True, help="a subset folder (held out: val)")
     ap.add_argument("--png", type=Path)
+    ap.add_argument("--title", help="the PNG's title (default: the runs' names, the data, the count)")
     ap.add_argument("--max-detections", type=int, default=10)
     ap.add_argument("--proposals", type=int, default=200)
     args = ap.parse_args()
     from graspme_bench.baselines.maskrcnn.predict import predict
     from graspme_bench.score.api import score_records
 
+    if not args.run and not args.rows:
+        ap.error("give --run DIR or --rows FILE")
     runs = []
     for text in args.run:
         folder, _, offset = text.partition(":")
         runs += [(it + int(offset or 0), path) for it, path in snapshots(Path(folder))]
-    rows = []
+    rows = [row for f in args.rows for row in json.loads(f.read_text().strip().splitlines()[-1])]
     for it, path in sorted(runs):
         preds = predict(path, args.data, max_detections=args.max_detections, proposals=args.proposals,
                         batch_size=1)
         m = score_records(preds, data=args.data, class_agnostic=True)["metrics"]
         rows.append({"iterations": it, "snapshot": path.name, **{k: m[k] for k in KEYS}})
         print(json.dumps(rows[-1]), flush=True)
+    rows.sort(key=lambda r: r["iterations"])
     if args.png and rows:
-        names = " + ".join(Path(t.partition(":")[0]).name for t in args.run)
-        title = f"{names} on {args.data} ({len(rows)} snapshots, class-agnostic)"
+        names = " + ".join([Path(t.partition(":")[0]).name for t in args.run] + [f.stem for f in args.rows])
+        title = args.title or f"{names} on {args.data} ({len(rows)} snapshots, class-agnostic)"
         args.png.write_bytes(chart(rows, title))
     print(json.dumps(rows))
 
