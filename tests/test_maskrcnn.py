@@ -444,3 +444,19 @@ def test_the_model_trains_on_aligned_mask_targets_and_pastes_at_pixel_centres(mo
     expected = torch.zeros(64, 64, dtype=torch.bool)
     expected[13:21, 10:30] = True  # centres i + 0.5 inside [10.4, 30.2] x [12.6, 21.5]
     assert torch.equal(out["masks"][0, 0] > 0.5, expected)
+
+
+def test_training_flushes_denormal_floats_and_restores_them(tmp_path, part_root):
+    """A denormal float (1e-39) times 1 is 0 inside the training loop (its log line) and itself
+    again after it: the CPU computes denormals tens of times slower."""
+    from graspme_bench.baselines.maskrcnn.train import train
+
+    def denormal_product():
+        return float((torch.tensor([1e-39]) * 1.0).item())
+
+    assert denormal_product() > 0
+    during = []
+    train(_tiny(2, checkpoint_every=2), part_root / "test", tmp_path / "run",
+          log=lambda m: during.append(denormal_product()))
+    assert during and all(v == 0.0 for v in during)
+    assert denormal_product() > 0

@@ -371,6 +371,9 @@ MUTATIONS = [
     ("Mask R-CNN leaves torchvision's target function replaced after a step", _MODEL,
      "    finally:\n        tv_roi_heads.project_masks_on_boxes = theirs", "    finally:\n        pass",
      _MASK_TESTS),
+    ("Mask R-CNN training computes with denormal floats (slow as a model converges)",
+     "graspme_bench/baselines/maskrcnn/train.py", "@_flushing_denormals\ndef train(", "def train(",
+     "tests/test_maskrcnn.py -k denormal"),
 ]
 
 

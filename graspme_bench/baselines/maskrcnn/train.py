@@ -7,6 +7,7 @@ and resumed from its last checkpoint ends with the same weights as an uninterrup
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -239,6 +240,27 @@ def _to(targets, device):
     return [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
 
 
+def _flushing_denormals(fn):
+    """Run `fn` with denormal floats flushed to zero on the CPU (restored after). As a model
+    converges its tiny gradients and Adam's squared averages become denormal numbers, which x86
+    CPUs compute tens of times slower: the fitting check slowed from 0.92 to about 0.6 iterations
+    a second over its 1,400; a step of the fitted model took 1.43-1.63 s with denormals and
+    0.94-1.12 s without (docs/TRAINING.md). The flag is per thread: set before torch starts its
+    thread pool, the pool's threads inherit it."""
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        flushing = torch.set_flush_denormal(True)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if flushing:
+                torch.set_flush_denormal(False)
+
+    return run
+
+
+@_flushing_denormals
 def train(cfg: MaskRCNNConfig, data: Path, out: Path, *, device: str = "cpu",
           log: Callable[[str], None] = _log.info, stop_after: int | None = None,
           history: list[float] | None = None, init: Path | None = None, amp: bool = False,
