@@ -286,3 +286,41 @@ def test_predictions_of_another_subset_are_refused_not_scored_zero(tmp_path, par
     test_ids = {im["id"] for im in json.loads((part_ds / "annotations.json").read_text())["images"]}
     val_ids = {p["image_id"] for p in json.loads(preds.read_text())}
     assert min(test_ids) == 2_000_000 and not test_ids & val_ids
+
+
+@pytest.mark.parametrize("was_on", [True, False])
+@pytest.mark.parametrize("fails", [False, True])
+def test_scoring_runs_without_the_cycle_collector_and_restores_it(tmp_path, part_ds, monkeypatch,
+                                                                 was_on, fails):
+    """The cycle collector is off while a file is parsed and scored (half of parsing time,
+    docs/BENCHMARKS.md), and the caller's setting is back afterwards, an error or not."""
+    import gc
+
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.score import api
+
+    seen = []
+    real = api.score
+
+    def spy(*a, **k):
+        seen.append(gc.isenabled())
+        if fails:
+            raise GraspmeError("boom")
+        return real(*a, **k)
+
+    monkeypatch.setattr(api, "score", spy)
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps([_good(part_ds)]))
+    (gc.enable if was_on else gc.disable)()
+    try:
+        for call in (lambda: api.score_file(p, data=part_ds),
+                     lambda: api.score_records([_good(part_ds)], data=part_ds)):
+            if fails:
+                with pytest.raises(GraspmeError):
+                    call()
+            else:
+                assert call()["metrics"]["AP_kp"] is not None
+            assert gc.isenabled() is was_on
+    finally:
+        gc.enable()
+    assert seen == [False, False]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import logging
 import os
 from collections.abc import Callable
@@ -76,9 +78,10 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
         log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating its {n:,} scenes "
             f"({plan(n, cores)}) into {out}; set GRASPME_CACHE to put the cache elsewhere, or score "
             f"with --data DIR/{subset} on data you generated")
-        generate(Request(split=split, seed=seed or 0, subsets=(subset,), out=out,
-                         workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log,
-                 progress=progress)
+        with _cyclic_gc(True):  # a long job of its own, however the scoring around it runs
+            generate(Request(split=split, seed=seed or 0, subsets=(subset,), out=out,
+                             workers=os.cpu_count() or 1, scenes=spec.subset_size(subset)), log=log,
+                     progress=progress)
     return load_ground_truth(sdir)
 
 
@@ -90,6 +93,21 @@ def load_predictions(path: Path, gt: GroundTruth, max_mb: float = DEFAULT_MAX_MB
     return Predictions(records, digest, meta.get("split"), meta.get("subset"), meta.get("seed"), warnings)
 
 
+@contextlib.contextmanager
+def _cyclic_gc(on: bool):
+    """Python's cycle collector on or off inside, as it was after. Scoring runs with it off: it
+    builds millions of small acyclic objects (a file's records, COCO's copies of them), and the
+    collector walks the young ones every 700 allocations and now and then all of them, about
+    half the time of parsing a 55 MB file (docs/BENCHMARKS.md); reference counting frees them
+    all the same."""
+    was = gc.isenabled()
+    (gc.enable if on else gc.disable)()
+    try:
+        yield
+    finally:
+        (gc.enable if was else gc.disable)()
+
+
 def score_file(path: Path, *, data: Path | None = None, subset: str | None = None,
                split: str | None = None, seed: int | None = None, class_agnostic: bool = False,
                max_mb: float = DEFAULT_MAX_MB, log: Callable[[str], None] = _log.info,
@@ -99,8 +117,10 @@ def score_file(path: Path, *, data: Path | None = None, subset: str | None = Non
     path = Path(path)
     if not path.is_file():
         raise PredictionsError(f"no predictions file {path}")
-    value, digest = read_json(path, max_mb)
-    return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log, progress, score_min)
+    with _cyclic_gc(False):
+        value, digest = read_json(path, max_mb)
+        return _score_parsed(value, digest, data, subset, split, seed, class_agnostic, log, progress,
+                             score_min)
 
 
 def score_records(predictions: list | dict, *, data: Path | None = None, subset: str | None = None,
@@ -115,8 +135,9 @@ def score_records(predictions: list | dict, *, data: Path | None = None, subset:
         text = json.dumps(predictions, allow_nan=False, separators=(",", ":"))
     except (TypeError, ValueError) as e:
         raise PredictionsError(f"predictions are not plain JSON data: {e}") from None
-    return _score_parsed(json.loads(text), hashlib.sha256(text.encode()).hexdigest(), data, subset,
-                         split, seed, class_agnostic, log, score_min=score_min)
+    with _cyclic_gc(False):
+        return _score_parsed(json.loads(text), hashlib.sha256(text.encode()).hexdigest(), data, subset,
+                             split, seed, class_agnostic, log, score_min=score_min)
 
 
 def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic: bool,
