@@ -412,3 +412,36 @@ def test_symmetry_orders_are_the_polygon_symmetries(k, symmetry):
         assert {tuple(p) for p in perms} == {tuple(range(k)), tuple(range(k - 1, -1, -1))}
     else:
         assert perms == [list(range(k))]
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_keypoint_evaluations_share_one_preparation_and_agree_with_fresh_ones(part_ds, monkeypatch,
+                                                                              agnostic):
+    """AP_kp, AP_kp_sym and AP_manifold from one set of inputs convert the records to
+    faster-coco-eval's native copies once, and give what each gives from inputs of its own."""
+    faster = pytest.importorskip("faster_coco_eval")
+    from graspme_bench.score import coco
+    from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.manifold_ap import ap_manifold
+    from graspme_bench.score.validate import validate_records
+
+    preds = json.loads(json.dumps(_noisy(part_ds, seed=2)))
+    gt = load_ground_truth(part_ds)
+    recs, _ = validate_records(preds, gt.images, set(gt.categories), gt.num_keypoints)
+    calls = []
+    real = faster.COCOeval_faster._prepare
+    monkeypatch.setattr(faster.COCOeval_faster, "_prepare", lambda self: calls.append(1) or real(self))
+
+    def three(given):
+        return (coco.evaluate(gt, recs, "keypoints", agnostic, given=given(), backend="faster"),
+                coco.evaluate(gt, recs, "keypoints", agnostic, symmetric=True, given=given(),
+                              backend="faster"),
+                ap_manifold(gt, recs, agnostic, backend="faster", given=given()))
+
+    shared = coco.inputs(gt, recs, "keypoints", agnostic, backend="faster")
+    together = three(lambda: shared)
+    assert len(calls) == 1
+    alone = three(lambda: coco.inputs(gt, recs, "keypoints", agnostic, backend="faster"))
+    assert len(calls) == 4
+    assert together == alone
+    assert 0 < together[0][0] < 100 and together[1][0] >= together[0][0]

@@ -613,3 +613,71 @@ def test_pair_ious_taken_from_ap_manifold_equal_fresh_ones(part_ds, agnostic):
             assert ious[p.gt["id"]] == (fresh["iou_clip"], fresh["iou_full"]), p.gt["id"]
             differ += fresh["iou_clip"] != fresh["iou_full"]
     assert differ > 5
+
+
+def _greedy_mask_pairs(gts: list[dict], preds: list[dict], class_agnostic: bool) -> list[tuple[int, int]]:
+    """(prediction index, ground-truth id) pairs formed independently: per image, predictions by
+    descending score (ties by file order) take the free ground truth of the largest mask IoU
+    (the first on a tie) if it is >= 0.5, same category unless class-agnostic; IoUs of the
+    decoded masks counted pixel by pixel."""
+    out = []
+    for image_id in sorted({p["image_id"] for p in preds}):
+        g = [x for x in gts if x["image_id"] == image_id]
+        gm = [mask_utils.decode(x["segmentation"]).astype(bool) for x in g]
+        free = [True] * len(g)
+        mine = sorted([(i, p) for i, p in enumerate(preds) if p["image_id"] == image_id],
+                      key=lambda t: (-t[1]["score"], t[0]))
+        for i, p in mine:
+            pm = mask_utils.decode(p["segmentation"]).astype(bool)
+            best, arg = -1.0, None
+            for j, x in enumerate(g):
+                if not free[j] or (not class_agnostic and x["category_id"] != p["category_id"]):
+                    continue
+                union = (pm | gm[j]).sum()
+                v = (pm & gm[j]).sum() / union if union else 0.0
+                if v > best:
+                    best, arg = v, j
+            if arg is not None and best >= 0.5:
+                free[arg] = False
+                out.append((i, g[arg]["id"]))
+    return out
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_mask_matching_equals_an_independent_greedy_matching(part_ds, agnostic):
+    """The matching takes the segm evaluation's mask IoUs (not computed again): its pairs are
+    those of an independent greedy matching on decoded masks, and of its own path that computes
+    the IoUs itself, in the same order; with score ties, copies of a detection, and detections
+    of the wrong category."""
+    from graspme_bench.score import coco as coco_ap
+    from graspme_bench.score import manifold
+    from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.validate import validate_records
+
+    preds = _noisy(part_ds, seed=5)
+    preds += [dict(p) for p in preds[::7]]  # copies: same score, same mask
+    for p in preds[::5]:
+        p["score"] = 0.5  # ties across objects of an image
+    preds = json.loads(json.dumps(preds))  # as a file holds them
+    gt = load_ground_truth(part_ds)
+    recs, _ = validate_records(preds, gt.images, set(gt.categories), gt.num_keypoints)
+    kept: dict = {}
+    coco_ap.evaluate(gt, recs, "segm", agnostic, keep_ious=kept)
+    assert kept
+    fast = manifold.match(gt, recs, agnostic, kept)
+    slow = manifold.match(gt, recs, agnostic)
+    got = [(p.pred["_index"], p.gt["id"]) for p in fast]
+    assert got == [(p.pred["_index"], p.gt["id"]) for p in slow]
+    assert sorted(got) == sorted(_greedy_mask_pairs(gt.coco["annotations"], preds, agnostic))
+    assert len(got) > 0.5 * len(gt.coco["annotations"])
+
+
+def test_mask_matching_breaks_a_tie_for_the_first_ground_truth(tmp_path):
+    """Two ground truths with the same mask, one detection on them: it takes the first in the
+    file, whichever order COCO holds them in."""
+    m = _rect(20, 20, 60, 100)
+    for first, second in ((1, 2), (2, 1)):
+        ds = _subset(tmp_path, [_ann(first, 1, m, LINE), _ann(second, 1, m, [(x + 3, y) for x, y in LINE])],
+                     [_category(1, "a")])
+        r = _score(tmp_path, [_pred(1, 0.9, m, LINE)], ds)
+        assert r["metrics"]["matched"] == 50.0 and r["metrics"]["mDist"] == 0.0, (first, second)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from pycocotools import mask as mask_utils
@@ -140,16 +140,47 @@ class _Plain:
     """No similarity of its own: COCO's."""
 
 
-def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, sigmas=None):
+class _KeepingIous:
+    """COCO's box or mask IoUs, each (image, category)'s also kept with the ids of its rows (the
+    detections in the order computeIoU sorts them) and columns (the ground truth): the matching
+    of the manifold figures takes the same mask IoUs instead of computing them again."""
+
+    kept: dict
+
+    def computeIoU(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
+        ious = super().computeIoU(imgId, catId)
+        if len(ious):
+            gts, dts = self._gt_dt(imgId, catId)
+            inds = np.argsort([-d["score"] for d in dts], kind="mergesort")[: self.params.maxDets[-1]]
+            self.kept[imgId, catId] = ([g["id"] for g in gts], [dts[i]["id"] for i in inds],
+                                       np.asarray(ious))
+        return ious
+
+
+def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, sigmas=None,
+                    prepared: dict | None = None):
     """COCOeval of `iou_type` (faster-coco-eval's or pycocotools') with `mixin` first among its
     bases: how AP_kp_sym and AP_manifold replace `computeOks` and keep the rest of COCO's
-    evaluation. The mixin reads an image's (ground truth, detections) through `_gt_dt`."""
+    evaluation. The mixin reads an image's (ground truth, detections) through `_gt_dt`.
+    `prepared` (faster-coco-eval): the inputs' native copies of ground truth and detections,
+    made by the first evaluation that is handed this dict and taken as they are by the next."""
     if backend == "faster":
         from faster_coco_eval import COCOeval_faster
 
         class Faster(mixin, COCOeval_faster):
             def _gt_dt(self, imgId, catId):  # noqa: N803
                 return self.gt_dataset.get(imgId, catId), self.dt_dataset.get(imgId, catId)
+
+            def _prepare(self):
+                # The same inputs, the same parameters but the similarity: the same copies. Making
+                # them converts every record to C++ again, as much as a third of an evaluation.
+                if prepared and prepared["key"] == (self.params.imgIds, self.params.catIds):
+                    self.gt_dataset, self.dt_dataset, self._nonempty_iou_pairs = prepared["copies"]
+                    return
+                super()._prepare()
+                if prepared is not None:
+                    prepared.update(key=(self.params.imgIds, self.params.catIds),
+                                    copies=(self.gt_dataset, self.dt_dataset, self._nonempty_iou_pairs))
 
         kw = {"kpt_oks_sigmas": sigmas} if sigmas is not None else {}
         return Faster(coco_gt, coco_dt, iou_type, print_function=lambda *a, **k: None, **kw)
@@ -164,11 +195,14 @@ def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, 
     return E
 
 
-def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms):
-    mixin = _Plain if perms is None else _SymmetricOks
-    E = with_similarity(mixin, backend, coco_gt, coco_dt, iou_type, sigmas)
+def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms, keep: dict | None,
+               prepared: dict | None):
+    mixin = _SymmetricOks if perms is not None else _KeepingIous if keep is not None else _Plain
+    E = with_similarity(mixin, backend, coco_gt, coco_dt, iou_type, sigmas, prepared)
     if perms is not None:
         E.perms_of_gt = perms
+    if keep is not None:
+        E.kept = keep
     return E
 
 
@@ -182,6 +216,7 @@ class Inputs:
     dataset: dict
     coco_gt: object
     coco_dt: object
+    prepared: dict = field(default_factory=dict)  # with_similarity's, shared by its evaluations
 
 
 def inputs(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
@@ -203,10 +238,12 @@ def inputs(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: 
 
 def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: bool,
              symmetric: bool = False, backend: str | None = None,
-             given: Inputs | None = None) -> tuple[float | None, dict]:
+             given: Inputs | None = None, keep_ious: dict | None = None) -> tuple[float | None, dict]:
     """AP@[.5:.95] in percent (None when no record carries what `iou_type` needs) and the AP
     of each category (by ground-truth category id; {} when class-agnostic). `given`: the
-    inputs(...) of these records, made already."""
+    inputs(...) of these records, made already. `keep_ious` (bbox or segm): filled with
+    (image, category) -> (ground-truth ids, detection ids, IoUs [D, G]) as COCOeval computed them,
+    the detections numbered from 1 in the order of the records that have the task's field."""
     backend = backend_name(backend)
     made = given or inputs(gt, records, iou_type, class_agnostic, backend)
     if made is None:
@@ -217,7 +254,8 @@ def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic
                  for a in made.dataset["annotations"]}
     sigmas = np.full(gt.num_keypoints, gt.oks_sigma) if iou_type == "keypoints" else None
     with contextlib.redirect_stdout(io.StringIO()):
-        E = _evaluator(backend, made.coco_gt, made.coco_dt, iou_type, sigmas, perms)
+        E = _evaluator(backend, made.coco_gt, made.coco_dt, iou_type, sigmas, perms,
+                       keep_ious if iou_type != "keypoints" else None, made.prepared)
         E.evaluate()
         E.accumulate()
         E.summarize()

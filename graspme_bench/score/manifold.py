@@ -80,14 +80,20 @@ def _oks(pred_kp: np.ndarray, gts: list[dict], sigma: float) -> np.ndarray:
     return out
 
 
-def match(gt: GroundTruth, records: list[dict], class_agnostic: bool) -> list[Pair]:
-    """One-to-one greedy matching by score, per image (and category unless class-agnostic)."""
+def match(gt: GroundTruth, records: list[dict], class_agnostic: bool,
+          mask_ious: dict | None = None) -> list[Pair]:
+    """One-to-one greedy matching by score, per image (and category unless class-agnostic).
+    `mask_ious`: the segm evaluation's IoUs (coco.evaluate's keep_ious, of these records with the
+    same class_agnostic), used when every record has a mask, instead of computing them again."""
     by_image_gt: dict[int, list[dict]] = {}
     for a in gt.coco["annotations"]:
         by_image_gt.setdefault(a["image_id"], []).append(a)
     by_image_pred: dict[int, list[dict]] = {}
     for r in records:
         by_image_pred.setdefault(r["image_id"], []).append(r)
+    if (mask_ious is not None and all("segmentation" in r for r in records)
+            and not any(a.get("iscrowd", 0) for a in gt.coco["annotations"])):
+        return _match_by_kept_ious(gt, records, mask_ious, by_image_pred)
     pairs = []
     for image_id, preds in by_image_pred.items():
         gts = by_image_gt.get(image_id, [])
@@ -109,13 +115,45 @@ def match(gt: GroundTruth, records: list[dict], class_agnostic: bool) -> list[Pa
         if not class_agnostic:
             same = np.array([[p["category_id"] == g["category_id"] for g in gts] for p in preds])
             sim = np.where(same, sim, 0.0)
-        taken = np.zeros(len(gts), dtype=bool)
-        for i, p in enumerate(preds):
-            s = np.where(taken, -1.0, sim[i])
-            j = int(np.argmax(s))
-            if s[j] >= MATCH_THRESHOLD:
-                taken[j] = True
-                pairs.append(Pair(gts[j], p, gts[j]["category_id"]))
+        pairs += [Pair(gts[j], preds[i], gts[j]["category_id"]) for i, j in _greedy(sim)]
+    return pairs
+
+
+def _greedy(sim: np.ndarray) -> list[tuple[int, int]]:
+    """(row, column) pairs: each row in order takes the untaken column it overlaps most (the
+    first on a tie), if that overlap is >= MATCH_THRESHOLD. Rows that reach it nowhere are
+    skipped at once (most detections of a file)."""
+    taken = np.zeros(sim.shape[1], dtype=bool)
+    out = []
+    for i in np.flatnonzero(sim.max(axis=1, initial=-1.0) >= MATCH_THRESHOLD):
+        s = np.where(taken, -1.0, sim[i])
+        j = int(np.argmax(s))
+        if s[j] >= MATCH_THRESHOLD:
+            taken[j] = True
+            out.append((int(i), j))
+    return out
+
+
+def _match_by_kept_ious(gt: GroundTruth, records: list[dict], kept: dict,
+                        by_image_pred: dict[int, list[dict]]) -> list[Pair]:
+    """The matching from COCOeval's mask IoUs of each (image, category): a detection can only
+    match ground truth of its category (or of any, class-agnostic, one group per image), so the
+    greedy matching of an image is that of each group on its own. The columns are put in the
+    image's ground-truth order (ties go to the first, as above), the rows are in order of score
+    (as above: COCOeval sorts stably by score, records in file order), and each image's pairs
+    in the order of their detections, as above."""
+    ann = {a["id"]: a for a in gt.coco["annotations"]}
+    order = {a["id"]: n for n, a in enumerate(gt.coco["annotations"])}
+    found: dict[int, list[tuple[int, dict, dict]]] = {}
+    for (image_id, _), (gt_ids, dt_ids, ious) in kept.items():
+        cols = sorted(range(len(gt_ids)), key=lambda c: order[gt_ids[c]])
+        for i, j in _greedy(ious[:, cols]):
+            r = records[dt_ids[i] - 1]  # detections are numbered from 1, in record order
+            found.setdefault(int(image_id), []).append((r["_index"], r, ann[gt_ids[cols[j]]]))
+    pairs = []
+    for image_id in by_image_pred:
+        for _, r, g in sorted(found.get(image_id, ()), key=lambda t: (-t[1]["score"], t[0])):
+            pairs.append(Pair(g, r, g["category_id"]))
     return pairs
 
 

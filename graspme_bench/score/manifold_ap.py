@@ -106,8 +106,9 @@ def _gt_info(gt: GroundTruth) -> dict[int, tuple[np.ndarray, str, float, float]]
     return out
 
 
-def _evaluator(backend: str, coco_gt, coco_dt, info, pairs):
-    E = coco.with_similarity(_ManifoldSimilarity, backend, coco_gt, coco_dt, "keypoints")
+def _evaluator(backend: str, coco_gt, coco_dt, info, pairs, prepared: dict | None = None):
+    E = coco.with_similarity(_ManifoldSimilarity, backend, coco_gt, coco_dt, "keypoints",
+                             prepared=prepared)
     E.gt_info, E.pairs, E.pair_results = info, pairs, {}
     E.params.maxDets = [MAX_DETS]
     return E
@@ -129,7 +130,7 @@ def ap_manifold(gt: GroundTruth, records: list[dict], class_agnostic: bool,
     dt_id = {id(r): n + 1 for n, r in enumerate(r for r in records if "keypoints" in r)}
     wanted = {p.gt["id"]: (dt_id[id(p.pred)], p.pred) for p in pairs if id(p.pred) in dt_id}
     with contextlib.redirect_stdout(io.StringIO()):
-        E = _evaluator(backend, made.coco_gt, made.coco_dt, _gt_info(gt), wanted)
+        E = _evaluator(backend, made.coco_gt, made.coco_dt, _gt_info(gt), wanted, made.prepared)
         E.evaluate()
         E.accumulate()
     if pair_ious is not None:

@@ -60,6 +60,7 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
     notes = []
     has = {f: any(f in r for r in records) for f in ("bbox", "segmentation", "keypoints")}
     m: dict = {}
+    mask_ious: dict = {}  # the segm evaluation's, for the matching
     if not records:
         notes.append("no predictions: every AP is 0")
         m.update(AP_bb=0.0, AP_segm=0.0, AP_kp=0.0, AP_kp_sym=0.0)
@@ -67,7 +68,7 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         kp_inputs = None
     else:
         m["AP_bb"], ap_bb = coco.evaluate(gt, _with_boxes(records), "bbox", class_agnostic)
-        m["AP_segm"], ap_segm = coco.evaluate(gt, records, "segm", class_agnostic)
+        m["AP_segm"], ap_segm = coco.evaluate(gt, records, "segm", class_agnostic, keep_ious=mask_ious)
         kp_inputs = coco.inputs(gt, records, "keypoints", class_agnostic)
         m["AP_kp"], ap_kp = coco.evaluate(gt, records, "keypoints", class_agnostic, given=kp_inputs)
         m["AP_kp_sym"], ap_kps = coco.evaluate(gt, records, "keypoints", class_agnostic, symmetric=True,
@@ -80,7 +81,7 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         if not has["keypoints"]:
             notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
-    pairs = manifold.match(gt, records, class_agnostic)
+    pairs = manifold.match(gt, records, class_agnostic, mask_ious if has["segmentation"] else None)
     ious: dict[int, tuple[float, float]] = {}  # the pairs' IoUs, from AP_manifold's rasterization
     m["AP_manifold"], per_ap["AP_manifold"] = (ap_manifold(gt, records, class_agnostic, pairs=pairs,
                                                            pair_ious=ious, given=kp_inputs)
