@@ -183,7 +183,11 @@ def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, 
                                     copies=(self.gt_dataset, self.dt_dataset, self._nonempty_iou_pairs))
 
         kw = {"kpt_oks_sigmas": sigmas} if sigmas is not None else {}
-        return Faster(coco_gt, coco_dt, iou_type, print_function=lambda *a, **k: None, **kw)
+        # one thread for the mask IoUs: each (image, category)'s call is mostly Python, and a pool
+        # of threads made the segm evaluation slower, not faster (2.3-2.8 s against 1.6-1.9 s on
+        # 1,000 images, docs/BENCHMARKS.md)
+        return Faster(coco_gt, coco_dt, iou_type, print_function=lambda *a, **k: None,
+                      rle_iou_max_workers=1, **kw)
 
     class Reference(mixin, COCOeval):
         def _gt_dt(self, imgId, catId):  # noqa: N803
