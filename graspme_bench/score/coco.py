@@ -28,6 +28,7 @@ from pycocotools.cocoeval import COCOeval
 
 from graspme_bench.errors import OptionError
 from graspme_bench.score.groundtruth import GroundTruth
+from graspme_bench.score.validate import float_rows
 
 AGNOSTIC_ID = 1
 BACKENDS = ("faster", "pycocotools")
@@ -79,7 +80,7 @@ def _load_results(coco_gt, dts: list[dict], iou_type: str, backend: str):
     its branches compute them), with the per-record work done in batches."""
     n = len(dts)
     if iou_type == "bbox":
-        b = np.asarray([d["bbox"] for d in dts], dtype=np.float64).reshape(n, 4)
+        b = float_rows([d["bbox"] for d in dts]).reshape(n, 4)
         areas = (b[:, 2] * b[:, 3]).tolist()
         for i, (d, a) in enumerate(zip(dts, areas, strict=True)):
             d.update(area=a, id=i + 1, iscrowd=0)
@@ -93,7 +94,7 @@ def _load_results(coco_gt, dts: list[dict], iou_type: str, backend: str):
         for i, (d, a, bb) in enumerate(zip(dts, areas, boxes, strict=True)):
             d.update(area=a, bbox=bb, id=i + 1, iscrowd=0)
     else:
-        k = np.asarray([d["keypoints"] for d in dts], dtype=np.float64)
+        k = float_rows([d["keypoints"] for d in dts])
         x, y = k[:, 0::3], k[:, 1::3]
         x0, x1, y0, y1 = x.min(1), x.max(1), y.min(1), y.max(1)
         areas = ((x1 - x0) * (y1 - y0)).tolist()
@@ -117,7 +118,7 @@ class _SymmetricOks:
         if len(gts) == 0 or len(dts) == 0:
             return []
         var = (np.asarray(p.kpt_oks_sigmas) * 2) ** 2
-        d = np.array([dt["keypoints"] for dt in dts], dtype=np.float64)  # [D, 3K]
+        d = float_rows([dt["keypoints"] for dt in dts])  # [D, 3K]
         xd, yd = d[:, 0::3], d[:, 1::3]
         ious = np.zeros((len(dts), len(gts)))
         for j, g in enumerate(gts):

@@ -27,6 +27,7 @@ from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
 from graspme_bench.score.region import Patch, patch, patch_iou
+from graspme_bench.score.validate import float_rows
 
 MATCH_THRESHOLD = 0.5
 
@@ -213,8 +214,7 @@ def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[in
             by_image.setdefault(r["image_id"], []).append(i)
     out: dict[int, tuple[int, float]] = {}
     for image_id, idx in by_image.items():
-        kp = np.array([records[i]["keypoints"] for i in idx], dtype=np.float64)
-        kp = kp.reshape(len(idx), -1, 3)[:, :, :2]
+        kp = float_rows([records[i]["keypoints"] for i in idx]).reshape(len(idx), -1, 3)[:, :, :2]
         objs = sets[image_id]
         dist = np.stack([np.linalg.norm(kp[:, :len(g)] - g, axis=2).mean(axis=1) for _, g in objs], axis=1)
         best = np.argmin(dist, axis=1)  # the first least, as min() over the objects in order

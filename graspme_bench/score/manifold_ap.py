@@ -21,6 +21,7 @@ from graspme_bench.score import coco
 from graspme_bench.score.groundtruth import GroundTruth
 from graspme_bench.score.manifold import Pair, ious_of_pair, line_width, pair_points
 from graspme_bench.score.region import Patch, patch, patch_iou
+from graspme_bench.score.validate import float_rows
 
 MAX_DETS = 100
 
@@ -40,7 +41,7 @@ class _ManifoldSimilarity:
         if len(gts) == 0 or len(dts) == 0:
             return []
         ious = np.zeros((len(dts), len(gts)))
-        kps = np.array([np.asarray(d["keypoints"], dtype=np.float64).reshape(-1, 3)[:, :2] for d in dts])
+        kps = float_rows([d["keypoints"] for d in dts]).reshape(len(dts), -1, 3)[:, :, :2]
         made: dict[tuple[int, int, str, float], Patch] = {}  # a detection's patch per (k, manifold, width)
         for j, g in enumerate(gts):
             info = self.gt_info.get(g["id"])

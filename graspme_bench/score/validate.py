@@ -75,6 +75,7 @@ def read_json(path: Path, max_mb: float = DEFAULT_MAX_MB) -> tuple[object, str]:
 
 
 _NUMBER_TYPES = {int, float}
+_FLOAT_MAX = 1.7976931348623157e308  # an int beyond it overflows a float; inf is beyond it
 
 
 def _num(v) -> bool:
@@ -89,6 +90,13 @@ def _finite(values) -> bool:
         return bool(np.isfinite(np.asarray(values, dtype=np.float64)).all())
     except OverflowError:
         return False
+
+
+def float_rows(rows: list[list]) -> np.ndarray:
+    """Equal-length lists of numbers as a float64 array [len(rows), length]: flattened first,
+    which numpy converts 3 to 5 times faster than the nested lists (100,000 keypoint lists a
+    file, converted by several metrics)."""
+    return np.array(list(chain.from_iterable(rows)), dtype=np.float64).reshape(len(rows), -1)
 
 
 def _numbers(values: list) -> bool:
@@ -135,7 +143,7 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
     vectorised RLE checker); the first bad record is named."""
     _check_numbers(boxes, 4, "bbox must be 4 finite numbers [x, y, w, h]", "bbox must be 4 finite numbers")
     if boxes:
-        wh = np.asarray([b for _, b in boxes], dtype=np.float64)[:, 2:]
+        wh = float_rows([b for _, b in boxes])[:, 2:]
         bad = np.flatnonzero((wh < 0).any(axis=1))
         if len(bad):
             raise PredictionsError(f"prediction {boxes[bad[0]][0]}: bbox has a negative width or height")
@@ -186,12 +194,30 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
     kps: list[tuple[int, list]] = []
     rles: list[tuple[int, dict]] = []
     for i, r in enumerate(raw):
-        rec = _record_head(i, r, images, category_ids)
+        # the common case in a few steps (100,000 records a file); anything else is refused or
+        # passed by _record_head, which names the field
+        if type(r) is dict:
+            image_id, category_id, score = r.get("image_id"), r.get("category_id"), r.get("score")
+            if (type(image_id) is int and image_id in images and type(category_id) is int
+                    and category_id in category_ids and type(score) in _NUMBER_TYPES
+                    and -_FLOAT_MAX <= score <= _FLOAT_MAX):
+                rec = {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
+            else:
+                rec = _record_head(i, r, images, category_ids)
+        else:
+            rec = _record_head(i, r, images, category_ids)
         if "bbox" in r:
             rec["bbox"] = r["bbox"]
             boxes.append((i, r["bbox"]))
         if "segmentation" in r:
-            rec["segmentation"] = _check_rle(r["segmentation"], images[rec["image_id"]], f"prediction {i}")
+            seg, image = r["segmentation"], images[rec["image_id"]]
+            if (type(seg) is dict and len(seg) == 2 and type(seg.get("counts")) is str
+                    and seg.get("size") == [image["height"], image["width"]]
+                    and type(seg["size"][0]) is int and type(seg["size"][1]) is int
+                    and seg["counts"].isascii()):
+                rec["segmentation"] = {"size": seg["size"], "counts": seg["counts"]}
+            else:
+                rec["segmentation"] = _check_rle(seg, image, f"prediction {i}")
             rles.append((i, rec["segmentation"]))
         if "keypoints" in r:
             rec["keypoints"] = r["keypoints"]
@@ -210,8 +236,8 @@ def _check_numbers(items: list[tuple[int, list]], length: int, shape_msg: str, v
     if not all(type(v) is list and len(v) == length for _, v in items):
         i = next(i for i, v in items if type(v) is not list or len(v) != length)
         raise PredictionsError(f"prediction {i}: {shape_msg}")
-    if not set(map(type, chain.from_iterable(v for _, v in items))) <= _NUMBER_TYPES or \
-            not _finite([v for _, v in items]):
+    flat = list(chain.from_iterable(v for _, v in items))
+    if not set(map(type, flat)) <= _NUMBER_TYPES or not _finite(flat):
         i = next(i for i, v in items if not _numbers(v))
         raise PredictionsError(f"prediction {i}: {value_msg}")
 
