@@ -391,6 +391,12 @@ MUTATIONS = [
     ("RLE check: a run's later characters shifted by one place too few", "graspme_bench/score/rle.py",
      "x[longer] += low[starts[longer] + p] << (5 * p)", "x[longer] += low[starts[longer] + p] << (5 * p - 5)",
      "tests/test_score_input.py -k rle"),
+    ("segm IoUs (from the strings) with the detections in file order, not by score",
+     "graspme_bench/score/coco.py", "        dts = [dts[i] for i in inds]\n        ious = mask_utils.iou(",
+     "        ious = mask_utils.iou(", "tests/test_score.py -k equals_pycocotools"),
+    ("segm IoUs (from the strings) scored as crowds", "graspme_bench/score/coco.py",
+     "                              [int(g.get(\"iscrowd\", 0)) for g in gts])",
+     "                              [1 for g in gts])", "tests/test_score.py -k equals_pycocotools"),
 ]
 
 

@@ -200,14 +200,40 @@ def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, 
     return E
 
 
+class _MaskIousFromStrings:
+    """segm on faster-coco-eval: each (image, category)'s mask IoUs by pycocotools' own function
+    from the masks' compressed strings, as pycocotools' COCOeval computes them, so that
+    faster-coco-eval need not convert every mask to its own RLE first (params.compute_rle off):
+    that conversion took 0.6 s of the evaluation's 1.6 on 1,000 images, more than the IoUs.
+    Kept as _KeepingIous keeps them when `kept` is a dict."""
+
+    kept: dict | None = None
+
+    def computeIoU(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
+        gts, dts = self._gt_dt(imgId, catId)
+        if len(gts) == 0 or len(dts) == 0:
+            return []
+        inds = np.argsort([-d["score"] for d in dts], kind="mergesort")[: self.params.maxDets[-1]]
+        dts = [dts[i] for i in inds]
+        ious = mask_utils.iou([d["segmentation"] for d in dts], [g["segmentation"] for g in gts],
+                              [int(g.get("iscrowd", 0)) for g in gts])
+        if self.kept is not None:
+            self.kept[imgId, catId] = ([g["id"] for g in gts], [d["id"] for d in dts], np.asarray(ious))
+        return ious
+
+
 def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms, keep: dict | None,
                prepared: dict | None):
-    mixin = _SymmetricOks if perms is not None else _KeepingIous if keep is not None else _Plain
+    own_masks = backend == "faster" and iou_type == "segm"
+    mixin = (_SymmetricOks if perms is not None else _MaskIousFromStrings if own_masks
+             else _KeepingIous if keep is not None else _Plain)
     E = with_similarity(mixin, backend, coco_gt, coco_dt, iou_type, sigmas, prepared)
     if perms is not None:
         E.perms_of_gt = perms
     if keep is not None:
         E.kept = keep
+    if own_masks:
+        E.params.compute_rle = False
     return E
 
 

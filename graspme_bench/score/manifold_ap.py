@@ -50,7 +50,7 @@ class _ManifoldSimilarity:
             pts, manifold, width, limit = info
             k = len(pts)
             gp = patch(pts, manifold, width, limit)
-            mine = np.clip(kps[:, :k], -limit, 2 * limit)  # [D, k, 2], as patch() clips them
+            mine = np.minimum(np.maximum(kps[:, :k], -limit), 2 * limit)  # [D, k, 2], as patch() clips
             near = _may_reach_half(mine, gp, width)
             for i in np.flatnonzero(near):
                 key = (int(i), k, manifold, width)
@@ -75,12 +75,14 @@ def _may_reach_half(dets: np.ndarray, gp: Patch, width: float) -> np.ndarray:
     the ground truth's area: IoU <= that coverage / the ground truth's area."""
     reach = width / 2 + 0.5
     h, w = gp.cover.shape
-    # pixel columns [x0, x1) and rows [y0, y1) of the patch that the detection may cover
-    lo, hi = dets.min(axis=1), dets.max(axis=1)
-    x0 = np.clip(np.floor(lo[:, 0] - reach).astype(np.int64) - gp.x0, 0, w)
-    x1 = np.clip(np.ceil(hi[:, 0] + reach).astype(np.int64) + 1 - gp.x0, 0, w)
-    y0 = np.clip(np.floor(lo[:, 1] - reach).astype(np.int64) - gp.y0, 0, h)
-    y1 = np.clip(np.ceil(hi[:, 1] + reach).astype(np.int64) + 1 - gp.y0, 0, h)
+    # pixel columns [x0, x1) and rows [y0, y1) of the patch that the detection may cover; x and
+    # y together, as ufuncs (np.clip's wrapper costs more than the work on a few hundred values)
+    origin, size = np.array([gp.x0, gp.y0]), np.array([w, h])
+    lo = np.floor(dets.min(axis=1) - reach).astype(np.int64) - origin
+    hi = np.ceil(dets.max(axis=1) + reach).astype(np.int64) + 1 - origin
+    np.minimum(np.maximum(lo, 0, out=lo), size, out=lo)
+    np.minimum(np.maximum(hi, 0, out=hi), size, out=hi)
+    x0, y0, x1, y1 = lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1]
     # a margin for the sums' rounding: an IoU of exactly 0.5 is matched at 0.5
     need = (0.5 - 1e-9) * gp.area
     near = (x1 - x0) * (y1 - y0) >= need  # each pixel's coverage is at most 1

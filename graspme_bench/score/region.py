@@ -78,8 +78,8 @@ def rasterize(points: np.ndarray, manifold: str, width: float, origin: tuple[int
         ex += ey
         np.sqrt(ex, out=ex)
         np.subtract(0.5 + r, ex, out=ex)
-        np.maximum(ex, 0.0, out=ex)
         np.minimum(ex, 1.0, out=ex)
+        # the cover is >= 0 already: the maximum with it clips the coverage at 0 as well
         np.maximum(cover[y0:y1, x0:x1], ex, out=cover[y0:y1, x0:x1])
     if closed:
         inside = np.zeros((h, w), dtype=bool)
@@ -89,11 +89,12 @@ def rasterize(points: np.ndarray, manifold: str, width: float, origin: tuple[int
             if a[1] == b[1]:
                 continue  # a horizontal edge crosses no row of centres' half-lines
             lo, hi = (a, b) if a[1] < b[1] else (b, a)
-            rows = (cy >= lo[1]) & (cy < hi[1])  # half-open: a shared vertex counts once
-            if not rows.any():
+            # the rows lo <= cy < hi, a range (half-open: a shared vertex counts once)
+            r0, r1 = np.searchsorted(cy, (lo[1], hi[1])).tolist()
+            if r0 >= r1:
                 continue
-            xs = lo[0] + (cy[rows] - lo[1]) * (hi[0] - lo[0]) / (hi[1] - lo[1])
-            inside[rows] ^= cx[None, :] < xs[:, None]
+            xs = lo[0] + (cy[r0:r1] - lo[1]) * (hi[0] - lo[0]) / (hi[1] - lo[1])
+            inside[r0:r1] ^= cx[None, :] < xs[:, None]
         cover[inside] = 1.0  # the interior is at least width / 2 >= 1.5 px from the band's edge
     return cover
 
@@ -111,11 +112,11 @@ class Patch:
 def patch(points: np.ndarray, manifold: str, width: float, limit: float) -> Patch:
     """The manifold through `points` [n, 2] rasterized in its own window; coordinates clipped to
     [-limit, 2 * limit] (a keypoint far off the image must not make a window of any size)."""
-    pts = np.clip(np.asarray(points, dtype=np.float64), -limit, 2 * limit)
-    lo = np.floor(pts.min(axis=0) - width / 2 - 1).astype(int)
-    hi = np.ceil(pts.max(axis=0) + width / 2 + 1).astype(int)
-    x0, y0 = int(lo[0]), int(lo[1])
-    cover = rasterize(pts, manifold, width, (x0, y0), (int(hi[0]) - x0, int(hi[1]) - y0))
+    pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64), -limit), 2 * limit)
+    (lx, ly), (hx, hy) = pts.min(axis=0).tolist(), pts.max(axis=0).tolist()
+    x0, y0 = math.floor(lx - width / 2 - 1), math.floor(ly - width / 2 - 1)
+    x1, y1 = math.ceil(hx + width / 2 + 1), math.ceil(hy + width / 2 + 1)
+    cover = rasterize(pts, manifold, width, (x0, y0), (x1 - x0, y1 - y0))
     return Patch(x0, y0, cover, float(cover.sum()))
 
 
