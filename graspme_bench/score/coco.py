@@ -75,32 +75,40 @@ def _coco(dataset: dict, backend: str):
     return c
 
 
-def _load_results(coco_gt, dts: list[dict], iou_type: str, backend: str):
-    """What COCO.loadRes makes of `dts` for `iou_type` (ids from 1, area, bbox, iscrowd as
-    its branches compute them), with the per-record work done in batches."""
-    n = len(dts)
+def _load_results(coco_gt, records: list[dict], iou_type: str, backend: str, class_agnostic: bool):
+    """What COCO.loadRes makes of the `records` for `iou_type`: each detection with only the
+    task's field (a `bbox` beside a mask would set the area segm scores by), ids from 1, area,
+    bbox and iscrowd as its branches compute them; the per-record work done in batches and
+    each detection made in one step."""
+    n = len(records)
+    field = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
+    values = [r[field] for r in records]
+    cats = [AGNOSTIC_ID] * n if class_agnostic else [r["category_id"] for r in records]
     if iou_type == "bbox":
-        b = float_rows([d["bbox"] for d in dts]).reshape(n, 4)
+        b = float_rows(values).reshape(n, 4)
         areas = (b[:, 2] * b[:, 3]).tolist()
-        for i, (d, a) in enumerate(zip(dts, areas, strict=True)):
-            d.update(area=a, id=i + 1, iscrowd=0)
+        dts = [{"image_id": r["image_id"], "score": r["score"], "bbox": v, "category_id": c, "area": a,
+                "id": i + 1, "iscrowd": 0}
+               for i, (r, v, c, a) in enumerate(zip(records, values, cats, areas, strict=True))]
     elif iou_type == "segm":
-        rles = [d["segmentation"] for d in dts]  # pycocotools reads str counts as they are
-        # in chunks: pycocotools' batch calls overflow a uint8 counter past 255 masks
+        # pycocotools reads str counts as they are; in chunks: its batch calls overflow a uint8
+        # counter past 255 masks
         areas, boxes = [], []
         for s in range(0, n, 255):
-            areas += mask_utils.area(rles[s:s + 255]).tolist()
-            boxes += mask_utils.toBbox(rles[s:s + 255]).tolist()
-        for i, (d, a, bb) in enumerate(zip(dts, areas, boxes, strict=True)):
-            d.update(area=a, bbox=bb, id=i + 1, iscrowd=0)
+            areas += mask_utils.area(values[s:s + 255]).tolist()
+            boxes += mask_utils.toBbox(values[s:s + 255]).tolist()
+        dts = [{"image_id": r["image_id"], "score": r["score"], "segmentation": v, "category_id": c,
+                "area": a, "bbox": bb, "id": i + 1, "iscrowd": 0}
+               for i, (r, v, c, a, bb) in enumerate(zip(records, values, cats, areas, boxes, strict=True))]
     else:
-        k = float_rows([d["keypoints"] for d in dts])
+        k = float_rows(values)
         x, y = k[:, 0::3], k[:, 1::3]
         x0, x1, y0, y1 = x.min(1), x.max(1), y.min(1), y.max(1)
         areas = ((x1 - x0) * (y1 - y0)).tolist()
         boxes = np.stack([x0, y0, x1 - x0, y1 - y0], axis=1).tolist()
-        for i, (d, a, bb) in enumerate(zip(dts, areas, boxes, strict=True)):
-            d.update(area=a, bbox=bb, id=i + 1)
+        dts = [{"image_id": r["image_id"], "score": r["score"], "keypoints": v, "category_id": c,
+                "area": a, "bbox": bb, "id": i + 1}
+               for i, (r, v, c, a, bb) in enumerate(zip(records, values, cats, areas, boxes, strict=True))]
     return _coco({"info": coco_gt.dataset.get("info", {}), "images": coco_gt.dataset["images"],
                   "categories": coco_gt.dataset["categories"], "annotations": dts}, backend)
 
@@ -255,15 +263,13 @@ def inputs(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic: 
     """The COCO objects for `iou_type` (None when no record carries what it needs)."""
     backend = backend_name(backend)
     field = {"bbox": "bbox", "segm": "segmentation", "keypoints": "keypoints"}[iou_type]
-    dts = [{"image_id": r["image_id"], "score": r["score"], field: r[field],
-            "category_id": AGNOSTIC_ID if class_agnostic else r["category_id"]}
-           for r in records if field in r]
-    if not dts:
+    mine = [r for r in records if field in r]
+    if not mine:
         return None
     dataset = gt_dataset(gt, class_agnostic)
     with contextlib.redirect_stdout(io.StringIO()):
         coco_gt = _coco(dataset, backend)
-        coco_dt = _load_results(coco_gt, dts, iou_type, backend)
+        coco_dt = _load_results(coco_gt, mine, iou_type, backend, class_agnostic)
     return Inputs(dataset, coco_gt, coco_dt)
 
 
