@@ -397,6 +397,12 @@ MUTATIONS = [
     ("segm IoUs (from the strings) scored as crowds", "graspme_bench/score/coco.py",
      "                              [int(g.get(\"iscrowd\", 0)) for g in gts])",
      "                              [1 for g in gts])", "tests/test_score.py -k equals_pycocotools"),
+    ("COCO AP cut to the first maxDets, not the last", "graspme_bench/score/coco.py",
+     "    p.maxDets = [p.maxDets[-1]]", "    p.maxDets = [p.maxDets[0]]",
+     "tests/test_score.py -k equals_pycocotools"),
+    ("COCO AP cut to the large area range, not all", "graspme_bench/score/coco.py",
+     'p.areaRng[p.areaRngLbl.index("all")]', 'p.areaRng[p.areaRngLbl.index("large")]',
+     "tests/test_score.py -k equals_pycocotools"),
 ]
 
 

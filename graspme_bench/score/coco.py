@@ -242,7 +242,17 @@ def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms, kee
         E.kept = keep
     if own_masks:
         E.params.compute_rle = False
+    only_what_ap_reads(E.params)
     return E
+
+
+def only_what_ap_reads(p) -> None:
+    """COCOeval parameters cut to what AP@[.5:.95] reads: the area range "all" and the last
+    maxDets. The small/medium/large ranges and the other maxDets would be matched and
+    accumulated too (4 x 3 times for boxes and masks) and never read: the C++ evaluation took
+    1.3 s on 1,000 images, most of it for them. The figures for "all" are the same to the bit."""
+    p.areaRng, p.areaRngLbl = [p.areaRng[p.areaRngLbl.index("all")]], ["all"]
+    p.maxDets = [p.maxDets[-1]]
 
 
 @dataclass
@@ -295,11 +305,12 @@ def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic
                        keep_ious if iou_type != "keypoints" else None, made.prepared)
         E.evaluate()
         E.accumulate()
-        E.summarize()
+    # [T, R, K]: area "all", the last maxDets (100 detections for boxes and masks, 20 for
+    # keypoints): what summarize() averages for stats[0]
+    prec = np.asarray(E.eval["precision"])[:, :, :, 0, -1]
     per_cat = {}
     if not class_agnostic:
-        prec = np.asarray(E.eval["precision"])[:, :, :, 0, -1]  # [T, R, K], area "all", 100 dets
         for k, cid in enumerate(E.params.catIds):
             pk = prec[:, :, k]
             per_cat[int(cid)] = float(np.mean(pk[pk > -1]) * 100) if (pk > -1).any() else None
-    return max(0.0, float(E.stats[0]) * 100), per_cat
+    return max(0.0, float(np.mean(prec[prec > -1])) * 100 if (prec > -1).any() else 0.0), per_cat

@@ -114,6 +114,7 @@ def _evaluator(backend: str, coco_gt, coco_dt, info, pairs, prepared: dict | Non
                              prepared=prepared)
     E.gt_info, E.pairs, E.pair_results = info, pairs, {}
     E.params.maxDets = [MAX_DETS]
+    coco.only_what_ap_reads(E.params)
     return E
 
 
