@@ -681,3 +681,17 @@ def test_mask_matching_breaks_a_tie_for_the_first_ground_truth(tmp_path):
                      [_category(1, "a")])
         r = _score(tmp_path, [_pred(1, 0.9, m, LINE)], ds)
         assert r["metrics"]["matched"] == 50.0 and r["metrics"]["mDist"] == 0.0, (first, second)
+
+
+def test_a_bool_is_not_an_image_or_category_id_even_where_it_equals_one(tmp_path):
+    """false == 0 and true == 1 in Python: on a subset whose image is 0 and category 1, a
+    record naming them with booleans is still refused, naming the field."""
+    from graspme_bench.errors import GraspmeError
+
+    m = _rect(20, 20, 60, 100)
+    ds = _subset(tmp_path, [_ann(1, 1, m, LINE)], [_category(1, "a")])
+    good = _pred(1, 0.9, m, LINE)
+    assert _score(tmp_path, [good], ds)["metrics"]["matched"] == 100.0
+    for field, value in (("image_id", False), ("category_id", True)):
+        with pytest.raises(GraspmeError, match=f"prediction 0: {field} must be an integer"):
+            _score(tmp_path, [{**good, field: value}], ds)

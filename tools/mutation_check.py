@@ -403,6 +403,13 @@ MUTATIONS = [
     ("COCO AP cut to the large area range, not all", "graspme_bench/score/coco.py",
      'p.areaRng[p.areaRngLbl.index("all")]', 'p.areaRng[p.areaRngLbl.index("large")]',
      "tests/test_score.py -k equals_pycocotools"),
+    ("validation's common case takes a bool for an image id", "graspme_bench/score/validate.py",
+     "if (type(image_id) is int and image_id in images",
+     "if (isinstance(image_id, int) and image_id in images",
+     "tests/test_score_imperfect.py -k bool"),
+    ("validation's common case takes a mask of any size", "graspme_bench/score/validate.py",
+     '                    and seg.get("size") == [image["height"], image["width"]]\n', "",
+     "tests/test_score_input.py"),
 ]
 
 
