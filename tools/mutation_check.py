@@ -408,7 +408,7 @@ MUTATIONS = [
      "if (isinstance(image_id, int) and image_id in images",
      "tests/test_score_imperfect.py -k bool"),
     ("validation's common case takes a mask of any size", "graspme_bench/score/validate.py",
-     '                    and seg.get("size") == [image["height"], image["width"]]\n', "",
+     'and size[0] == image["height"] and size[1] == image["width"]', "",
      "tests/test_score_input.py"),
 ]
 

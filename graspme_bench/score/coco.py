@@ -149,23 +149,6 @@ class _Plain:
     """No similarity of its own: COCO's."""
 
 
-class _KeepingIous:
-    """COCO's box or mask IoUs, each (image, category)'s also kept with the ids of its rows (the
-    detections in the order computeIoU sorts them) and columns (the ground truth): the matching
-    of the manifold figures takes the same mask IoUs instead of computing them again."""
-
-    kept: dict
-
-    def computeIoU(self, imgId, catId):  # noqa: N802, N803  (COCOeval's names)
-        ious = super().computeIoU(imgId, catId)
-        if len(ious):
-            gts, dts = self._gt_dt(imgId, catId)
-            inds = np.argsort([-d["score"] for d in dts], kind="mergesort")[: self.params.maxDets[-1]]
-            self.kept[imgId, catId] = ([g["id"] for g in gts], [dts[i]["id"] for i in inds],
-                                       np.asarray(ious))
-        return ious
-
-
 def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, sigmas=None,
                     prepared: dict | None = None):
     """COCOeval of `iou_type` (faster-coco-eval's or pycocotools') with `mixin` first among its
@@ -208,12 +191,14 @@ def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, 
     return E
 
 
-class _MaskIousFromStrings:
-    """segm on faster-coco-eval: each (image, category)'s mask IoUs by pycocotools' own function
-    from the masks' compressed strings, as pycocotools' COCOeval computes them, so that
+class _MaskIous:
+    """segm: each (image, category)'s mask IoUs by pycocotools' own function from the masks'
+    compressed strings, as pycocotools' COCOeval computes them, with either backend; so that
     faster-coco-eval need not convert every mask to its own RLE first (params.compute_rle off):
     that conversion took 0.6 s of the evaluation's 1.6 on 1,000 images, more than the IoUs.
-    Kept as _KeepingIous keeps them when `kept` is a dict."""
+    When `kept` is a dict, each is kept there with the ids of its rows (the detections in the
+    order computeIoU sorts them) and columns (the ground truth): the matching of the manifold
+    figures takes the same IoUs instead of computing them again."""
 
     kept: dict | None = None
 
@@ -232,16 +217,13 @@ class _MaskIousFromStrings:
 
 def _evaluator(backend: str, coco_gt, coco_dt, iou_type: str, sigmas, perms, keep: dict | None,
                prepared: dict | None):
-    own_masks = backend == "faster" and iou_type == "segm"
-    mixin = (_SymmetricOks if perms is not None else _MaskIousFromStrings if own_masks
-             else _KeepingIous if keep is not None else _Plain)
+    mixin = _SymmetricOks if perms is not None else _MaskIous if iou_type == "segm" else _Plain
     E = with_similarity(mixin, backend, coco_gt, coco_dt, iou_type, sigmas, prepared)
     if perms is not None:
         E.perms_of_gt = perms
-    if keep is not None:
+    if iou_type == "segm":
         E.kept = keep
-    if own_masks:
-        E.params.compute_rle = False
+        E.params.compute_rle = False  # faster-coco-eval's switch (pycocotools has none)
     only_what_ap_reads(E.params)
     return E
 
@@ -288,7 +270,7 @@ def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic
              given: Inputs | None = None, keep_ious: dict | None = None) -> tuple[float | None, dict]:
     """AP@[.5:.95] in percent (None when no record carries what `iou_type` needs) and the AP
     of each category (by ground-truth category id; {} when class-agnostic). `given`: the
-    inputs(...) of these records, made already. `keep_ious` (bbox or segm): filled with
+    inputs(...) of these records, made already. `keep_ious` (segm): filled with
     (image, category) -> (ground-truth ids, detection ids, IoUs [D, G]) as COCOeval computed them,
     the detections numbered from 1 in the order of the records that have the task's field."""
     backend = backend_name(backend)
@@ -302,7 +284,7 @@ def evaluate(gt: GroundTruth, records: list[dict], iou_type: str, class_agnostic
     sigmas = np.full(gt.num_keypoints, gt.oks_sigma) if iou_type == "keypoints" else None
     with contextlib.redirect_stdout(io.StringIO()):
         E = _evaluator(backend, made.coco_gt, made.coco_dt, iou_type, sigmas, perms,
-                       keep_ious if iou_type != "keypoints" else None, made.prepared)
+                       keep_ious, made.prepared)
         E.evaluate()
         E.accumulate()
     # [T, R, K]: area "all", the last maxDets (100 detections for boxes and masks, 20 for

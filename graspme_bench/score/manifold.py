@@ -86,15 +86,15 @@ def match(gt: GroundTruth, records: list[dict], class_agnostic: bool,
     """One-to-one greedy matching by score, per image (and category unless class-agnostic).
     `mask_ious`: the segm evaluation's IoUs (coco.evaluate's keep_ious, of these records with the
     same class_agnostic), used when every record has a mask, instead of computing them again."""
-    by_image_gt: dict[int, list[dict]] = {}
-    for a in gt.coco["annotations"]:
-        by_image_gt.setdefault(a["image_id"], []).append(a)
     by_image_pred: dict[int, list[dict]] = {}
     for r in records:
         by_image_pred.setdefault(r["image_id"], []).append(r)
     if (mask_ious is not None and all("segmentation" in r for r in records)
             and not any(a.get("iscrowd", 0) for a in gt.coco["annotations"])):
         return _match_by_kept_ious(gt, records, mask_ious, by_image_pred)
+    by_image_gt: dict[int, list[dict]] = {}
+    for a in gt.coco["annotations"]:
+        by_image_gt.setdefault(a["image_id"], []).append(a)
     pairs = []
     for image_id, preds in by_image_pred.items():
         gts = by_image_gt.get(image_id, [])

@@ -162,6 +162,13 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
 
 def _record_head(i: int, r, images: dict[int, dict], category_ids: set[int]) -> dict:
     """Prediction i's image, category and score, checked: its clean record so far."""
+    # the common case first, in as few steps as it takes (100,000 records a file)
+    if type(r) is dict:
+        image_id, category_id, score = r.get("image_id"), r.get("category_id"), r.get("score")
+        if (type(image_id) is int and image_id in images and type(category_id) is int
+                and category_id in category_ids and type(score) in _NUMBER_TYPES
+                and -_FLOAT_MAX <= score <= _FLOAT_MAX):
+            return {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
     if type(r) is not dict:
         raise PredictionsError(f"prediction {i}: must be an object")
     try:
@@ -194,30 +201,12 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
     kps: list[tuple[int, list]] = []
     rles: list[tuple[int, dict]] = []
     for i, r in enumerate(raw):
-        # the common case in a few steps (100,000 records a file); anything else is refused or
-        # passed by _record_head, which names the field
-        if type(r) is dict:
-            image_id, category_id, score = r.get("image_id"), r.get("category_id"), r.get("score")
-            if (type(image_id) is int and image_id in images and type(category_id) is int
-                    and category_id in category_ids and type(score) in _NUMBER_TYPES
-                    and -_FLOAT_MAX <= score <= _FLOAT_MAX):
-                rec = {"image_id": image_id, "category_id": category_id, "score": float(score), "_index": i}
-            else:
-                rec = _record_head(i, r, images, category_ids)
-        else:
-            rec = _record_head(i, r, images, category_ids)
+        rec = _record_head(i, r, images, category_ids)
         if "bbox" in r:
             rec["bbox"] = r["bbox"]
             boxes.append((i, r["bbox"]))
         if "segmentation" in r:
-            seg, image = r["segmentation"], images[rec["image_id"]]
-            if (type(seg) is dict and len(seg) == 2 and type(seg.get("counts")) is str
-                    and seg.get("size") == [image["height"], image["width"]]
-                    and type(seg["size"][0]) is int and type(seg["size"][1]) is int
-                    and seg["counts"].isascii()):
-                rec["segmentation"] = {"size": seg["size"], "counts": seg["counts"]}
-            else:
-                rec["segmentation"] = _check_rle(seg, image, f"prediction {i}")
+            rec["segmentation"] = _check_rle(r["segmentation"], images[rec["image_id"]], f"prediction {i}")
             rles.append((i, rec["segmentation"]))
         if "keypoints" in r:
             rec["keypoints"] = r["keypoints"]
