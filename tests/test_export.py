@@ -66,10 +66,12 @@ def test_yolo_pose_follows_ultralytics_rules_and_decodes(tmp_path, part_root):
 def test_yolo_pose_export_says_what_its_labels_cannot_carry(tmp_path, simple_ds):
     """export.json counts the real keypoints the labels leave out (from the label files: `0 0 0`
     where the truth has a keypoint), and its AP_kp ceiling equals the score of the ground truth
-    with exactly those keypoints moved to (0, 0), built from the annotations, not the labels, the
-    others moved by 1e-6 px as the labels' 9 decimals move them. (Exactly placed, a 2-keypoint
-    object with one keypoint lost has OKS exactly 0.5 and passes COCO's first threshold; any
-    error at all, a model's or the label's rounding, puts it under.)"""
+    with exactly those keypoints moved to (0, 0), built from the annotations, not the labels.
+    The figure must not sit on a knife's edge: a 2-keypoint object with one keypoint left out
+    has an OKS of exactly 0.5, COCO's first threshold; with the labels' 9-decimal coordinates it
+    fell on either side of 0.5 by machine (69.59 against 68.86). With exact coordinates every
+    labelled keypoint's term is exp(0) = 1 on any machine, and those objects count as found at
+    0.5 (the ceiling is above the one with them lost entirely)."""
     from graspme_bench.score.api import score_records
 
     out = tmp_path / "yolo"
@@ -91,7 +93,6 @@ def test_yolo_pose_export_says_what_its_labels_cannot_carry(tmp_path, simple_ds)
             blank += int(lost.sum())
             hit += bool(lost.any())
             kp = ref.copy()
-            kp[:, :2] += 1e-6
             kp[lost] = 0
             preds.append({"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0,
                           "bbox": a["bbox"], "keypoints": kp.reshape(-1).tolist()})
@@ -101,6 +102,10 @@ def test_yolo_pose_export_says_what_its_labels_cannot_carry(tmp_path, simple_ds)
     assert blank > 0  # Simple's end centres: some lie outside the image
     ceiling = score_records(preds, data=simple_ds)["metrics"]["AP_kp"]
     assert summary["ap_kp_of_the_labels"] == pytest.approx(ceiling, abs=0.01) and ceiling < 100
+    # an object with half its keypoints lost is found at OKS 0.5: losing them all scores less
+    gone = [{**p, "keypoints": [0.0] * len(p["keypoints"])} if 0 in p["keypoints"][2::3] else p
+            for p in preds]
+    assert score_records(gone, data=simple_ds)["metrics"]["AP_kp"] < ceiling
     assert "keypoints lie outside the image" in r.output
 
 

@@ -156,14 +156,22 @@ def read_pose_labels(path: Path, image_id: int, w: int, h: int) -> list[dict]:
 
 def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
     """What the pose labels of a subset cannot carry: the keypoints that exist (v > 0) but lie
-    outside the image, which Ultralytics cannot label, and the AP_kp that the labels read back
-    score (the ceiling of a model that learns them exactly: what it never sees it cannot place)."""
+    outside the image, which Ultralytics cannot label, and the AP_kp ceiling of a model that
+    learns the labels exactly: the ground truth with the keypoints its label leaves out (read
+    back from the label files, `0 0 0`) at (0, 0), the labelled ones where the truth has them.
+
+    Not the label files' coordinates: they carry 9 decimals, and a 2-keypoint object with one
+    keypoint left out has an OKS of exactly 0.5 with exact coordinates, COCO's first threshold.
+    The labels' rounding (1e-8 px) put that OKS on either side of 0.5 depending on how a
+    machine's exp() rounds a number within 1e-16 of 1, so the figure differed between machines."""
     from graspme_bench.score.coco import evaluate
     from graspme_bench.score.groundtruth import load_ground_truth
 
     existing = dropped = objects_dropped = 0
     sizes = {im["id"]: (im["width"], im["height"]) for im in coco["images"]}
+    by_image: dict[int, list[dict]] = {}
     for a in coco["annotations"]:
+        by_image.setdefault(a["image_id"], []).append(a)
         w, h = sizes[a["image_id"]]
         kp = np.asarray(a["keypoints"], dtype=np.float64).reshape(-1, 3)
         real = kp[:, 2] > 0
@@ -171,8 +179,14 @@ def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
         existing += int(real.sum())
         dropped += int(out.sum())
         objects_dropped += bool(out.any())
-    records = [r for im in coco["images"] for r in read_pose_labels(
-        labels_dir / f"{im['id']:07d}.txt", im["id"], im["width"], im["height"])]
+    records = []
+    for im in coco["images"]:
+        labels = read_pose_labels(labels_dir / f"{im['id']:07d}.txt", im["id"], im["width"], im["height"])
+        for r, a in zip(labels, by_image.get(im["id"], []), strict=True):  # written in this order
+            kp = np.asarray(a["keypoints"], dtype=np.float64).reshape(-1, 3)
+            left_out = (np.asarray(r["keypoints"]).reshape(-1, 3) == 0).all(axis=1)
+            kp[left_out] = 0.0
+            records.append({**r, "keypoints": kp.reshape(-1).tolist()})
     ceiling = evaluate(load_ground_truth(subset_dir), records, "keypoints", False)[0] if records else None
     return {"objects": len(coco["annotations"]), "keypoints": existing, "keypoints_not_labelled": dropped,
             "objects_with_keypoints_not_labelled": objects_dropped,
