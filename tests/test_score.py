@@ -417,12 +417,11 @@ def test_symmetry_orders_are_the_polygon_symmetries(k, symmetry):
 @pytest.mark.parametrize("agnostic", [False, True])
 def test_keypoint_evaluations_share_one_preparation_and_agree_with_fresh_ones(part_ds, monkeypatch,
                                                                               agnostic):
-    """AP_kp, AP_kp_sym and AP_manifold from one set of inputs convert the records to
-    faster-coco-eval's native copies once, and give what each gives from inputs of its own."""
+    """AP_kp and AP_kp_sym from one set of inputs convert the records to faster-coco-eval's
+    native copies once, and give what each gives from inputs of its own."""
     faster = pytest.importorskip("faster_coco_eval")
     from graspme_bench.score import coco
     from graspme_bench.score.groundtruth import load_ground_truth
-    from graspme_bench.score.manifold_ap import ap_manifold
     from graspme_bench.score.validate import validate_records
 
     preds = json.loads(json.dumps(_noisy(part_ds, seed=2)))
@@ -432,16 +431,15 @@ def test_keypoint_evaluations_share_one_preparation_and_agree_with_fresh_ones(pa
     real = faster.COCOeval_faster._prepare
     monkeypatch.setattr(faster.COCOeval_faster, "_prepare", lambda self: calls.append(1) or real(self))
 
-    def three(given):
+    def both(given):
         return (coco.evaluate(gt, recs, "keypoints", agnostic, given=given(), backend="faster"),
                 coco.evaluate(gt, recs, "keypoints", agnostic, symmetric=True, given=given(),
-                              backend="faster"),
-                ap_manifold(gt, recs, agnostic, backend="faster", given=given()))
+                              backend="faster"))
 
     shared = coco.inputs(gt, recs, "keypoints", agnostic, backend="faster")
-    together = three(lambda: shared)
+    together = both(lambda: shared)
     assert len(calls) == 1
-    alone = three(lambda: coco.inputs(gt, recs, "keypoints", agnostic, backend="faster"))
-    assert len(calls) == 4
+    alone = both(lambda: coco.inputs(gt, recs, "keypoints", agnostic, backend="faster"))
+    assert len(calls) == 3
     assert together == alone
     assert 0 < together[0][0] < 100 and together[1][0] >= together[0][0]

@@ -445,28 +445,32 @@ def test_ap_kp_sym_takes_each_truths_own_symmetry_even_class_agnostic(tmp_path, 
     assert bottle["AP_kp_sym"] < 100.0 and bottle["AP_kp"] < 100.0
 
 
-# -- AP_manifold: COCO's accumulation with the manifold IoU as the similarity ----------------
+# -- AP_manifold: each detection's object decided once, the manifold IoU at each threshold --
+
+A_MASK, B_MASK = _rect(20, 20, 60, 100), _rect(120, 20, 160, 100)
+
 
 def _two_objects(tmp_path):
     """Two bottles (4-point vertical lines, boxes 40 x 80: w = 6) far apart."""
-    a = _ann(1, 1, _rect(20, 20, 60, 100), LINE)
-    b = _ann(2, 1, _rect(120, 20, 160, 100), [(x + 100, y) for x, y in LINE])
+    a = _ann(1, 1, A_MASK, LINE)
+    b = _ann(2, 1, B_MASK, [(x + 100, y) for x, y in LINE])
     return _subset(tmp_path, [a, b], [_category(1, "bottle")]), [LINE, [(x + 100, y) for x, y in LINE]]
 
 
 def test_ap_manifold_is_100_for_one_perfect_prediction_per_object_and_blind_to_scores(tmp_path):
     ds, lines = _two_objects(tmp_path)
-    perfect = [_pred(1, s, _rect(0, 0, 10, 10), kp) for s, kp in zip((0.9, 0.8), lines, strict=True)]
+    masks = (A_MASK, B_MASK)
+    perfect = [_pred(1, s, m, kp) for s, m, kp in zip((0.9, 0.8), masks, lines, strict=True)]
     assert _score(tmp_path, perfect, ds)["metrics"]["AP_manifold"] == pytest.approx(100.0)
-    # a wrong prediction *above* the right ones costs precision; below them, nothing
+    # a wrong detection *above* the right ones costs precision; below them, nothing
     wrong = [(x + 5, y + 7) for x, y in LINE]
-    below = perfect + [_pred(1, 0.1, _rect(0, 0, 10, 10), wrong)]
-    above = perfect + [_pred(1, 0.95, _rect(0, 0, 10, 10), wrong)]
+    below = perfect + [_pred(1, 0.1, _rect(0, 150, 10, 160), wrong)]
+    above = perfect + [_pred(1, 0.95, _rect(0, 150, 10, 160), wrong)]
     assert _score(tmp_path, below, ds)["metrics"]["AP_manifold"] == pytest.approx(100.0)
     assert _score(tmp_path, above, ds)["metrics"]["AP_manifold"] < 90
-    # a duplicate of a right prediction at a lower score, and all scores halved: nothing changes
-    noisy = [_pred(1, 0.7, _rect(0, 0, 10, 10), [(x + 1.5, y) for x, y in lines[0]]),
-             _pred(1, 0.6, _rect(0, 0, 10, 10), [(x, y + 2.5) for x, y in lines[1]])]
+    # a duplicate of a right detection at a lower score, and all scores halved: nothing changes
+    noisy = [_pred(1, 0.7, A_MASK, [(x + 1.5, y) for x, y in lines[0]]),
+             _pred(1, 0.6, B_MASK, [(x, y + 2.5) for x, y in lines[1]])]
     base = _score(tmp_path, noisy, ds)["metrics"]["AP_manifold"]
     assert 0 < base < 100
     dup = noisy + [{**noisy[0], "score": 0.3}]
@@ -475,13 +479,31 @@ def test_ap_manifold_is_100_for_one_perfect_prediction_per_object_and_blind_to_s
     assert _score(tmp_path, halved, ds)["metrics"]["AP_manifold"] == pytest.approx(base)
 
 
+def test_a_second_detection_of_an_object_cannot_pass_where_the_first_failed(tmp_path):
+    """The gaming that metric 1.2 let through: a copy of a detection with better keypoints at a
+    lower score re-matched the object at the thresholds the first failed. Now the object is the
+    first detection's; the copy is a false positive at every threshold, whatever its keypoints."""
+    ds, lines = _two_objects(tmp_path)
+    poor = [_pred(1, 0.9, A_MASK, [(x + 1.5, y) for x, y in lines[0]]),
+            _pred(1, 0.8, B_MASK, [(x + 1.5, y) for x, y in lines[1]])]
+    base = _score(tmp_path, poor, ds)["metrics"]["AP_manifold"]
+    assert 0 < base < 100
+    copies = [_pred(1, 0.5 - 0.01 * n, m, kp) for n, (m, kp) in enumerate(zip((A_MASK, B_MASK), lines,
+                                                                              strict=True))]
+    assert _score(tmp_path, poor + copies, ds)["metrics"]["AP_manifold"] <= base
+    # ... and the right keypoints in a tiny box of their own, at any score, are no detection
+    tiny = [_pred(1, sc, _rect(int(kp[0][0]), int(kp[0][1]), int(kp[0][0]) + 1, int(kp[0][1]) + 1), kp)
+            for sc in (0.95, 0.05) for kp in lines]
+    assert _score(tmp_path, poor + tiny, ds)["metrics"]["AP_manifold"] < base
+
+
 def test_ap_manifold_counts_the_thresholds_a_single_prediction_passes(tmp_path):
     """One object, one prediction: precision 1 at every IoU threshold the pair's IoU reaches and
     no detection at the others, so AP = 100 x (thresholds 0.50:0.05:0.95 at or below its IoU) /
     10, the IoU taken from a 16 x 16 supersampling of the two regions (tests/test_score.py)."""
     from tests.test_score import _supersampled_iou
 
-    ds = _subset(tmp_path, [_ann(1, 1, _rect(20, 20, 60, 100), LINE)], [_category(1, "bottle")])
+    ds = _subset(tmp_path, [_ann(1, 1, A_MASK, LINE)], [_category(1, "bottle")])
     g = np.array(LINE, float)
     seen = set()
     for dx in (0.25, 0.45, 0.8, 1.2, 1.85, 3.1):
@@ -489,18 +511,22 @@ def test_ap_manifold_counts_the_thresholds_a_single_prediction_passes(tmp_path):
         passed = int(np.sum(np.linspace(0.5, 0.95, 10) <= iou + 1e-9))
         if any(abs(iou - t) < 0.01 for t in np.linspace(0.5, 0.95, 10)):
             continue  # too near a threshold for a reference within 1 point to decide it
-        pred = _pred(1, 0.9, _rect(20, 20, 60, 100), [(x + dx, y) for x, y in LINE])
+        pred = _pred(1, 0.9, A_MASK, [(x + dx, y) for x, y in LINE])
         assert _score(tmp_path, [pred], ds)["metrics"]["AP_manifold"] == pytest.approx(10.0 * passed), dx
         seen.add(passed)
     assert len(seen) >= 5
 
 
 def test_ap_manifold_per_class_and_class_agnostic(tmp_path):
-    """A perfect manifold under the wrong category: 0 per class, 100 class-agnostic."""
-    ds = _subset(tmp_path, [_ann(1, 1, _rect(20, 20, 60, 100), LINE)], [_category(1, "a"), _category(2, "b")])
-    pred = _pred(2, 0.9, _rect(20, 20, 60, 100), LINE)
-    assert _score(tmp_path, [pred], ds)["metrics"]["AP_manifold"] == 0.0
-    assert _score(tmp_path, [pred], ds, class_agnostic=True)["metrics"]["AP_manifold"] == pytest.approx(100.0)
+    """A perfect manifold under the wrong category: 0 per class, 100 class-agnostic; the report
+    gives both whichever mode is asked for, and the ranked one is class-agnostic."""
+    ds = _subset(tmp_path, [_ann(1, 1, A_MASK, LINE)], [_category(1, "a"), _category(2, "b")])
+    pred = _pred(2, 0.9, A_MASK, LINE)
+    for agnostic in (False, True):
+        rep = _score(tmp_path, [pred], ds, class_agnostic=agnostic)
+        assert rep["metrics"]["AP_manifold"] == (pytest.approx(100.0) if agnostic else 0.0)
+        assert rep["ranking"] == {"mode": "class_agnostic", "AP_manifold_class_agnostic": pytest.approx(100.0),
+                                  "AP_manifold_per_class": 0.0}
 
 
 def _noisy_records(ds, seed):
@@ -518,17 +544,177 @@ def _noisy_records(ds, seed):
 
 
 @pytest.mark.parametrize("which", ["part_ds", "simple_ds"])
-def test_ap_manifold_is_the_same_with_either_coco_backend(request, which):
-    from graspme_bench.score.manifold_ap import ap_manifold
+def test_ap_manifold_accumulates_as_pycocotools_does(request, which):
+    """The accumulation against pycocotools' own COCOeval.accumulate: its evaluateImg results
+    (dtMatches, dtIgnore, gtIgnore, scores) built from the scorer's pairs and IoUs, one threshold
+    row per IoU threshold, then accumulated and averaged by pycocotools."""
+    from graspme_bench.score import manifold
+    from graspme_bench.score.manifold_ap import ap_manifold, pair_ious
 
     ds = request.getfixturevalue(which)
     gt, records = _noisy_records(ds, seed=3)
+    thr = np.linspace(0.5, 0.95, 10)
     for agnostic in (False, True):
-        fast, per_fast = ap_manifold(gt, records, agnostic, "faster")
-        ref, per_ref = ap_manifold(gt, records, agnostic, "pycocotools")
-        assert 0 < ref < 100 and fast == pytest.approx(ref, abs=1e-9)
-        for cid, v in per_fast.items():
-            assert v == pytest.approx(per_ref[cid], abs=1e-9)
+        ours, per_cat = ap_manifold(gt, records, agnostic)
+        pairs = manifold.match(gt, records, agnostic)
+        ious = pair_ious(gt, pairs)
+        of = {p.pred["_index"]: p for p in pairs}
+        cats = [1] if agnostic else sorted(gt.categories)
+        img_ids = sorted(gt.images)
+        E = COCOeval(iouType="keypoints")
+        E.params.imgIds, E.params.catIds = img_ids, cats
+        E.params.iouThrs = thr
+        E.params.areaRng, E.params.areaRngLbl, E.params.maxDets = [[0, 1e10]], ["all"], [100]
+        E.params.useCats = 1
+        evals = []
+        for c in cats:
+            for im in img_ids:
+                g = [a for a in gt.coco["annotations"] if a["image_id"] == im
+                     and (agnostic or a["category_id"] == c)]
+                d = sorted([r for r in records if r["image_id"] == im and (agnostic or r["category_id"] == c)],
+                           key=lambda r: -r["score"])
+                if not g and not d:
+                    evals.append(None)
+                    continue
+                gid = {a["id"]: n + 1 for n, a in enumerate(g)}
+                matches = np.zeros((len(thr), len(d)))
+                for i, r in enumerate(d):
+                    p = of.get(r["_index"])
+                    if p is not None:
+                        matches[:, i] = np.where(ious[r["_index"], p.gt["id"]] >= thr, gid[p.gt["id"]], 0)
+                evals.append({"image_id": im, "category_id": c, "aRng": [0, 1e10], "maxDet": 100,
+                              "dtIds": [r["_index"] for r in d], "gtIds": list(gid),
+                              "dtMatches": matches, "gtMatches": np.zeros((len(thr), len(g))),
+                              "dtScores": [r["score"] for r in d], "gtIgnore": np.zeros(len(g)),
+                              "dtIgnore": np.zeros((len(thr), len(d)))})
+        E.evalImgs = evals
+        E._paramsEval = copy.deepcopy(E.params)
+        with contextlib.redirect_stdout(io.StringIO()):
+            E.accumulate()
+        prec = E.eval["precision"][:, :, :, 0, 0]
+        assert 0 < ours < 100 and ours == pytest.approx(100 * prec[prec > -1].mean(), abs=1e-9)
+        for k, c in enumerate(cats if not agnostic else []):
+            pk = prec[:, :, k]
+            assert per_cat[c] == (None if not (pk > -1).any() else pytest.approx(100 * pk[pk > -1].mean()))
+
+
+def _imperfect(gt, rng):
+    """Imperfect predictions of ground truth `gt`: every object found with probability 0.8, its
+    keypoints moved 0-6 px, a wrong category one time in five, its mask its own or a neighbour's;
+    random scores (some equal)."""
+    out = []
+    cats = sorted(gt.categories)
+    for a in gt.coco["annotations"]:
+        if rng.random() > 0.8:
+            continue
+        kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        kp[:, :2] += rng.normal(0, rng.uniform(0, 6), (len(kp), 2))
+        cid = int(rng.choice(cats)) if rng.random() < 0.2 else a["category_id"]
+        out.append({"image_id": a["image_id"], "category_id": cid, "score": float(rng.choice([0.3, 0.5, 0.9])
+                    if rng.random() < 0.3 else rng.random()), "segmentation": a["segmentation"],
+                    "keypoints": kp.reshape(-1).tolist()})
+    return out
+
+
+def _additions(gt, preds, rng, kind):
+    """Detections that find no object the others missed, of one kind, at scores below, among or
+    above the others': `duplicate` (a detection again, other keypoints, below it: it can only
+    find what the first did), `junk` (a 1 x 1 px box anywhere carrying an object's keypoints,
+    jittered: it overlaps no object by 0.5), `category` (a detection again in another category,
+    below it: class-agnostic, the same object)."""
+    out = []
+    for p in preds:
+        kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+        for _ in range(int(rng.integers(1, 4))):
+            moved = kp.copy()
+            moved[:, :2] += rng.normal(0, rng.uniform(0.2, 4), (len(kp), 2))
+            if kind == "junk":
+                x, y = (float(v) for v in rng.uniform(0, 120, 2))
+                out.append({"image_id": p["image_id"], "category_id": p["category_id"],
+                            "score": float(rng.random()), "bbox": [x, y, 1.0, 1.0],
+                            "keypoints": moved.reshape(-1).tolist()})
+            else:
+                cid = p["category_id"] if kind == "duplicate" else int(rng.choice(sorted(gt.categories)))
+                out.append({**p, "category_id": cid, "score": p["score"] * float(rng.uniform(0.2, 1.0)),
+                            "keypoints": moved.reshape(-1).tolist()})
+    return out
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**31 - 1), kind=st.sampled_from(["duplicate", "junk", "category"]))
+def test_adding_detections_never_raises_ap_manifold(part_ds, seed, kind):
+    """Property: for random imperfect predictions, adding detections that find no object the
+    others missed (duplicates with other keypoints, junk in 1 x 1 px boxes carrying plausible
+    keypoints, copies in other categories), at random scores, never raises AP_manifold: per
+    class for duplicates and junk, class-agnostic (the ranked mode) for all three. COCO's
+    AP_kp, which a submitter can raise this way, is shown rising on the same additions at
+    least once in tests below."""
+    from graspme_bench.score.api import score_records
+
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(part_ds)
+    rng = np.random.default_rng(seed)
+    preds = _imperfect(gt, rng)
+    more = preds + _additions(gt, preds, rng, kind)
+    rng.shuffle(more)
+    for agnostic in ((True,) if kind == "category" else (False, True)):
+        base = score_records(preds, data=part_ds, class_agnostic=agnostic)["metrics"]["AP_manifold"]
+        after = score_records(more, data=part_ds, class_agnostic=agnostic)["metrics"]["AP_manifold"]
+        assert after <= base + 1e-9, (kind, agnostic, base, after)
+
+
+def test_coco_keypoint_ap_can_be_raised_by_copies_and_ap_manifold_cannot(part_ds):
+    """What METRICS.md says a submitter can raise by adding detections: COCO's AP_kp (a copy
+    re-matches at the thresholds where the first failed). Shown on jittered copies of shifted
+    predictions, beside AP_manifold on the same files."""
+    from graspme_bench.score.api import score_records
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(part_ds)
+    rng = np.random.default_rng(11)
+    preds, area = [], []
+    for a in gt.coco["annotations"]:
+        kp = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        kp[:, :2] += np.array([0.1, 0.05]) * np.sqrt(a["area"])  # COCO's scale: OKS well under 1
+        preds.append({"image_id": a["image_id"], "category_id": a["category_id"], "score": 0.9,
+                      "segmentation": a["segmentation"], "keypoints": kp.reshape(-1).tolist()})
+        area.append(a["area"])
+    copies = []
+    for p, size in zip(preds, area, strict=True):
+        for n in range(5):
+            kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+            kp[:, :2] += rng.normal(0, 0.06, (len(kp), 2)) * np.sqrt(size)
+            copies.append({**p, "score": 0.5 - 0.01 * n, "keypoints": kp.reshape(-1).tolist()})
+    for agnostic in (False, True):
+        base = score_records(preds, data=part_ds, class_agnostic=agnostic)["metrics"]
+        more = score_records(preds + copies, data=part_ds, class_agnostic=agnostic)["metrics"]
+        assert 5 < base["AP_kp"] < 95 and more["AP_kp"] > base["AP_kp"] + 1
+        assert more["AP_manifold"] <= base["AP_manifold"] + 1e-9
+
+
+@pytest.mark.parametrize("agnostic", [False, True])
+def test_a_permuted_file_scores_the_same(part_ds, agnostic):
+    """Equal scores are ordered by content, not by the file: the random baseline's records (all
+    score 1) and noisy predictions with many equal scores, shuffled, give the same report."""
+    from graspme_bench.baselines.random_keypoints import plugin as random_plugin
+    from graspme_bench.score.api import score_records
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(part_ds)
+    rng = np.random.default_rng(5)
+    tied = [{**p, "score": float(rng.choice([0.25, 0.5]))} for p in _imperfect(gt, rng)]
+    tied += _additions(gt, tied, rng, "duplicate")
+    sets = [tied, random_plugin.predict(part_ds, {"seed": 0, "boxes": None})]
+    assert all(len({(p["image_id"], p["score"]) for p in s}) < len(s) for s in sets)  # ties there
+    for preds in sets:
+        first = score_records(preds, data=part_ds, class_agnostic=agnostic)
+        for n in range(2):
+            shuffled = list(preds)
+            np.random.default_rng(n).shuffle(shuffled)
+            again = score_records(shuffled, data=part_ds, class_agnostic=agnostic)
+            assert again["metrics"] == first["metrics"] and again["per_category"] == first["per_category"]
+            assert again["ranking"] == first["ranking"]
 
 
 @pytest.mark.parametrize("score_min", [0.3, 0.5, 0.8])
@@ -548,76 +734,26 @@ def test_the_operating_point_is_the_file_cut_at_score_min(tmp_path, part_ds, sco
     assert rep["metrics"]["matched"] >= op["metrics"]["matched"]
 
 
-def test_ap_manifold_skips_only_pairs_whose_iou_is_below_half(request, monkeypatch):
-    """The prefilter that spares rasterizing far detections is exact: over random pairs (lines
-    and surfaces, widths 3-16, near and far) no pair with an IoU >= 0.5 is skipped, and on noisy
-    predictions AP_manifold is the same with the prefilter switched off."""
-    from graspme_bench.score import manifold_ap
-    from graspme_bench.score.region import patch, patch_iou
-
-    rng = np.random.default_rng(7)
-    skipped = 0
-    for n in range(1500):
-        k = int(rng.integers(1, 6))
-        manifold = "surface" if n % 3 == 0 else "line"
-        width = float(rng.integers(3, 17))
-        g = rng.uniform(0, 80, (k, 2))
-        d = g + rng.normal(0, [0.5, 2, 6, 20][n % 4], (k, 2))
-        gp = patch(g, manifold, width, 512)
-        near = manifold_ap._may_reach_half(d[None], gp, width)[0]
-        iou = patch_iou(gp, patch(d, manifold, width, 512))
-        assert near or iou < 0.5, (g, d, manifold, width, iou)
-        skipped += not near
-    assert skipped > 100  # it does spare work
-    # the tightest case: a filled square shifted until its IoU is near 0.5 (the bound within a
-    # few points of the true intersection)
-    square = np.array([[10.0, 10], [50, 10], [50, 50], [10, 50]])
-    tight = 0
-    for dx in np.linspace(8, 16, 17):
-        shifted = square + [dx, dx / 2]
-        gp = patch(square, "surface", 4.0, 512)
-        iou = patch_iou(gp, patch(shifted, "surface", 4.0, 512))
-        assert manifold_ap._may_reach_half(shifted[None], gp, 4.0)[0] or iou < 0.5
-        tight += 0.5 <= iou < 0.6
-    assert tight >= 3
-    gt, records = _noisy_records(request.getfixturevalue("part_ds"), seed=5)
-    for agnostic in (False, True):
-        with_filter = manifold_ap.ap_manifold(gt, records, agnostic)
-        with monkeypatch.context() as m:
-            m.setattr(manifold_ap, "_may_reach_half", lambda dets, *a: np.ones(len(dets), bool))
-            without = manifold_ap.ap_manifold(gt, records, agnostic)
-        assert 0 < without[0] < 100 and with_filter == without
-
-
 @pytest.mark.parametrize("agnostic", [False, True])
-def test_pair_ious_taken_from_ap_manifold_equal_fresh_ones(part_ds, agnostic):
-    """The matched pairs' IoU_clip and IoU_full, taken from AP_manifold's pass (its patches
-    reused), equal those computed from scratch for each pair, to the bit."""
-    from graspme_bench.score import manifold
-    from graspme_bench.score.manifold_ap import ap_manifold
+def test_the_matching_from_kept_class_agnostic_ious_equals_a_fresh_one(part_ds, agnostic):
+    """The other mode's matching, made from the segm evaluation's class-agnostic mask IoUs with
+    other categories' pairs set to 0, equals the matching computed from scratch, pair for pair."""
+    from graspme_bench.score import coco, manifold
 
     gt, records = _noisy_records(part_ds, seed=6)
-    for r in records[::2]:  # every other one with its padding flagged present: IoU_full != IoU_clip
-        kp = np.asarray(r["keypoints"], float).reshape(-1, 3)
-        kp[:, 2] = 1
-        r["keypoints"] = kp.reshape(-1).tolist()
-    pairs = manifold.match(gt, records, agnostic)
-    ious: dict = {}
-    ap_manifold(gt, records, agnostic, pairs=pairs, pair_ious=ious)
-    with_kp = [p for p in pairs if "keypoints" in p.pred]
-    assert len(with_kp) > 10 and len(ious) >= 0.9 * len(with_kp)
-    differ = 0
-    for p in with_kp:
-        fresh = manifold.pair_metrics(gt, p)
-        if p.gt["id"] in ious:
-            assert ious[p.gt["id"]] == (fresh["iou_clip"], fresh["iou_full"]), p.gt["id"]
-            differ += fresh["iou_clip"] != fresh["iou_full"]
-    assert differ > 5
+    for r in records[::3]:  # wrong categories, so that the two modes differ
+        r["category_id"] = sorted(gt.categories)[0]
+    kept: dict = {}
+    coco.evaluate(gt, records, "segm", True, keep_ious=kept)
+    fast = manifold.match(gt, records, agnostic, kept, ious_class_agnostic=True)
+    slow = manifold.match(gt, records, agnostic)
+    assert len(fast) > 10
+    assert [(p.pred["_index"], p.gt["id"]) for p in fast] == [(p.pred["_index"], p.gt["id"]) for p in slow]
 
 
 def _greedy_mask_pairs(gts: list[dict], preds: list[dict], class_agnostic: bool) -> list[tuple[int, int]]:
     """(prediction index, ground-truth id) pairs formed independently: per image, predictions by
-    descending score (ties by file order) take the free ground truth of the largest mask IoU
+    descending score (ties by list order) take the free ground truth of the largest mask IoU
     (the first on a tie) if it is >= 0.5, same category unless class-agnostic; IoUs of the
     decoded masks counted pixel by pixel."""
     out = []
@@ -668,7 +804,9 @@ def test_mask_matching_equals_an_independent_greedy_matching(part_ds, agnostic):
     slow = manifold.match(gt, recs, agnostic)
     got = [(p.pred["_index"], p.gt["id"]) for p in fast]
     assert got == [(p.pred["_index"], p.gt["id"]) for p in slow]
-    assert sorted(got) == sorted(_greedy_mask_pairs(gt.coco["annotations"], preds, agnostic))
+    # the records in canonical order (equal scores by content: test_a_permuted_file_scores_the_same)
+    assert [r["_index"] for r in recs] == list(range(len(recs)))
+    assert sorted(got) == sorted(_greedy_mask_pairs(gt.coco["annotations"], recs, agnostic))
     assert len(got) > 0.5 * len(gt.coco["annotations"])
 
 

@@ -8,7 +8,8 @@ Each matched pair with predicted keypoints gives
   polyline through the keypoints in order, w = max(3, round(0.1 * sqrt(w_box * h_box))) px from
   the ground-truth box, plus the polygon's interior for surfaces; as pixel coverage, see
   rasterize); "clip" uses the first k predicted keypoints (k = the ground truth's
-  existing ones), "full" all K, except those the prediction itself flags absent (v = 0);
+  existing ones), "full" all K, except those the prediction itself flags absent (v = 0; fewer
+  than 2 present: an empty region, IoU_full 0);
 - mDist: mean distance of predicted keypoint i to ground-truth keypoint i over the k existing
   ones; mDist_sym the smallest over the type's allowed keypoint orders.
 
@@ -82,16 +83,21 @@ def _oks(pred_kp: np.ndarray, gts: list[dict], sigma: float) -> np.ndarray:
 
 
 def match(gt: GroundTruth, records: list[dict], class_agnostic: bool,
-          mask_ious: dict | None = None) -> list[Pair]:
+          mask_ious: dict | None = None, ious_class_agnostic: bool | None = None) -> list[Pair]:
     """One-to-one greedy matching by score, per image (and category unless class-agnostic).
-    `mask_ious`: the segm evaluation's IoUs (coco.evaluate's keep_ious, of these records with the
-    same class_agnostic), used when every record has a mask, instead of computing them again."""
+    `mask_ious`: the segm evaluation's IoUs (coco.evaluate's keep_ious, of these records, scored
+    class-agnostic if `ious_class_agnostic`, by default as `class_agnostic`), used when every
+    record has a mask, instead of computing them again: class-agnostic IoUs serve a per-class
+    matching too (the pairs of other categories set to 0), per-class ones only a per-class one."""
     by_image_pred: dict[int, list[dict]] = {}
     for r in records:
         by_image_pred.setdefault(r["image_id"], []).append(r)
+    kept_agnostic = class_agnostic if ious_class_agnostic is None else ious_class_agnostic
     if (mask_ious is not None and all("segmentation" in r for r in records)
+            and (kept_agnostic or not class_agnostic)
             and not any(a.get("iscrowd", 0) for a in gt.coco["annotations"])):
-        return _match_by_kept_ious(gt, records, mask_ious, by_image_pred)
+        return _match_by_kept_ious(gt, records, mask_ious, by_image_pred,
+                                   same_class=kept_agnostic and not class_agnostic)
     by_image_gt: dict[int, list[dict]] = {}
     for a in gt.coco["annotations"]:
         by_image_gt.setdefault(a["image_id"], []).append(a)
@@ -136,19 +142,25 @@ def _greedy(sim: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _match_by_kept_ious(gt: GroundTruth, records: list[dict], kept: dict,
-                        by_image_pred: dict[int, list[dict]]) -> list[Pair]:
+                        by_image_pred: dict[int, list[dict]], same_class: bool = False) -> list[Pair]:
     """The matching from COCOeval's mask IoUs of each (image, category): a detection can only
     match ground truth of its category (or of any, class-agnostic, one group per image), so the
     greedy matching of an image is that of each group on its own. The columns are put in the
     image's ground-truth order (ties go to the first, as above), the rows are in order of score
     (as above: COCOeval sorts stably by score, records in file order), and each image's pairs
-    in the order of their detections, as above."""
+    in the order of their detections, as above. `same_class`: the IoUs are class-agnostic and
+    the matching per class (a pair of different categories counts 0)."""
     ann = {a["id"]: a for a in gt.coco["annotations"]}
     order = {a["id"]: n for n, a in enumerate(gt.coco["annotations"])}
     found: dict[int, list[tuple[int, dict, dict]]] = {}
     for (image_id, _), (gt_ids, dt_ids, ious) in kept.items():
         cols = sorted(range(len(gt_ids)), key=lambda c: order[gt_ids[c]])
-        for i, j in _greedy(ious[:, cols]):
+        sim = ious[:, cols]
+        if same_class:
+            same = (np.array([records[d - 1]["category_id"] for d in dt_ids])[:, None]
+                    == np.array([ann[gt_ids[c]]["category_id"] for c in cols])[None, :])
+            sim = np.where(same, sim, 0.0)
+        for i, j in _greedy(sim):
             r = records[dt_ids[i] - 1]  # detections are numbered from 1, in record order
             found.setdefault(int(image_id), []).append((r["_index"], r, ann[gt_ids[cols[j]]]))
     pairs = []
@@ -158,43 +170,47 @@ def _match_by_kept_ious(gt: GroundTruth, records: list[dict], kept: dict,
     return pairs
 
 
-def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """A pair's manifolds: the ground truth's k existing keypoints [k, 2], the prediction's first
-    k ("clip") and its keypoints but those it flags absent ("full"; all K if fewer than 2 remain)."""
+    k ("clip") and its keypoints but those it flags absent, v = 0 ("full"; None, an empty
+    region, when fewer than 2 are present: absent keypoints are never drawn)."""
     kg = np.asarray(gt_ann["keypoints"], float).reshape(-1, 3)
     k = int((kg[:, 2] > 0).sum())
     kp3 = np.asarray(pred["keypoints"], float).reshape(-1, 3)
     flagged = kp3[:, 2] != 0
-    full = kp3[flagged, :2] if flagged.sum() >= 2 else kp3[:, :2]
+    full = kp3[flagged, :2] if flagged.sum() >= 2 else None
     return kg[:k, :2], kp3[:k, :2], full
 
 
-def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray, manifold: str, width: float,
-                 limit: float, clip_patch: Patch | None = None) -> tuple[float, float]:
-    """IoU_clip and IoU_full of a pair against the ground truth's patch `gp` (the clip manifold's
-    patch when it was made already)."""
-    iou_clip = patch_iou(gp, clip_patch or patch(clip, manifold, width, limit))
+def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray | None, manifold: str, width: float,
+                 limit: float) -> tuple[float, float]:
+    """IoU_clip and IoU_full of a pair against the ground truth's patch `gp` (never empty: every
+    object type has k >= 2 keypoints); an empty full region (None) has IoU_full 0."""
+    iou_clip = patch_iou(gp, patch(clip, manifold, width, limit))
+    if full is None:
+        return iou_clip, 0.0
     if len(full) == len(clip) and np.array_equal(full, clip):
         return iou_clip, iou_clip
     return iou_clip, patch_iou(gp, patch(full, manifold, width, limit))
 
 
-def pair_metrics(gt: GroundTruth, pair: Pair, ious: tuple[float, float] | None = None) -> dict | None:
-    """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints;
-    `ious`: its (IoU_clip, IoU_full) when computed already (by AP_manifold's pass)."""
+def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
+    """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints
+    (None without, or for an object without keypoints: there is no manifold to compare)."""
     if "keypoints" not in pair.pred:
         return None
     g, clip, full = pair_points(pair.gt, pair.pred)
+    if len(g) == 0:
+        return None
     kp = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:, :2]
     dist = np.linalg.norm(clip - g, axis=1).mean()
     dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
                    for perm in gt.permutations(pair.category_id))
-    if ious is None:
-        image = gt.images[pair.gt["image_id"]]
-        limit = float(max(image["width"], image["height"]))
-        manifold = gt.categories[pair.category_id].get("manifold", "line")
-        w = line_width(pair.gt["bbox"])
-        ious = ious_of_pair(patch(g, manifold, w, limit), clip, full, manifold, w, limit)
+    image = gt.images[pair.gt["image_id"]]
+    limit = float(max(image["width"], image["height"]))
+    manifold = gt.categories[pair.category_id].get("manifold", "line")
+    w = line_width(pair.gt["bbox"])
+    ious = ious_of_pair(patch(g, manifold, w, limit), clip, full, manifold, w, limit)
     return {"iou_clip": ious[0], "iou_full": ious[1], "dist": float(dist), "dist_sym": float(dist_sym)}
 
 

@@ -7,12 +7,19 @@ from pycocotools import mask as mask_utils
 
 from graspme_bench.score import coco, manifold
 from graspme_bench.score.groundtruth import GroundTruth
-from graspme_bench.score.manifold_ap import ap_manifold
+from graspme_bench.score.manifold_ap import manifold_ap_from_pairs, pair_ious
 from graspme_bench.score.validate import Predictions
 
 # 1.1: mDist_paper; 1.2: the manifold region exact (no drawing library), AP_manifold, the
-# figures at an operating point, boxes copied from the ground truth shown as such
-METRIC_VERSION = "1.2"
+# figures at an operating point, boxes copied from the ground truth shown as such; 1.3:
+# AP_manifold with each detection's object decided once (adding detections cannot raise it),
+# ranked class-agnostic and reported both ways, IoU_full never drawn through absent keypoints,
+# equal scores ordered by content, not by the file
+METRIC_VERSION = "1.3"
+# The mode every leaderboard table ranks by (docs/METRICS.md, "One mode per table"): the paper's
+# M configs are class-agnostic, the Unseen split's types are by design unknown to a model, and
+# copies of a detection in other categories can raise a per-class AP, never a class-agnostic one.
+RANKED_MODE = "class_agnostic"
 METRIC_KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "IoU_clip_std",
                "IoU_full", "IoU_full_std", "mDist", "mDist_std", "mDist_sym", "mDist_paper", "matched")
 MANIFOLD_KEYS = ("matched", "IoU_clip", "IoU_full", "mDist", "mDist_sym", "mDist_paper")
@@ -51,6 +58,27 @@ def _manifold_summary(values: list[dict]) -> dict:
             "mDist": a["dist"].mean(), "mDist_std": a["dist"].std(), "mDist_sym": a["dist_sym"].mean()}
 
 
+def _ap_manifold_both_ways(gt: GroundTruth, records: list[dict], pairs: list, ious: dict,
+                           mask_ious: dict, class_agnostic: bool) -> dict[bool, tuple]:
+    """AP_manifold (and per category) class-agnostic (True) and per class (False). `pairs`: the
+    matching of every record in the mode asked for, `ious` its pairs' manifold IoUs (more are
+    added for the other mode's pairs); `mask_ious` the segm evaluation's IoUs in that mode."""
+    if not records:
+        return {True: (0.0, {}), False: (0.0, {})}
+    dets = [r for r in records if "keypoints" in r]
+    if not dets:
+        return {True: (None, {}), False: (None, {})}
+    out = {}
+    for mode in (class_agnostic, not class_agnostic):
+        if mode == class_agnostic and len(dets) == len(records):
+            mine = pairs  # AP_manifold's detections are the records with keypoints: all of them
+        else:  # the IoUs kept serve only a matching of the same records (numbered by position)
+            kept = mask_ious if len(dets) == len(records) and mask_ious else None
+            mine = manifold.match(gt, dets, mode, kept, ious_class_agnostic=class_agnostic)
+        out[mode] = manifold_ap_from_pairs(gt, dets, mine, pair_ious(gt, mine, ious), mode)
+    return out
+
+
 def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
           score_min: float = SCORE_MIN) -> dict:
     """The report. The manifold figures (matched, IoU, mDist) are means over the matched pairs
@@ -82,17 +110,17 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
             notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
     pairs = manifold.match(gt, records, class_agnostic, mask_ious if has["segmentation"] else None)
-    ious: dict[int, tuple[float, float]] = {}  # the pairs' IoUs, from AP_manifold's rasterization
-    m["AP_manifold"], per_ap["AP_manifold"] = (ap_manifold(gt, records, class_agnostic, pairs=pairs,
-                                                           pair_ious=ious, given=kp_inputs)
-                                               if records else (0.0, {}))
+    metrics = [manifold.pair_metrics(gt, p) for p in pairs]
+    ious = {(p.pred["_index"], p.gt["id"]): v["iou_clip"]
+            for p, v in zip(pairs, metrics, strict=True) if v is not None}
+    modes = _ap_manifold_both_ways(gt, records, pairs, ious, mask_ious, class_agnostic)
+    m["AP_manifold"], per_ap["AP_manifold"] = modes[class_agnostic]
     gt_boxes = boxes_from_ground_truth(gt, records)
     if gt_boxes:
         m["AP_bb"] = None
         per_ap["AP_bb"] = {}
         notes.append("the boxes are the ground truth's (no masks): AP_bb is not the method's and is "
                      "left out (-); the keypoint and manifold figures are those of keypoints in true boxes")
-    metrics = [manifold.pair_metrics(gt, p, ious.get(p.gt["id"])) for p in pairs]
     values = [(p.category_id, v) for p, v in zip(pairs, metrics, strict=True) if v is not None]
     terms = manifold.closest_set_distances(gt, records)
     nearest = [t for t in terms if t is not None]
@@ -124,6 +152,8 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
     return {
         "metric_version": METRIC_VERSION, "oks_sigma": gt.oks_sigma, "class_agnostic": class_agnostic,
         "metrics": _round({k: m.get(k) for k in METRIC_KEYS}),
+        "ranking": _round({"AP_manifold_class_agnostic": modes[True][0],
+                           "AP_manifold_per_class": modes[False][0]}) | {"mode": RANKED_MODE},
         "operating_point": {"score_min": score_min, "detections": len(kept),
                             "metrics": _round({k: op.get(k) for k in MANIFOLD_KEYS})},
         "boxes": "ground_truth" if gt_boxes else "predicted",
@@ -160,6 +190,10 @@ def table(report: dict, per_category: bool = False) -> str:
              f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
              f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
              f"{f(m['mDist_sym']):>9}  {f(m['mDist_paper']):>11}  {f(m['matched']):>6}"]
+    rk = report.get("ranking")
+    if rk:
+        lines.append(f"  AP_manifold class-agnostic {f(rk['AP_manifold_class_agnostic'])} (the leaderboard's "
+                     f"ranking), per class {f(rk['AP_manifold_per_class'])}")
     op = report.get("operating_point")
     if op:
         o = op["metrics"]

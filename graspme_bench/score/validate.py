@@ -30,7 +30,7 @@ class PredictionsError(GraspmeError):
 
 @dataclass
 class Predictions:
-    records: list[dict]  # validated, at most 100 per image, in file order
+    records: list[dict]  # validated, at most 100 per image, in canonical order (canonical_order)
     sha256: str
     split: str | None = None
     subset: str | None = None
@@ -215,7 +215,31 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
             raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
         clean.append(rec)
     _check_bulk(boxes, kps, rles, num_keypoints)
-    return _top_per_image(clean)
+    return _top_per_image(canonical_order(clean))
+
+
+def _content(r: dict) -> str:
+    """A record's scored fields as canonical text (numbers as floats): what orders equal scores."""
+    return repr((r["category_id"], [float(v) for v in r.get("bbox", ())],
+                 [float(v) for v in r.get("keypoints", ())], r.get("segmentation", {}).get("counts", "")))
+
+
+def canonical_order(records: list[dict]) -> list[dict]:
+    """The records by image, then score (highest first), then, among equal scores of an image,
+    by their content (category, box, keypoints, mask as canonical text); `_index` renumbered in
+    that order. Every metric reads detections in order of score, and COCO breaks equal scores
+    by the records' order: sorted so, a file's order cannot move a figure (the oracle and the
+    random baseline give every record the score 1). Records equal in content are
+    interchangeable."""
+    ties: dict[tuple[int, float], int] = {}
+    for r in records:
+        k = (r["image_id"], r["score"])
+        ties[k] = ties.get(k, 0) + 1
+    out = sorted(records, key=lambda r: (r["image_id"], -r["score"],
+                                         _content(r) if ties[r["image_id"], r["score"]] > 1 else ""))
+    for n, r in enumerate(out):
+        r["_index"] = n
+    return out
 
 
 def _check_numbers(items: list[tuple[int, list]], length: int, shape_msg: str, value_msg: str) -> None:
