@@ -833,3 +833,19 @@ def test_a_bool_is_not_an_image_or_category_id_even_where_it_equals_one(tmp_path
     for field, value in (("image_id", False), ("category_id", True)):
         with pytest.raises(GraspmeError, match=f"prediction 0: {field} must be an integer"):
             _score(tmp_path, [{**good, field: value}], ds)
+
+
+@pytest.mark.parametrize("which", ["simple_ds", "part_ds"])
+def test_iou_full_is_never_drawn_through_absent_keypoints(tmp_path, request, which):
+    """IoU_full as METRICS.md says: the predicted keypoints flagged v = 0 are never drawn; with
+    fewer than 2 present the full region is empty and IoU_full is 0 (the oracle with its last
+    keypoint absent on Simple, K = 2; with every keypoint absent on Part), IoU_clip unchanged."""
+    ds = request.getfixturevalue(which)
+    preds = oracle.predict(ds, {})
+    k = len(preds[0]["keypoints"]) // 3
+    for p in preds:
+        kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+        kp[(k - 1) if k == 2 else slice(None), 2] = 0
+        p["keypoints"] = kp.reshape(-1).tolist()
+    m = _score(tmp_path, preds, ds)["metrics"]
+    assert m["IoU_clip"] == pytest.approx(100.0) and m["IoU_full"] == 0.0
