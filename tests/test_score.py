@@ -204,21 +204,62 @@ def test_a_manifold_is_the_same_region_drawn_either_way(w):
 
 @pytest.mark.parametrize("w", [3, 4, 6, 9, 12, 20])
 def test_shifts_by_plus_and_minus_d_score_alike(w):
-    """A prediction moved by +d or by -d from the truth: the same IoU (to the last bits of the
-    sums when the truth lies on the pixel grid's symmetry lines), and each within 1 point of
-    the IoU of the continuous regions, supersampled 16 x 16 per pixel, wherever that IoU is at
-    least 0.25 (measured: 0.15 points at worst); 3.5 points below, where two 3-px bands overlap by
-    a fraction of a pixel (measured: 3.1), far below any threshold that counts."""
-    for d in (np.array([0.0, 2.0]), np.array([3.0, 0.0]), np.array([1.5, 2.5])):
-        a = np.array([(20, 30), (120, 30)], float)
-        assert manifold_iou(a, a + d, "line", w, 512) == pytest.approx(manifold_iou(a, a - d, "line", w, 512),
-                                                                       abs=1e-12)
+    """A prediction moved by +d or by -d from the truth: the same IoU at any angle (to 1e-9: the
+    regions' areas, not pixels), and each within 1 point of the IoU of the continuous regions
+    supersampled 16 x 16 per pixel (the supersampling's own error: up to 1 point on a 3 px band)."""
+    for d in (np.array([0.0, 2.0]), np.array([3.0, 0.0]), np.array([1.5, 2.5]), np.array([1.0, 0.5])):
+        for angle in range(0, 181, 15):
+            a = np.radians(angle)
+            g = np.array([(200, 200), (200 + 60 * np.cos(a), 200 + 60 * np.sin(a))])
+            plus, minus = manifold_iou(g, g + d, "line", w, 512), manifold_iou(g, g - d, "line", w, 512)
+            assert plus == pytest.approx(minus, abs=1e-9), (angle, w, d)
         for pts in LINES:
             g = np.array(pts, float)
             plus, minus = manifold_iou(g, g + d, "line", w, 512), manifold_iou(g, g - d, "line", w, 512)
-            assert abs(plus - minus) < 0.01, (pts, w, d)
+            assert plus == pytest.approx(minus, abs=1e-9), (pts, w, d)
             ref = _supersampled_iou(g, g + d, "line", w)
-            assert abs(plus - ref) < (0.01 if ref >= 0.25 else 0.035), (pts, w, d)
+            assert abs(plus - ref) < 0.01, (pts, w, d)
+
+
+def _lens(r: float, s: float) -> float:
+    """The area two discs of radius r whose centres are s apart share."""
+    return 0.0 if s >= 2 * r else 2 * r * r * np.arccos(s / (2 * r)) - s / 2 * np.sqrt(4 * r * r - s * s)
+
+
+@pytest.mark.parametrize("w", range(3, 21))
+def test_manifold_iou_is_exact_against_analytic_regions(w):
+    """Against IoUs computed analytically, at every angle 0-90 degrees (and some in between),
+    within 0.1 points (measured: 0.04): a straight band with round ends (length 30) against its
+    copy moved across (its area 2rL + pi r^2, the shared part L(2r - s) plus a lens) and along
+    (the shared part a band shorter by the shift); a disc against a moved disc (a lens); a
+    rounded square (a surface) against its copy moved along a side (the shared part the rounded
+    rectangle of the overlap)."""
+    r, L = w / 2, 30.0
+    band = 2 * r * L + np.pi * r * r
+    worst = 0.0
+    for angle in [*range(0, 91, 5), 7.3, 33.3, 61.9]:
+        a = np.radians(angle)
+        u, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+        p0 = np.array([100.3, 80.7])
+        g = np.array([p0, p0 + L * u])
+        for s in (0.3, 1.0, 2.2, 0.45 * w, 1.5 * w):
+            inter = max(0.0, L * (2 * r - s)) + _lens(r, s)
+            for sign in (1, -1):
+                worst = max(worst, abs(manifold_iou(g, g + sign * s * n, "line", w, 512)
+                                       - inter / (2 * band - inter)))
+            inter = _lens(r, s)
+            worst = max(worst, abs(manifold_iou(g[:1], g[:1] + s * u, "line", w, 512)
+                                   - inter / (2 * np.pi * r * r - inter)))
+        for t in (0.5, 3.0, 10.0, 29.0):
+            inter = 2 * r * (L - t) + np.pi * r * r
+            worst = max(worst, abs(manifold_iou(g, g + t * u, "line", w, 512) - inter / (2 * band - inter)))
+        side = 25.0
+        sq = p0 + np.array([[0, 0], [side, 0], [side, side], [0, side]]) @ np.array([u, n])
+        area = side * side + 4 * side * r + np.pi * r * r
+        for t in (0.7, 5.0, 20.0):
+            inter = (side - t) * side + 2 * r * ((side - t) + side) + np.pi * r * r
+            worst = max(worst, abs(manifold_iou(sq, sq + t * u, "surface", w, 512) - inter / (2 * area - inter)))
+    assert worst < 0.001, worst
 
 
 def _convex(p: np.ndarray) -> bool:

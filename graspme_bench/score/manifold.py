@@ -6,8 +6,8 @@ mask IoU when the prediction has a mask, else box IoU when it has a box, else OK
 Each matched pair with predicted keypoints gives
 - IoU_clip / IoU_full: the IoU of both manifolds' regions (the points within w / 2 of the
   polyline through the keypoints in order, w = max(3, round(0.1 * sqrt(w_box * h_box))) px from
-  the ground-truth box, plus the polygon's interior for surfaces; as pixel coverage, see
-  rasterize); "clip" uses the first k predicted keypoints (k = the ground truth's
+  the ground-truth box, plus the polygon's interior for surfaces; areas from the geometry, see
+  score/region.py); "clip" uses the first k predicted keypoints (k = the ground truth's
   existing ones), "full" all K, except those the prediction itself flags absent (v = 0; fewer
   than 2 present: an empty region, IoU_full 0);
 - mDist: mean distance of predicted keypoint i to ground-truth keypoint i over the k existing
@@ -27,7 +27,8 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
-from graspme_bench.score.region import Patch, patch, patch_iou
+from graspme_bench.score.region import iou as region_iou
+from graspme_bench.score.region import region
 from graspme_bench.score.validate import float_rows
 
 MATCH_THRESHOLD = 0.5
@@ -47,9 +48,9 @@ def line_width(gt_bbox: list[float]) -> int:
 def manifold_ious(gt_pts: np.ndarray, preds: list[np.ndarray], manifold: str, width: float,
                   limit: float) -> list[float]:
     """IoU of the ground-truth manifold's region with each predicted one's (coordinates
-    clipped to [-limit, 2 * limit]); the ground truth is rasterized once."""
-    g = patch(gt_pts, manifold, width, limit)
-    return [patch_iou(g, patch(p, manifold, width, limit)) for p in preds]
+    clipped to [-limit, 2 * limit]); the ground truth's region is made once."""
+    g = region(gt_pts, manifold, width, limit)
+    return [region_iou(g, region(p, manifold, width, limit)) for p in preds]
 
 
 def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: float,
@@ -182,21 +183,22 @@ def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.nd
     return kg[:k, :2], kp3[:k, :2], full
 
 
-def ious_of_pair(gp: Patch, clip: np.ndarray, full: np.ndarray | None, manifold: str, width: float,
+def ious_of_pair(g, clip: np.ndarray, full: np.ndarray | None, manifold: str, width: float,
                  limit: float) -> tuple[float, float]:
-    """IoU_clip and IoU_full of a pair against the ground truth's patch `gp` (never empty: every
+    """IoU_clip and IoU_full of a pair against the ground truth's region `g` (never empty: every
     object type has k >= 2 keypoints); an empty full region (None) has IoU_full 0."""
-    iou_clip = patch_iou(gp, patch(clip, manifold, width, limit))
+    iou_clip = region_iou(g, region(clip, manifold, width, limit))
     if full is None:
         return iou_clip, 0.0
     if len(full) == len(clip) and np.array_equal(full, clip):
         return iou_clip, iou_clip
-    return iou_clip, patch_iou(gp, patch(full, manifold, width, limit))
+    return iou_clip, region_iou(g, region(full, manifold, width, limit))
 
 
-def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
+def pair_metrics(gt: GroundTruth, pair: Pair, regions: dict | None = None) -> dict | None:
     """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints
-    (None without, or for an object without keypoints: there is no manifold to compare)."""
+    (None without, or for an object without keypoints: there is no manifold to compare).
+    `regions`: the ground truth's regions made so far, by annotation id (filled in)."""
     if "keypoints" not in pair.pred:
         return None
     g, clip, full = pair_points(pair.gt, pair.pred)
@@ -210,7 +212,10 @@ def pair_metrics(gt: GroundTruth, pair: Pair) -> dict | None:
     limit = float(max(image["width"], image["height"]))
     manifold = gt.categories[pair.category_id].get("manifold", "line")
     w = line_width(pair.gt["bbox"])
-    ious = ious_of_pair(patch(g, manifold, w, limit), clip, full, manifold, w, limit)
+    made = regions if regions is not None else {}
+    if pair.gt["id"] not in made:
+        made[pair.gt["id"]] = region(g, manifold, w, limit)
+    ious = ious_of_pair(made[pair.gt["id"]], clip, full, manifold, w, limit)
     return {"iou_clip": ious[0], "iou_full": ious[1], "dist": float(dist), "dist_sym": float(dist_sym)}
 
 

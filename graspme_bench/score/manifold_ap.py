@@ -89,16 +89,18 @@ def _ap(rows: list[tuple[float, int, float]], n_objects: int) -> float | None:
     return total / len(IOU_THRESHOLDS)
 
 
-def pair_ious(gt: GroundTruth, pairs: list[Pair], ious: dict | None = None) -> dict:
+def pair_ious(gt: GroundTruth, pairs: list[Pair], ious: dict | None = None,
+              regions: dict | None = None) -> dict:
     """`ious` (or a new dict) with the manifold IoU (IoU_clip) of every pair whose detection has
-    keypoints, keyed (record _index, ground-truth id); those already there are kept."""
+    keypoints, keyed (record _index, ground-truth id); those already there are kept. `regions`:
+    the ground truth's regions made so far (manifold.pair_metrics)."""
     from graspme_bench.score.manifold import pair_metrics
 
     ious = {} if ious is None else ious
     for p in pairs:
         key = (p.pred["_index"], p.gt["id"])
         if key not in ious and "keypoints" in p.pred:
-            m = pair_metrics(gt, p)
+            m = pair_metrics(gt, p, regions)
             if m is not None:
                 ious[key] = m["iou_clip"]
     return ious

@@ -59,7 +59,7 @@ def _manifold_summary(values: list[dict]) -> dict:
 
 
 def _ap_manifold_both_ways(gt: GroundTruth, records: list[dict], pairs: list, ious: dict,
-                           mask_ious: dict, class_agnostic: bool) -> dict[bool, tuple]:
+                           mask_ious: dict, class_agnostic: bool, regions: dict) -> dict[bool, tuple]:
     """AP_manifold (and per category) class-agnostic (True) and per class (False). `pairs`: the
     matching of every record in the mode asked for, `ious` its pairs' manifold IoUs (more are
     added for the other mode's pairs); `mask_ious` the segm evaluation's IoUs in that mode."""
@@ -75,7 +75,7 @@ def _ap_manifold_both_ways(gt: GroundTruth, records: list[dict], pairs: list, io
         else:  # the IoUs kept serve only a matching of the same records (numbered by position)
             kept = mask_ious if len(dets) == len(records) and mask_ious else None
             mine = manifold.match(gt, dets, mode, kept, ious_class_agnostic=class_agnostic)
-        out[mode] = manifold_ap_from_pairs(gt, dets, mine, pair_ious(gt, mine, ious), mode)
+        out[mode] = manifold_ap_from_pairs(gt, dets, mine, pair_ious(gt, mine, ious, regions), mode)
     return out
 
 
@@ -110,10 +110,11 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
             notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
     pairs = manifold.match(gt, records, class_agnostic, mask_ious if has["segmentation"] else None)
-    metrics = [manifold.pair_metrics(gt, p) for p in pairs]
+    regions: dict = {}  # the ground truth's manifold regions, made once for both modes
+    metrics = [manifold.pair_metrics(gt, p, regions) for p in pairs]
     ious = {(p.pred["_index"], p.gt["id"]): v["iou_clip"]
             for p, v in zip(pairs, metrics, strict=True) if v is not None}
-    modes = _ap_manifold_both_ways(gt, records, pairs, ious, mask_ious, class_agnostic)
+    modes = _ap_manifold_both_ways(gt, records, pairs, ious, mask_ious, class_agnostic, regions)
     m["AP_manifold"], per_ap["AP_manifold"] = modes[class_agnostic]
     gt_boxes = boxes_from_ground_truth(gt, records)
     if gt_boxes:
