@@ -221,6 +221,41 @@ def test_shifts_by_plus_and_minus_d_score_alike(w):
             assert abs(plus - ref) < 0.01, (pts, w, d)
 
 
+def test_a_surface_interior_follows_the_even_odd_rule():
+    """A pentagram surface: its centre (winding 2) is outside the interior, as the even-odd rule
+    says; the region's area equals a 20 x 20 supersampling of band-or-odd-parity (0.05 %)."""
+    from graspme_bench.score.region import region
+
+    a = np.radians(90 + 144 * np.arange(5))
+    star = np.column_stack([100 + 60 * np.cos(a), 100 + 60 * np.sin(a)])
+    w = 4.0
+    reg = region(star, "surface", w, 512)
+    xs = np.arange(20, 180, 0.05) + 0.025
+    X, Y = np.meshgrid(xs, xs)
+    odd = np.zeros(X.shape, bool)
+    d = np.full(X.shape, np.inf)
+    for q0, q1 in zip(star, np.roll(star, -1, 0), strict=True):
+        odd ^= ((q0[1] > Y) != (q1[1] > Y)) & (X < (q1[0] - q0[0]) * (Y - q0[1]) / (q1[1] - q0[1]) + q0[0])
+        v = q1 - q0
+        t = np.clip(((X - q0[0]) * v[0] + (Y - q0[1]) * v[1]) / (v @ v), 0, 1)
+        d = np.minimum(d, np.hypot(X - q0[0] - t * v[0], Y - q0[1] - t * v[1]))
+    ref = ((d <= w / 2) | odd).sum() * 0.05 ** 2
+    assert not odd[len(xs) // 2, len(xs) // 2]  # the centre: even parity
+    assert reg.area == pytest.approx(ref, rel=5e-4)
+
+
+def test_keypoints_far_off_the_image_are_moved_onto_the_bound():
+    """The region lives in the image plane, not clipped to the frame; a keypoint beyond
+    [-limit, 2 * limit] (limit: the image's larger side) counts as on that bound."""
+    g = np.array([[100.0, 100.0], [300.0, 100.0]])
+    far = np.array([[100.0, 100.0], [1e9, 100.0]])
+    bound = np.array([[100.0, 100.0], [1024.0, 100.0]])
+    assert manifold_iou(g, far, "line", 6, 512) == manifold_iou(g, bound, "line", 6, 512) > 0.1
+    outside = np.array([[-40.0, -30.0], [-10.0, -60.0]])  # wholly outside the frame: still a region
+    assert manifold_iou(outside, outside, "line", 6, 512) == 1.0
+    assert 0 < manifold_iou(outside, outside + [1, 0], "line", 6, 512) < 1
+
+
 def _lens(r: float, s: float) -> float:
     """The area two discs of radius r whose centres are s apart share."""
     return 0.0 if s >= 2 * r else 2 * r * r * np.arccos(s / (2 * r)) - s / 2 * np.sqrt(4 * r * r - s * s)
@@ -258,7 +293,8 @@ def test_manifold_iou_is_exact_against_analytic_regions(w):
         area = side * side + 4 * side * r + np.pi * r * r
         for t in (0.7, 5.0, 20.0):
             inter = (side - t) * side + 2 * r * ((side - t) + side) + np.pi * r * r
-            worst = max(worst, abs(manifold_iou(sq, sq + t * u, "surface", w, 512) - inter / (2 * area - inter)))
+            got = manifold_iou(sq, sq + t * u, "surface", w, 512)
+            worst = max(worst, abs(got - inter / (2 * area - inter)))
     assert worst < 0.001, worst
 
 

@@ -525,8 +525,8 @@ def test_ap_manifold_per_class_and_class_agnostic(tmp_path):
     for agnostic in (False, True):
         rep = _score(tmp_path, [pred], ds, class_agnostic=agnostic)
         assert rep["metrics"]["AP_manifold"] == (pytest.approx(100.0) if agnostic else 0.0)
-        assert rep["ranking"] == {"mode": "class_agnostic", "AP_manifold_class_agnostic": pytest.approx(100.0),
-                                  "AP_manifold_per_class": 0.0}
+        assert rep["ranking"] == {"mode": "class_agnostic", "AP_manifold_per_class": 0.0,
+                                  "AP_manifold_class_agnostic": pytest.approx(100.0)}
 
 
 def _noisy_records(ds, seed):
@@ -571,8 +571,8 @@ def test_ap_manifold_accumulates_as_pycocotools_does(request, which):
             for im in img_ids:
                 g = [a for a in gt.coco["annotations"] if a["image_id"] == im
                      and (agnostic or a["category_id"] == c)]
-                d = sorted([r for r in records if r["image_id"] == im and (agnostic or r["category_id"] == c)],
-                           key=lambda r: -r["score"])
+                d = sorted([r for r in records if r["image_id"] == im
+                            and (agnostic or r["category_id"] == c)], key=lambda r: -r["score"])
                 if not g and not d:
                     evals.append(None)
                     continue
@@ -650,7 +650,6 @@ def test_adding_detections_never_raises_ap_manifold(part_ds, seed, kind):
     AP_kp, which a submitter can raise this way, is shown rising on the same additions at
     least once in tests below."""
     from graspme_bench.score.api import score_records
-
     from graspme_bench.score.groundtruth import load_ground_truth
 
     gt = load_ground_truth(part_ds)

@@ -28,7 +28,9 @@ from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
 from graspme_bench.score.region import iou as region_iou
+from graspme_bench.score.region import ious as region_ious
 from graspme_bench.score.region import region
+from graspme_bench.score.region import regions as regions_of
 from graspme_bench.score.validate import float_rows
 
 MATCH_THRESHOLD = 0.5
@@ -183,40 +185,48 @@ def pair_points(gt_ann: dict, pred: dict) -> tuple[np.ndarray, np.ndarray, np.nd
     return kg[:k, :2], kp3[:k, :2], full
 
 
-def ious_of_pair(g, clip: np.ndarray, full: np.ndarray | None, manifold: str, width: float,
-                 limit: float) -> tuple[float, float]:
-    """IoU_clip and IoU_full of a pair against the ground truth's region `g` (never empty: every
-    object type has k >= 2 keypoints); an empty full region (None) has IoU_full 0."""
-    iou_clip = region_iou(g, region(clip, manifold, width, limit))
-    if full is None:
-        return iou_clip, 0.0
-    if len(full) == len(clip) and np.array_equal(full, clip):
-        return iou_clip, iou_clip
-    return iou_clip, region_iou(g, region(full, manifold, width, limit))
-
-
 def pair_metrics(gt: GroundTruth, pair: Pair, regions: dict | None = None) -> dict | None:
     """IoU_clip, IoU_full (fractions), dist, dist_sym (px) of one matched pair with keypoints
     (None without, or for an object without keypoints: there is no manifold to compare).
     `regions`: the ground truth's regions made so far, by annotation id (filled in)."""
-    if "keypoints" not in pair.pred:
-        return None
-    g, clip, full = pair_points(pair.gt, pair.pred)
-    if len(g) == 0:
-        return None
-    kp = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:, :2]
-    dist = np.linalg.norm(clip - g, axis=1).mean()
-    dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
-                   for perm in gt.permutations(pair.category_id))
-    image = gt.images[pair.gt["image_id"]]
-    limit = float(max(image["width"], image["height"]))
-    manifold = gt.categories[pair.category_id].get("manifold", "line")
-    w = line_width(pair.gt["bbox"])
+    return pairs_metrics(gt, [pair], regions)[0]
+
+
+def pairs_metrics(gt: GroundTruth, pairs: list[Pair], regions: dict | None = None) -> list[dict | None]:
+    """pair_metrics of many pairs, their regions made and intersected in one GEOS call a kind."""
     made = regions if regions is not None else {}
-    if pair.gt["id"] not in made:
-        made[pair.gt["id"]] = region(g, manifold, w, limit)
-    ious = ious_of_pair(made[pair.gt["id"]], clip, full, manifold, w, limit)
-    return {"iou_clip": ious[0], "iou_full": ious[1], "dist": float(dist), "dist_sym": float(dist_sym)}
+    out: list[dict | None] = [None] * len(pairs)
+    todo = []  # (pair index, ground truth id, clip, full, manifold, width, limit)
+    for n, pair in enumerate(pairs):
+        if "keypoints" not in pair.pred:
+            continue
+        g, clip, full = pair_points(pair.gt, pair.pred)
+        if len(g) == 0:
+            continue
+        kp = np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:, :2]
+        dist = np.linalg.norm(clip - g, axis=1).mean()
+        dist_sym = min(np.linalg.norm(kp[list(perm)] - g, axis=1).mean()
+                       for perm in gt.permutations(pair.category_id))
+        out[n] = {"dist": float(dist), "dist_sym": float(dist_sym)}
+        image = gt.images[pair.gt["image_id"]]
+        limit = float(max(image["width"], image["height"]))
+        manifold = gt.categories[pair.category_id].get("manifold", "line")
+        todo.append((n, pair.gt["id"], g, clip, full, manifold, line_width(pair.gt["bbox"]), limit))
+    new = {t[1]: t for t in todo if t[1] not in made}
+    for gid, geom in zip(new, regions_of([(t[2], t[5], t[6], t[7]) for t in new.values()]), strict=True):
+        made[gid] = geom
+    gts = [made[t[1]] for t in todo]
+    clip_iou = region_ious(gts, regions_of([(t[3], t[5], t[6], t[7]) for t in todo]))
+    # the full manifold: through the keypoints the prediction does not flag absent
+    other = [i for i, t in enumerate(todo) if t[4] is not None
+             and not (len(t[4]) == len(t[3]) and np.array_equal(t[4], t[3]))]
+    full_iou = np.where([t[4] is None for t in todo], 0.0, clip_iou)
+    if other:
+        full_iou[other] = region_ious([gts[i] for i in other],
+                                      regions_of([(todo[i][4], *todo[i][5:]) for i in other]))
+    for t, c, f in zip(todo, clip_iou.tolist(), full_iou.tolist(), strict=True):
+        out[t[0]].update(iou_clip=c, iou_full=f)
+    return out
 
 
 def closest_set_distances(gt: GroundTruth, records: list[dict]) -> list[tuple[int, float] | None]:

@@ -94,15 +94,13 @@ def pair_ious(gt: GroundTruth, pairs: list[Pair], ious: dict | None = None,
     """`ious` (or a new dict) with the manifold IoU (IoU_clip) of every pair whose detection has
     keypoints, keyed (record _index, ground-truth id); those already there are kept. `regions`:
     the ground truth's regions made so far (manifold.pair_metrics)."""
-    from graspme_bench.score.manifold import pair_metrics
+    from graspme_bench.score.manifold import pairs_metrics
 
     ious = {} if ious is None else ious
-    for p in pairs:
-        key = (p.pred["_index"], p.gt["id"])
-        if key not in ious and "keypoints" in p.pred:
-            m = pair_metrics(gt, p, regions)
-            if m is not None:
-                ious[key] = m["iou_clip"]
+    todo = [p for p in pairs if "keypoints" in p.pred and (p.pred["_index"], p.gt["id"]) not in ious]
+    for p, m in zip(todo, pairs_metrics(gt, todo, regions), strict=True):
+        if m is not None:
+            ious[p.pred["_index"], p.gt["id"]] = m["iou_clip"]
     return ious
 
 

@@ -28,24 +28,51 @@ QUAD_SEGS = 16  # segments a quarter circle: IoU within 0.04 points (8: 0.14; 32
 def region(points: np.ndarray, manifold: str, width: float, limit: float):
     """The region of the manifold through `points` [n, 2] (pixels) as a shapely geometry; an
     empty one for no points."""
-    pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), -limit), 2 * limit)
-    if len(pts) == 0:
-        return shapely.Polygon()
-    r = width / 2
-    if not (pts != pts[0]).any():  # one point, or all in one place: a disc
-        return shapely.Point(pts[0]).buffer(r, quad_segs=QUAD_SEGS)
-    closed = manifold == "surface" and len(pts) > 2
-    pts = _canonical(pts, closed)
-    line = np.concatenate([pts, pts[:1]]) if closed else pts
-    band = shapely.LineString(line).buffer(r, quad_segs=QUAD_SEGS)
-    if not closed:
-        return band
-    # the interior by the even-odd rule: GEOS's "linework" repair nodes the edges and keeps
-    # the faces of odd parity (a pentagram's centre is outside)
-    inside = shapely.Polygon(pts)
-    if not inside.is_valid:
-        inside = shapely.make_valid(inside, method="linework")
-    return _union(band, inside)
+    return regions([(points, manifold, width, limit)])[0]
+
+
+def regions(items: list[tuple[np.ndarray, str, float, float]]) -> np.ndarray:
+    """The regions of many manifolds (points, manifold, width, limit) at once, as an object array
+    of shapely geometries: GEOS builds them in one call a kind (lines, discs, surfaces)."""
+    out = np.empty(len(items), dtype=object)
+    lines: list[tuple[int, np.ndarray, float]] = []
+    discs: list[tuple[int, np.ndarray, float]] = []
+    surfaces: list[tuple[int, np.ndarray, float]] = []
+    for i, (points, manifold, width, limit) in enumerate(items):
+        pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), -limit), 2 * limit)
+        if len(pts) == 0:
+            out[i] = shapely.Polygon()
+        elif not (pts != pts[0]).any():  # one point, or all in one place: a disc
+            discs.append((i, pts[0], width / 2))
+        elif manifold == "surface" and len(pts) > 2:
+            surfaces.append((i, _canonical(pts, True), width / 2))
+        else:
+            lines.append((i, _canonical(pts, False), width / 2))
+    if discs:
+        idx, centres, r = zip(*discs, strict=True)
+        out[list(idx)] = shapely.buffer(shapely.points(np.array(centres)), np.array(r), quad_segs=QUAD_SEGS)
+    for group, closed in ((lines, False), (surfaces, True)):
+        if not group:
+            continue
+        idx, pts, r = zip(*group, strict=True)
+        rings = [np.concatenate([p, p[:1]]) if closed else p for p in pts]
+        band = shapely.buffer(_linestrings(rings), np.array(r), quad_segs=QUAD_SEGS)
+        if closed:
+            # the interior by the even-odd rule: GEOS's "linework" repair nodes the edges and
+            # keeps the faces of odd parity (a pentagram's centre is outside)
+            inside = shapely.polygons(shapely.linearrings(np.concatenate(rings), indices=np.repeat(
+                np.arange(len(rings)), [len(q) for q in rings])))
+            bad = ~shapely.is_valid(inside)
+            if bad.any():
+                inside[bad] = shapely.make_valid(inside[bad], method="linework")
+            band = np.array([_union(b, p) for b, p in zip(band, inside, strict=True)], dtype=object)
+        out[list(idx)] = band
+    return out
+
+
+def _linestrings(parts: list[np.ndarray]) -> np.ndarray:
+    lengths = [len(p) for p in parts]
+    return shapely.linestrings(np.concatenate(parts), indices=np.repeat(np.arange(len(parts)), lengths))
 
 
 def _canonical(pts: np.ndarray, closed: bool) -> np.ndarray:
@@ -74,6 +101,26 @@ def intersection_area(a, b) -> float:
         return float(shapely.area(shapely.intersection(a, b)))
     except GEOSException:
         return float(shapely.area(shapely.intersection(a, b, grid_size=1e-9)))
+
+
+def ious(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """iou() of the regions a[i] and b[i], in one GEOS call for the intersections."""
+    a, b = np.asarray(a, dtype=object), np.asarray(b, dtype=object)
+    out = np.zeros(len(a))
+    if len(a) == 0:
+        return out
+    same = shapely.equals_exact(a, b, 0.0)
+    empty = shapely.is_empty(a) | shapely.is_empty(b)
+    todo = np.flatnonzero(~same & ~empty)
+    out[same & ~empty] = 1.0
+    if len(todo):
+        try:
+            inter = shapely.area(shapely.intersection(a[todo], b[todo]))
+        except GEOSException:  # one pair at a time, each with the fallback
+            inter = np.array([intersection_area(x, y) for x, y in zip(a[todo], b[todo], strict=True)])
+        union = shapely.area(a[todo]) + shapely.area(b[todo]) - inter
+        out[todo] = np.where(union > 0, np.minimum(1.0, inter / np.where(union > 0, union, 1.0)), 0.0)
+    return out
 
 
 def iou(a, b) -> float:

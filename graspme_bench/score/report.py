@@ -111,7 +111,7 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
 
     pairs = manifold.match(gt, records, class_agnostic, mask_ious if has["segmentation"] else None)
     regions: dict = {}  # the ground truth's manifold regions, made once for both modes
-    metrics = [manifold.pair_metrics(gt, p, regions) for p in pairs]
+    metrics = manifold.pairs_metrics(gt, pairs, regions)
     ious = {(p.pred["_index"], p.gt["id"]): v["iou_clip"]
             for p, v in zip(pairs, metrics, strict=True) if v is not None}
     modes = _ap_manifold_both_ways(gt, records, pairs, ious, mask_ious, class_agnostic, regions)
