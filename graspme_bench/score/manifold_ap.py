@@ -40,51 +40,59 @@ def manifold_ap_from_pairs(gt: GroundTruth, records: list[dict], pairs: list[Pai
     dets = [r for r in records if "keypoints" in r]
     if not dets:
         return None, {}
-    of = {p.pred["_index"]: p for p in pairs}
-    group = (lambda cid: _ALL) if class_agnostic else (lambda cid: cid)
+    n = len(dets)
+    score = np.fromiter((r["score"] for r in dets), np.float64, n)
+    order = np.fromiter((r["_index"] for r in dets), np.int64, n)
+    cat = np.fromiter((r["category_id"] for r in dets), np.int64, n)
+    iou = np.full(n, -1.0)  # of no object: below every threshold
+    ignored = np.zeros(n, dtype=bool)
+    position = {r["_index"]: i for i, r in enumerate(dets)}
+    for p in pairs:
+        i = position.get(p.pred["_index"])
+        if i is None:
+            continue
+        if any(v > 0 for v in p.gt["keypoints"][2::3]):
+            iou[i] = ious[p.pred["_index"], p.gt["id"]]
+        else:  # of an object without keypoints: neither true nor false (COCO ignores it)
+            ignored[i] = True
     objects: dict[int, int] = {}  # group -> objects with keypoints (COCO ignores those without)
     for a in gt.coco["annotations"]:
         if any(v > 0 for v in a["keypoints"][2::3]):
-            objects[group(a["category_id"])] = objects.get(group(a["category_id"]), 0) + 1
-    # per detection: its group, score, order, manifold IoU (-1: of no object), ignored
-    rows: dict[int, list[tuple[float, int, float]]] = {}
-    for r in dets:
-        p = of.get(r["_index"])
-        if p is not None and not any(v > 0 for v in p.gt["keypoints"][2::3]):
-            continue  # of an object without keypoints: neither true nor false (COCO ignores it)
-        iou = -1.0 if p is None else ious[r["_index"], p.gt["id"]]
-        rows.setdefault(group(r["category_id"]), []).append((r["score"], r["_index"], iou))
+            g = _ALL if class_agnostic else a["category_id"]
+            objects[g] = objects.get(g, 0) + 1
     keys = [_ALL] if class_agnostic else sorted(gt.categories)
-    per_group = {g: _ap(rows.get(g, []), objects.get(g, 0)) for g in keys}
+    per_group = {}
+    for g in keys:
+        mine = ~ignored if class_agnostic else ~ignored & (cat == g)
+        per_group[g] = _ap(score[mine], order[mine], iou[mine], objects.get(g, 0))
     valid = [v for v in per_group.values() if v is not None]
     ap = float(np.mean(valid)) * 100 if valid else 0.0
     per_cat = {} if class_agnostic else {g: None if v is None else v * 100 for g, v in per_group.items()}
     return ap, per_cat
 
 
-def _ap(rows: list[tuple[float, int, float]], n_objects: int) -> float | None:
+def _ap(score: np.ndarray, order: np.ndarray, iou: np.ndarray, n_objects: int) -> float | None:
     """COCOeval.accumulate for one group: the mean over thresholds and recall points of the
-    interpolated precision (None without objects, as COCO's -1). `rows`: (score, order, IoU)."""
+    interpolated precision (None without objects, as COCO's -1)."""
     if n_objects == 0:
         return None
-    if not rows:
+    if len(score) == 0:
         return 0.0
     # COCO: each image's detections by score (stable), images in id order, then all of them by
     # score (mergesort): the records' canonical order (by image, then score) as the tie-break
-    rows = sorted(rows, key=lambda t: (-t[0], t[1]))
-    iou = np.array([t[2] for t in rows])
-    tps = iou[None, :] >= IOU_THRESHOLDS[:, None]  # [T, D]; a detection of no object has -1
-    tp_sum = np.cumsum(tps, axis=1).astype(float)
-    fp_sum = np.cumsum(~tps, axis=1).astype(float)
+    rank = np.lexsort((order, -score))
+    tps = iou[rank][None, :] >= IOU_THRESHOLDS[:, None]  # [T, D]; a detection of no object has -1
+    tp = np.cumsum(tps, axis=1).astype(np.float64)
+    fp = np.cumsum(~tps, axis=1).astype(np.float64)
+    rc = tp / n_objects
+    pr = tp / (fp + tp + np.spacing(1))
+    pr = np.maximum.accumulate(pr[:, ::-1], axis=1)[:, ::-1]  # COCO's "interpolated" precision
     total = 0.0
-    for tp, fp in zip(tp_sum, fp_sum, strict=True):
-        rc = tp / n_objects
-        pr = tp / (fp + tp + np.spacing(1))
-        pr = np.maximum.accumulate(pr[::-1])[::-1]  # COCO's "interpolated" precision
-        inds = np.searchsorted(rc, RECALL_POINTS, side="left")
+    for rc_t, pr_t in zip(rc, pr, strict=True):
+        inds = np.searchsorted(rc_t, RECALL_POINTS, side="left")
         q = np.zeros(len(RECALL_POINTS))
-        ok = inds < len(pr)
-        q[ok] = pr[inds[ok]]
+        ok = inds < len(pr_t)
+        q[ok] = pr_t[inds[ok]]
         total += q.mean()
     return total / len(IOU_THRESHOLDS)
 
