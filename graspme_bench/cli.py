@@ -312,7 +312,8 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
               "the cache if not there yet); also read from a predictions object.")
 @click.option("--seed", type=int, default=None, help="Seed of --split (default 0, the official one).")
 @click.option("--class-agnostic", is_flag=True,
-              help="Map every category to one 'object' (the paper's M models).")
+              help="Map every category to one 'object' (the paper's M models) for every figure but "
+                   "the ranking's AP_manifold, which the report gives both ways.")
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the full report (JSON) here.")
 @click.option("--per-category", is_flag=True, help="Also print the metrics of each category.")
@@ -323,9 +324,10 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
                    "for the detections scoring at least this (recorded in the report).")
 def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb,
           score_min) -> None:
-    """Score a predictions file PREDS: AP_manifold (the headline), COCO AP (boxes, masks,
-    keypoints), AP_kp_sym, grasp-manifold IoU and keypoint distances, over all detections and at
-    the --score-min operating point (docs/METRICS.md).
+    """Score a predictions file PREDS: AP_manifold (the headline, given class-agnostic and per
+    class whichever mode is asked for; the leaderboard ranks the class-agnostic one), COCO AP
+    (boxes, masks, keypoints), AP_kp_sym, grasp-manifold IoU and keypoint distances, over all
+    detections and at the --score-min operating point (docs/METRICS.md).
 
     PREDS is a COCO results list [{image_id, category_id, score, bbox?, segmentation?, keypoints?}]
     or an object {"split", "subset", "seed", "predictions": [...]}.
@@ -794,7 +796,8 @@ def leaderboard_add(report, method, url, config, floor, root) -> None:
 @leaderboard.command("render")
 @_root_option
 def leaderboard_render(root) -> None:
-    """Write leaderboard/README.md (a table per split, sorted by AP_kp) and a bar chart per split."""
+    """Write leaderboard/README.md (a table per split, ranked by AP_manifold class-agnostic) and a
+    bar chart per split."""
     from graspme_bench import leaderboard as lb
 
     click.echo(f"wrote {lb.render(root)}")

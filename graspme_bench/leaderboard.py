@@ -26,7 +26,7 @@ from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
-from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION
+from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION, RANKED_MODE
 from graspme_bench.specs.registry import SPLITS, get_split
 
 _log = logging.getLogger(__name__)
@@ -51,6 +51,10 @@ BASELINE_ENTRIES = (
     ("Random (ground-truth boxes)", "random", {"seed": 0}, "graspme-bench baseline run random --seed 0"),
 )
 
+
+# Entries scored under an earlier metric version whose predictions were not kept, so they cannot be
+# scored again: valid, shown below the current version's rows and marked, never ranked with them.
+RETAINED_METRIC_VERSIONS = ("1.2",)
 
 # Optional fields, covered by the digest where present: how to remake the predictions, the
 # floor (random keypoints in the entry's own boxes, scored alike), the run's timings.
@@ -101,8 +105,11 @@ def floor_of(floor_report: dict, report: dict) -> dict:
     if not same or "metrics" not in floor_report:
         raise GraspmeError("the floor report is not scored on the same ground truth and alike "
                            "(class-agnostic or not) as the entry's")
-    return {"method": "Random (in this entry's boxes)", "metrics": floor_report["metrics"],
-            "predictions_sha256": floor_report.get("predictions", {}).get("sha256")}
+    out = {"method": "Random (in this entry's boxes)", "metrics": floor_report["metrics"],
+           "predictions_sha256": floor_report.get("predictions", {}).get("sha256")}
+    if "ranking" in floor_report:
+        out["ranking"] = floor_report["ranking"]
+    return out
 
 
 def _read_report(path: Path) -> dict:
@@ -120,6 +127,11 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
         floor_path: Path | None = None) -> Path:
     report = _read_report(report_path)
     floor = _read_report(floor_path) if floor_path is not None else None
+    for r, what in ((report, "report"), (floor, "floor report")):
+        if r is not None and r.get("metric_version") != METRIC_VERSION:
+            raise GraspmeError(f"not added: the {what} is scored under metric version "
+                               f"{r.get('metric_version')}, not {METRIC_VERSION}: score the predictions "
+                               f"again")
     entry = make_entry(report, method, url, config, floor=floor)
     problems = check_entry(entry, official_digests(root))
     if problems:
@@ -137,8 +149,14 @@ def check_entry(entry: dict, official: dict) -> list[str]:
     if entry["entry_sha256"] != _digest(entry):
         return ["its content does not match its entry_sha256 (edited by hand?)"]
     out = []
-    if entry["metric_version"] != METRIC_VERSION:
-        out.append(f"metric version {entry['metric_version']} is not the scorer's {METRIC_VERSION}; re-score")
+    rep = entry["report"]
+    version = entry["metric_version"]
+    if version != METRIC_VERSION and version not in RETAINED_METRIC_VERSIONS:
+        out.append(f"metric version {version} is not the scorer's {METRIC_VERSION}; re-score")
+    if not isinstance(rep, dict) or rep.get("metric_version") != version:
+        out.append("its metric version is not its report's")
+    elif version == METRIC_VERSION and not _ranking_ok(rep.get("ranking")):
+        out.append("the report lacks AP_manifold both ways (ranking): score it again")
     if entry["split"] not in SPLITS:
         return out + [f"unknown split {entry['split']!r}"]
     if entry["split_spec_sha256"] != get_split(entry["split"]).digest:
@@ -146,13 +164,17 @@ def check_entry(entry: dict, official: dict) -> list[str]:
     key = f"{entry['split']}/{entry['subset']}"
     if entry["seed"] != 0 or official.get(key) != entry["dataset_sha256"]:
         out.append(f"not scored on the official {key} (seed 0, 512 px) ground truth")
-    rep = entry["report"]
     if not isinstance(rep, dict) or set(METRIC_KEYS) - set(rep.get("metrics", {})):
         out.append("the report lacks metrics")
     elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \
             rep.get("dataset", {}).get("annotations_sha256") != entry["dataset_sha256"]:
         out.append("the digests disagree with the report")
     return out
+
+
+def _ranking_ok(r) -> bool:
+    return (isinstance(r, dict) and r.get("mode") == RANKED_MODE
+            and all(k in r for k in ("AP_manifold_class_agnostic", "AP_manifold_per_class")))
 
 
 def load_entries(root: Path | None = None) -> list[tuple[Path, dict]]:
@@ -245,7 +267,7 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
     if hashlib.sha256(data).hexdigest() != entry["predictions_sha256"]:
         return [f"baseline {r['baseline']} makes other predictions than the ones scored"]
     report = _score_bytes(data, subset_dir, bool(entry["report"].get("class_agnostic")))
-    for part in ("metrics", "per_category"):
+    for part in ("metrics", "ranking", "per_category"):
         if report[part] != entry["report"].get(part):
             mine, theirs = report[part], entry["report"].get(part) or {}
             key = next((k for k in mine if mine[k] != theirs.get(k)), part)
@@ -277,8 +299,11 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info)
     return written
 
 
-COLUMNS = [("AP_manifold", "AP<sup>manifold</sup>"),
-           ("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
+# The ranked figure and the other mode beside it (report["ranking"]), then the report's metrics
+# in the mode it was scored in (the "scored" column).
+RANK_COLUMNS = [("AP_manifold_class_agnostic", "AP<sup>manifold</sup> class-agnostic (ranked)"),
+                ("AP_manifold_per_class", "AP<sup>manifold</sup> per class")]
+COLUMNS = [("AP_bb", "AP<sup>bb</sup>"), ("AP_segm", "AP<sup>segm</sup>"), ("AP_kp", "AP<sup>kp</sup>"),
            ("AP_kp_sym", "AP<sup>kp</sup><sub>sym</sub>"), ("IoU_clip", "IoU<sub>clip</sub>"),
            ("IoU_full", "IoU<sub>full</sub>"), ("mDist", "mDist (px)"), ("mDist_sym", "mDist<sub>sym</sub>"),
            ("mDist_paper", "mDist<sub>paper</sub>"),
@@ -293,16 +318,38 @@ def _fmt(m: dict, key: str) -> str:
     return f"{v:.1f} ± {std:.1f}" if std is not None else f"{v:.1f}"
 
 
+def ranked(report: dict) -> float | None:
+    """The figure a table ranks by: AP_manifold in the ranked mode (None for an entry of an
+    earlier metric version, which has none)."""
+    return (report.get("ranking") or {}).get(f"AP_manifold_{RANKED_MODE}")
+
+
+def _cells(report_like: dict) -> list[str]:
+    rank = report_like.get("ranking") or {}
+    return [_fmt(rank, k) for k, _ in RANK_COLUMNS] + [_fmt(report_like["metrics"], k) for k, _ in COLUMNS]
+
+
+def _scored(e: dict) -> str:
+    mode = "class-agnostic" if e["report"].get("class_agnostic") else "per class"
+    return mode if e["metric_version"] == METRIC_VERSION else f"{mode}, metric {e['metric_version']}"
+
+
 def render(root: Path | None = None) -> Path:
     root = root or board_dir()
     entries = [e for _, e in load_entries(root) if e]
     lines = ["# graspme-bench leaderboard", "",
              "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",
-             f"(metric version {METRIC_VERSION}; docs/METRICS.md). Rows are sorted by AP<sup>manifold</sup>,",
-             "the benchmark's headline: COCO's AP with the grasp manifold's IoU as the similarity, which",
-             "no score threshold can game. \"–\": not reported (the Random rows use the ground truth's",
-             "boxes, so their AP<sup>bb</sup> says nothing; no masks, no AP<sup>segm</sup>). A random row in",
-             "a detector's own boxes (`baseline run random --boxes PREDS`) is the fair floor for it.",
+             f"(metric version {METRIC_VERSION}; docs/METRICS.md). Every table is ranked by",
+             "AP<sup>manifold</sup> class-agnostic, the benchmark's headline: each detection's object",
+             "decided once by its mask (or box), the grasp manifold's IoU deciding at each threshold",
+             "whether it is a true positive, so no score threshold and no added detection can raise it.",
+             "Every entry is scored both ways; AP<sup>manifold</sup> per class stands beside it, and the",
+             "other columns are in the mode the entry was scored in (\"scored\"). Rows marked",
+             "\"metric 1.2\" were scored under metric 1.2 and their predictions not kept: shown below,",
+             "not ranked (their AP<sup>manifold</sup> was 1.2's, which added detections could raise).",
+             "\"–\": not reported (the Random rows use the ground truth's boxes, so their AP<sup>bb</sup>",
+             "says nothing; no masks, no AP<sup>segm</sup>). A random row in a detector's own boxes",
+             "(`baseline run random --boxes PREDS`) is the fair floor for it.",
              "Add a method: `graspme-bench score preds.json --split part --subset test --json report.json`,",
              "then `graspme-bench leaderboard add report.json --method \"My model\" --url ...` and",
              "`graspme-bench leaderboard render`; `graspme-bench leaderboard check` re-validates every",
@@ -313,19 +360,19 @@ def render(root: Path | None = None) -> Path:
         if not rows:
             lines += ["No entries yet.", ""]
             continue
-        rows.sort(key=lambda e: (-(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
-        lines.append("| method | subset | " + " | ".join(c for _, c in COLUMNS) + " | config | date |")
-        lines.append("|" + " --- |" * (len(COLUMNS) + 4))
+        rows.sort(key=lambda e: (e["metric_version"] != METRIC_VERSION, -(ranked(e["report"]) or -1),
+                                 -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
+        lines.append("| method | subset | " + " | ".join(c for _, c in RANK_COLUMNS + COLUMNS)
+                     + " | scored | config | date |")
+        lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + 5))
         for e in rows:
-            m = e["report"]["metrics"]
             name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
-            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_fmt(m, k) for k, _ in COLUMNS)
-                         + f" | {e['config'] or '-'} | {e['date']} |")
+            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]))
+                         + f" | {_scored(e)} | {e['config'] or '-'} | {e['date']} |")
             if "floor" in e:  # the fair floor, just under the method it is the floor of
-                f = e["floor"]["metrics"]
                 lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | "
-                             + " | ".join(_fmt(f, k) for k, _ in COLUMNS)
-                             + f" | `baseline run random --boxes` on its predictions | {e['date']} |")
+                             + " | ".join(_cells(e["floor"])) + f" | {_scored(e)} | "
+                             f"`baseline run random --boxes` on its predictions | {e['date']} |")
         chart = root / f"{split}.png"
         write_bytes_atomic(chart, _bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]
@@ -335,7 +382,8 @@ def render(root: Path | None = None) -> Path:
 
 
 def _bar_chart(rows: list[dict]) -> bytes:
-    """Grouped bars of AP_manifold, AP_kp, AP_kp_sym, IoU_clip and AP_segm per method (0-100)."""
+    """Grouped bars of AP_manifold (ranked: class-agnostic; 0 for an entry of an earlier metric
+    version), AP_kp, AP_kp_sym, IoU_clip and AP_segm per method (0-100)."""
     import io
 
     keys = [("AP_manifold", (214, 39, 40)), ("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)),
@@ -350,7 +398,7 @@ def _bar_chart(rows: list[dict]) -> bytes:
         d.text((left - 30, yy - 6), str(y), fill=(0, 0, 0))
     x = left + gap // 2
     for e in rows:
-        m = e["report"]["metrics"]
+        m = dict(e["report"]["metrics"], AP_manifold=ranked(e["report"]))
         for j, (k, color) in enumerate(keys):
             v = m.get(k) or 0.0
             d.rectangle((x + j * bar, top + height - v * height / 100, x + (j + 1) * bar - 2, top + height),

@@ -49,7 +49,7 @@ def test_add_render_check_round_trip(board):
     assert runner.invoke(cli, ["leaderboard", "render", "--root", str(root)]).exit_code == 0
     page = (root / "README.md").read_text()
     part = page.split("## part")[1].split("## unseen")[0]
-    assert part.index("Oracle") < part.index("Random")  # sorted by AP_kp
+    assert part.index("Oracle") < part.index("Random")  # ranked by AP_manifold class-agnostic
     assert "## simple" in page and "No entries yet" in page
     assert Image.open(root / "part.png").size[0] > 100
 
@@ -201,6 +201,36 @@ def test_any_edit_of_a_shipped_entry_is_caught(path, data):
     assert lb.check_entry(forged, official), ident
 
 
+def test_one_mode_ranks_every_table_and_earlier_versions_rank_below(board):
+    """The table ranks by AP_manifold class-agnostic whatever mode an entry was scored in (a
+    per-class report and a class-agnostic one of the same predictions rank alike), shows the
+    per-class one beside it; an entry of metric 1.2 (its predictions not kept) is valid, shown
+    below the 1.3 rows and marked; a report of another version cannot be added."""
+    root, reports = board
+    agnostic = json.loads(reports["random"].read_text())
+    assert agnostic["ranking"]["mode"] == "class_agnostic"
+    lb.add(reports["random"], "Random per class", root=root)
+    lb.add(reports["oracle"], "Oracle", root=root)
+    old = lb.make_entry(dict(json.loads(reports["oracle"].read_text()), metric_version="1.2"), "Old")
+    old["report"].pop("ranking")
+    old["entry_sha256"] = lb._digest(old)
+    assert lb.check_entry(old, lb.official_digests(root)) == []
+    (root / "entries" / "part-test-old.json").write_text(json.dumps(old))
+    lb.render(root)
+    page = (root / "README.md").read_text().split("## part")[1]
+    rows = [x for x in page.splitlines() if x.startswith("| ")]
+    names = [r.split("|")[1].strip() for r in rows[2:]]
+    assert names == ["Oracle", "Random per class", "Old"]
+    assert "metric 1.2" in rows[-1] and rows[-1].split("|")[3].strip() == "–"
+    stale = root / "stale.json"
+    stale.write_text(json.dumps(dict(agnostic, metric_version="1.2")))
+    with pytest.raises(GraspmeError, match="metric version 1.2"):
+        lb.add(stale, "Stale", root=root)
+    forged = dict(old, metric_version="1.3")
+    forged["entry_sha256"] = lb._digest(forged)
+    assert "not its report's" in lb.check_entry(forged, lb.official_digests(root))[0]
+
+
 def test_rescoring_on_an_incomplete_subset_says_so_and_how_to_make_it(part_root):
     """7 of Part's 4,000 test scenes on disk: not 'another ground truth' but 'N of M, generate'."""
     entry = next(e for p, e in lb.load_entries() if p.name == "part-test-oracle-ground-truth.json")
@@ -229,7 +259,9 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     i = next(k for k, x in enumerate(rows) if x.startswith("| Oracle"))
     assert rows[i + 1].startswith("| ↳ random keypoints in its boxes")
     cells = [c.strip() for c in rows[i + 1].split("|")]
-    assert cells[3:3 + len(lb.COLUMNS)] == [lb._fmt(floor["metrics"], k) for k, _ in lb.COLUMNS]
+    n = len(lb.RANK_COLUMNS)
+    assert cells[3:3 + n] == [lb._fmt(floor["ranking"], k) for k, _ in lb.RANK_COLUMNS]
+    assert cells[3 + n:3 + n + len(lb.COLUMNS)] == [lb._fmt(floor["metrics"], k) for k, _ in lb.COLUMNS]
     unlike = json.loads(reports["random"].read_text())
     unlike["class_agnostic"] = not unlike.get("class_agnostic")
     (tmp_path / "unlike.json").write_text(json.dumps(unlike))
