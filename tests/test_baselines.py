@@ -63,7 +63,7 @@ def test_cli_baseline_then_score(tmp_path, part_root):
                         str(report), "--per-category"], check=True, capture_output=True, text=True)
     assert "100.0" in r.stdout and "per category" in r.stdout
     rep = json.loads(report.read_text())
-    assert rep["metrics"]["AP_kp"] == 100 and rep["metric_version"] == "1.2"
+    assert rep["metrics"]["AP_kp"] == 100 and rep["metric_version"] == "1.3"
     assert rep["dataset"]["split"] == "part" and rep["dataset"]["split_spec_sha256"]
 
 

@@ -152,7 +152,7 @@ class _Plain:
 def with_similarity(mixin: type, backend: str, coco_gt, coco_dt, iou_type: str, sigmas=None,
                     prepared: dict | None = None):
     """COCOeval of `iou_type` (faster-coco-eval's or pycocotools') with `mixin` first among its
-    bases: how AP_kp_sym replaces `computeOks` and keep the rest of COCO's
+    bases: how AP_kp_sym replaces `computeOks` and keeps the rest of COCO's
     evaluation. The mixin reads an image's (ground truth, detections) through `_gt_dt`.
     `prepared` (faster-coco-eval): the inputs' native copies of ground truth and detections,
     made by the first evaluation that is handed this dict and taken as they are by the next."""
