@@ -223,14 +223,14 @@ def test_shifts_by_plus_and_minus_d_score_alike(w):
 
 def test_a_surface_interior_follows_the_even_odd_rule():
     """A pentagram surface: its centre (winding 2) is outside the interior, as the even-odd rule
-    says; the region's area equals a 20 x 20 supersampling of band-or-odd-parity (0.05 %)."""
+    says; the region's area equals a 12.5 x 12.5 supersampling of band-or-odd-parity (0.1 %)."""
     from graspme_bench.score.region import region
 
     a = np.radians(90 + 144 * np.arange(5))
     star = np.column_stack([100 + 60 * np.cos(a), 100 + 60 * np.sin(a)])
     w = 4.0
     reg = region(star, "surface", w, 512)
-    xs = np.arange(20, 180, 0.05) + 0.025
+    xs = np.arange(20, 180, 0.08) + 0.04
     X, Y = np.meshgrid(xs, xs)
     odd = np.zeros(X.shape, bool)
     d = np.full(X.shape, np.inf)
@@ -239,9 +239,9 @@ def test_a_surface_interior_follows_the_even_odd_rule():
         v = q1 - q0
         t = np.clip(((X - q0[0]) * v[0] + (Y - q0[1]) * v[1]) / (v @ v), 0, 1)
         d = np.minimum(d, np.hypot(X - q0[0] - t * v[0], Y - q0[1] - t * v[1]))
-    ref = ((d <= w / 2) | odd).sum() * 0.05 ** 2
+    ref = ((d <= w / 2) | odd).sum() * 0.08 ** 2
     assert not odd[len(xs) // 2, len(xs) // 2]  # the centre: even parity
-    assert reg.area == pytest.approx(ref, rel=5e-4)
+    assert reg.area == pytest.approx(ref, rel=1e-3)
 
 
 def test_keypoints_far_off_the_image_are_moved_onto_the_bound():

@@ -640,7 +640,7 @@ def _additions(gt, preds, rng, kind):
     return out
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1), kind=st.sampled_from(["duplicate", "junk", "category"]))
 def test_adding_detections_never_raises_ap_manifold(part_ds, seed, kind):
     """Property: for random imperfect predictions, adding detections that find no object the
