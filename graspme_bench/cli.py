@@ -101,9 +101,32 @@ def objects() -> None:
     """The object types (object_defs/*.toml) that the splits are made of."""
 
 
-def _writable(path: Path) -> None:
-    """Refuse, before any work, an output file that could not be written at the end."""
+def _dataset_above(path: Path) -> Path | None:
+    """The dataset folder (one with dataset.json) that `path` lies in, if any."""
+    from graspme_bench.dataset.layout import is_dataset
+
+    here = Path(path).resolve()
+    return next((d for d in here.parents if is_dataset(d)), None)
+
+
+def _not_an_input(path: Path, inputs: tuple = ()) -> None:
+    """Refuse an output that is one of the command's inputs or lies inside a dataset folder
+    (its annotations, index and images are the ground truth: only generate writes there)."""
+    here = Path(path).resolve()
+    for i in inputs:
+        if i is not None and Path(i).resolve() == here:
+            raise GraspmeError(f"refusing to write {path}: it is this command's input; name another file")
+    ds = _dataset_above(path)
+    if ds is not None:
+        raise GraspmeError(f"refusing to write {path}: it lies in the dataset folder {ds}, whose files "
+                           f"are the ground truth; write it elsewhere")
+
+
+def _writable(path: Path, inputs: tuple = ()) -> None:
+    """Refuse, before any work, an output file that could not be written at the end, or that
+    would overwrite an input or a dataset's file (`inputs`: the command's input files)."""
     path = Path(path)
+    _not_an_input(path, inputs)
     parent = path.parent if str(path.parent) else Path(".")
     if path.is_dir():
         raise GraspmeError(f"{path} is a folder; name a file to write")
@@ -337,7 +360,7 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
     from graspme_bench.score.report import table
 
     if json_out:
-        _writable(json_out)
+        _writable(json_out, (preds,))
     report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
                         class_agnostic=class_agnostic, max_mb=max_size_mb,
                         log=lambda m: click.echo(m, err=True), progress=True, score_min=score_min)
@@ -455,7 +478,7 @@ def _run_baseline(plugin, options: dict, data: Path, subset: str | None, output:
     from graspme_bench.io import dumps, write_bytes_atomic
 
     sdir = open_subset(data, subset)
-    _writable(output)
+    _writable(output, tuple(v for v in options.values() if isinstance(v, Path)))
     preds = registry.run(plugin, sdir, options)
     write_bytes_atomic(output, dumps(preds))
     click.echo(f"wrote {len(preds)} predictions of {plugin.name} to {output}", err=True)
@@ -523,7 +546,7 @@ def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scene
     if not Path(preds).is_file():
         raise GraspmeError(f"no predictions file {preds}")
     if json_out:
-        _writable(json_out)
+        _writable(json_out, (preds,))
     report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
                         scenes=scenes, class_agnostic=class_agnostic, workers=_cores(workers),
                         progress=not quiet, log=lambda m: click.echo(m, err=True))
@@ -576,7 +599,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     fmt = IMAGE_FORMATS.get(output.suffix.lower())
     if fmt is None:
         raise GraspmeError(f"{output}: write .png, .jpg or .webp (the format follows the name)")
-    _writable(output)
+    _writable(output, (preds, grasps))
 
     trials = None
     if grasps is not None:
@@ -642,7 +665,7 @@ def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_ba
     if predictions is None and seg_json is None:
         raise click.UsageError("give a pose predictions.json, a --seg one, or both")
     sdir = open_subset(data, subset)
-    _writable(output)
+    _writable(output, (predictions, seg_json, data_yaml))
     coco = _json.loads((sdir / "annotations.json").read_bytes())
     preds, counts = run(predictions, read_names(data_yaml), coco["categories"],
                         {im["id"] for im in coco["images"]}, seg_json, index_base)
@@ -665,6 +688,11 @@ def _output_folder(out: Path) -> None:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise GraspmeError(f"{out} is a file; name a folder to write the export into")
+    from graspme_bench.dataset.layout import is_dataset
+
+    if is_dataset(out) or _dataset_above(out) is not None:
+        raise GraspmeError(f"refusing to export into {out}: it is (or lies in) a dataset folder, whose "
+                           f"files are the ground truth; name another folder")
     parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise GraspmeError(f"cannot write into {out}: {parent} is not a writable folder")

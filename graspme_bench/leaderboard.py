@@ -138,6 +138,10 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
         raise GraspmeError(f"not added: {problems[0]}")
     root = root or board_dir()
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
+    for given in (report_path, floor_path):
+        if given is not None and Path(given).resolve() == path.resolve():
+            raise GraspmeError(f"not added: the entry would be written over its own input {given}; "
+                               f"keep the report elsewhere")
     write_json_atomic(path, entry, sort_keys=True)
     return path
 

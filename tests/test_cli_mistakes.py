@@ -147,3 +147,60 @@ def test_a_stopped_command_that_keeps_nothing_does_not_promise_to_resume(monkeyp
     err = capsys.readouterr().err.strip()
     assert e.value.code == 130 and len(err.splitlines()) == 1
     assert "start over" in err and "resume" not in err
+
+
+def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
+    """Every command that writes refuses, with one line and exit 2 and before any work, an
+    output that is one of its inputs or lies inside a dataset folder (annotations, index,
+    images), and leaves every file as it was: score, baseline run, show, grasp-eval, convert,
+    export, leaderboard add."""
+    import hashlib
+    import shutil
+
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+
+    data = tmp_path / "part"
+    shutil.copytree(part_root, data)
+    preds = tmp_path / "preds.json"
+    preds.write_text(json.dumps(oracle.predict(data / "test", {})))
+    names = tmp_path / "data.yaml"
+    names.write_text("names:\n  0: banana\n")
+    board = tmp_path / "board"
+    (board / "entries").mkdir(parents=True)
+    (board / "official.json").write_text(json.dumps(
+        {"part/test": hashlib.sha256((data / "test" / "annotations.json").read_bytes()).hexdigest()}))
+    report = board / "entries" / "part-test-m.json"
+    before = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in [*data.rglob("*"), preds]
+              if p.is_file()}
+    ann, test = str(data / "test" / "annotations.json"), str(data / "test")
+    cases = [
+        (["score", str(preds), "--data", str(data / "test"), "--json", str(preds)], "command's input"),
+        (["score", str(preds), "--data", str(data / "test"), "--json", ann], "dataset folder"),
+        (["baseline", "run", "random", "--data", str(data), "--subset", "test", "-o", ann], "dataset folder"),
+        (["baseline", "run", "random", "--data", str(data), "--subset", "test", "--boxes", str(preds),
+          "-o", str(preds)], "command's input"),
+        (["show", test, "--image", "0", "-o", str(data / "test" / "x.png")], "dataset folder"),
+        (["show", test, "--image", "0", "--preds", str(preds), "-o", str(tmp_path / "x.png")], None),
+        (["grasp-eval", str(preds), "--data", test, "--json", str(preds)], "command's input"),
+        (["convert", "ultralytics", str(preds), "--names", str(names), "--data", test, "-o", str(preds)],
+         "command's input"),
+        (["export", "yolo-pose", str(data), str(data / "test" / "yolo")], "dataset folder"),
+        (["export", "parquet", str(data), str(data)], "dataset folder"),
+    ]
+    runner = CliRunner()
+    for argv, words in cases:
+        r = runner.invoke(cli, argv)
+        if words is None:  # an ordinary output beside the inputs: written
+            assert r.exit_code == 0, (argv, r.output)
+            continue
+        assert r.exit_code == 2 and words in r.output and "Traceback" not in r.output, (argv, r.output)
+    scored = tmp_path / "report.json"
+    assert runner.invoke(cli, ["score", str(preds), "--data", str(data / "test"), "--json",
+                               str(scored)]).exit_code == 0
+    shutil.copy(scored, report)
+    r = runner.invoke(cli, ["leaderboard", "add", str(report), "--method", "M", "--root", str(board)])
+    assert r.exit_code == 2 and "its own input" in r.output, r.output
+    after = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in [*data.rglob("*"), preds] if p.is_file()}
+    assert after == before
