@@ -11,7 +11,6 @@ import click
 
 from graspme_bench import __version__
 from graspme_bench.dataset.layout import (
-    ANNOTATIONS,
     DATASET_FILE,
     annotations_sha256,
     open_dataset,
@@ -587,7 +586,6 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     labels: masks, boxes, keypoints (filled when visible, hollow when hidden) and the grasp
     manifold in black; predictions beside them.
     """
-    import json
 
     import numpy as np
 
@@ -617,10 +615,9 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     elif images is not None:
         ids = parse_images(images)
     else:
-        try:
-            n = len(json.loads((subset_dir / ANNOTATIONS).read_bytes())["images"])
-        except OSError:
-            raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
+        from graspme_bench.dataset.layout import read_annotations
+
+        n = len(read_annotations(subset_dir)["images"])
         ids = sorted(np.random.default_rng(seed).choice(n, min(random_n, n), replace=False).tolist())
     img = draw(subset_dir, ids, preds, view, score_min, grasps=trials, grasp_label=grasp_method)
     write_atomic(output, lambda f: img.convert("RGB").save(f, format=fmt))
@@ -656,7 +653,6 @@ def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_ba
     """Ultralytics' own predictions.json (`yolo pose val ... save_json=True`: PREDICTIONS; and/or a
     segment model's, --seg) into graspme-bench predictions: categories by name through the
     data.yaml, v = 2 for each type's keypoints and 0 for padding, masks merged per object."""
-    import json as _json
 
     from graspme_bench.convert.from_ultralytics import convert as run
     from graspme_bench.convert.from_ultralytics import read_names
@@ -666,7 +662,9 @@ def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_ba
         raise click.UsageError("give a pose predictions.json, a --seg one, or both")
     sdir = open_subset(data, subset)
     _writable(output, (predictions, seg_json, data_yaml))
-    coco = _json.loads((sdir / "annotations.json").read_bytes())
+    from graspme_bench.dataset.layout import read_annotations
+
+    coco = read_annotations(sdir)
     preds, counts = run(predictions, read_names(data_yaml), coco["categories"],
                         {im["id"] for im in coco["images"]}, seg_json, index_base)
     write_bytes_atomic(output, dumps(preds))

@@ -25,15 +25,13 @@ the masks then sit up to half a source pixel off the keypoints, which it scales 
 
 from __future__ import annotations
 
-import json
 import random
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 from pycocotools import mask as mask_utils
 
-from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.dataset.layout import read_annotations, read_image
 from graspme_bench.errors import GraspmeError, MissingDependency
 
 try:
@@ -54,10 +52,7 @@ class GraspmeDataset(torch.utils.data.Dataset):
         self.dir = Path(subset_dir)
         self.transforms = transforms
         self.keypoint_order = check_order(keypoint_order)
-        try:
-            coco = json.loads((self.dir / ANNOTATIONS).read_bytes())
-        except OSError:
-            raise GraspmeError(f"no annotations.json in {self.dir}") from None
+        coco = read_annotations(self.dir)
         self.images = coco["images"]
         self.categories = coco["categories"]
         self.num_keypoints = len(coco["categories"][0]["keypoints"])
@@ -79,7 +74,7 @@ class GraspmeDataset(torch.utils.data.Dataset):
 
     def __getitem__(self, i: int):
         im = self.images[i]
-        rgb = np.asarray(Image.open(self.dir / im["file_name"]).convert("RGB"), dtype=np.float32) / 255.0
+        rgb = np.asarray(read_image(self.dir, im["file_name"]).convert("RGB"), dtype=np.float32) / 255.0
         image = torch.from_numpy(rgb).permute(2, 0, 1).contiguous()
         anns = self._anns.get(im["id"], [])
         k, h, w = self.num_keypoints, im["height"], im["width"]

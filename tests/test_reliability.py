@@ -155,18 +155,129 @@ def test_a_crashed_worker_is_reported_and_its_shard_made_again(tmp_path, referen
     assert tree_digest(out) == reference
 
 
-@pytest.mark.parametrize("victim", ["test/images/000004.png", "test/depth/000009.png",
-                                    "test/scenes.parquet", "test/annotations.json"])
-def test_damaged_file_is_found_by_verify_and_repaired(tmp_path, reference, victim):
+def _truncate(p: Path) -> None:
+    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])
+
+
+def _edit_json(p: Path, change) -> None:
+    import json
+
+    coco = json.loads(p.read_bytes())
+    p.write_text(json.dumps(change(coco)))
+
+
+def _drop_column(p: Path, column: str) -> None:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(p)
+    pq.write_table(table.drop_columns([column]), p)
+
+
+def _one_bbox(coco):
+    coco["annotations"][0]["bbox"][0] += 1.5
+    return coco
+
+
+def _no_image(coco):
+    coco["images"] = coco["images"][1:]
+    return coco
+
+
+# Each kind of damage a merged or scene file can take: (name, file, how)
+DAMAGE = [
+    ("image cut short", "test/images/000004.png", _truncate),
+    ("depth cut short", "test/depth/000009.png", _truncate),
+    ("index cut short", "test/scenes.parquet", _truncate),
+    ("object index cut short", "test/objects.parquet", _truncate),
+    ("index without a column", "test/scenes.parquet", lambda p: _drop_column(p, "rgb_sha256")),
+    ("annotations cut short", "test/annotations.json", _truncate),
+    ("annotations of the wrong type", "test/annotations.json", lambda p: _edit_json(p, lambda c: [c])),
+    ("annotations without images", "test/annotations.json",
+     lambda p: _edit_json(p, lambda c: {k: v for k, v in c.items() if k != "images"})),
+    ("one bbox edited", "test/annotations.json", lambda p: _edit_json(p, _one_bbox)),
+    ("an image entry removed", "test/annotations.json", lambda p: _edit_json(p, _no_image)),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, victim, damage", DAMAGE, ids=[d[0] for d in DAMAGE])
+def test_damaged_file_is_found_by_verify_and_repaired(tmp_path, reference, name, victim, damage):
+    """Whatever the damage, verify finds it, --repair makes exactly what verify found again,
+    and the folder is then the same bytes as an undamaged run and passes verify."""
     out = tmp_path / "run"
     subprocess.run(_cmd(out, 2), check=True, capture_output=True)
-    p = out / victim
-    p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2])  # truncated
-    assert not verify(out, sample=0).ok
+    damage(out / victim)
+    assert not verify(out, sample=0).ok, name
     r = subprocess.run(_cmd(out, 2, "--repair"), capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    assert tree_digest(out) == reference
-    assert verify(out, sample=0).ok
+    assert "scenes match the index" not in r.stderr, (name, r.stderr)  # it saw what verify saw
+    assert tree_digest(out) == reference, name
+    assert verify(out, sample=0).ok, name
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("clean") / "run"
+    subprocess.run(_cmd(out, 2), check=True, capture_output=True)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, victim, damage", DAMAGE, ids=[d[0] for d in DAMAGE])
+def test_every_reading_command_gives_one_line_on_a_damaged_dataset(tmp_path, clean_run, name, victim,
+                                                                  damage):
+    """Every command that reads a dataset, on each kind of damage: one line on stderr, a
+    non-zero exit, never a traceback (verify: its report, exit 1)."""
+    import json
+
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+
+    out = tmp_path / "run"
+    shutil.copytree(clean_run, out)
+    preds = tmp_path / "preds.json"
+    coco = json.loads((out / "test" / "annotations.json").read_bytes())
+    preds.write_text(json.dumps([{"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0,
+                                  "bbox": a["bbox"], "keypoints": a["keypoints"]}
+                                 for a in coco["annotations"]]))
+    damage(out / victim)
+    test = str(out / "test")
+    commands = [
+        ["verify", str(out), "--sample", "0"],
+        ["score", str(preds), "--data", test],
+        ["show", test, "--images", "0-15", "-o", str(tmp_path / "s.png")],
+        ["show", test, "--images", "0-15", "--view", "depth", "-o", str(tmp_path / "d.png")],
+        ["baseline", "run", "oracle", "--data", test, "-o", str(tmp_path / "o.json")],
+        ["baseline", "run", "random", "--data", test, "-o", str(tmp_path / "r.json")],
+        ["export", "yolo-pose", str(out), str(tmp_path / "yolo")],
+        ["export", "parquet", str(out), str(tmp_path / "pq")],
+        ["grasp-eval", str(preds), "--data", test, "--scenes", "16", "--grasps-per-object", "1",
+         "--workers", "1", "--quiet"],
+    ]
+    runner = CliRunner()
+    failed = 0
+    for argv in commands:
+        r = runner.invoke(cli, argv)
+        assert not isinstance(r.exception, Exception) or isinstance(r.exception, SystemExit), \
+            (name, argv, r.output, r.exception)
+        assert "Traceback" not in r.output, (name, argv, r.output)
+        if r.exit_code != 0:
+            failed += 1
+            lines = [x for x in r.output.strip().splitlines() if x.startswith("error:")]
+            assert argv[0] == "verify" or len(lines) == 1, (name, argv, r.output)
+    assert failed >= 1, name  # the damage is seen by some command, not silently read
+    # the torch dataset, a Python reader: a GraspmeError, never another exception
+    pytest.importorskip("torch")
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.torch_data import GraspmeDataset
+
+    try:
+        ds = GraspmeDataset(out / "test")
+        for i in range(len(ds)):
+            ds[i]
+    except GraspmeError:
+        pass
 
 
 @pytest.fixture()

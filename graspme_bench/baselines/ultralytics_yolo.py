@@ -11,7 +11,6 @@ detections."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -99,8 +98,9 @@ class UltralyticsBaseline:
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
         from graspme_bench.convert.from_ultralytics import convert
+        from graspme_bench.dataset.layout import read_annotations
 
-        coco = json.loads((Path(subset_dir) / "annotations.json").read_bytes())
+        coco = read_annotations(subset_dir)
         images = [(im["id"], Path(subset_dir) / im["file_name"]) for im in coco["images"]]
         pose = _yolo(options["weights"], "pose")
         names = [pose.names[i] for i in range(len(pose.names))]

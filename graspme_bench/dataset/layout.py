@@ -106,12 +106,11 @@ def scene_digests(subset_dir: Path, coco: dict | None = None,
     """Per scene index (not image id): the SHA-256 of its three PNGs (from the index) and of
     its COCO entries.
     `coco` and `rows` (annotations.json, scenes.parquet) are read unless given."""
-    import pyarrow.parquet as pq
 
     if coco is None:
-        coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
+        coco = read_annotations(subset_dir)
     if rows is None:
-        rows = pq.read_table(subset_dir / SCENES_INDEX).to_pylist()
+        rows = read_index(subset_dir)
     by_image: dict[int, list] = {}
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)
@@ -218,3 +217,125 @@ def open_dataset(path: str | Path) -> DatasetView:
         raise GraspmeError(f"{root / DATASET_FILE} is unreadable: verify {root}") from None
     subsets = (chosen,) if chosen else tuple(s for s in meta.get("subsets", {}) if is_subset(root / s))
     return DatasetView(root, subsets, meta)
+
+
+class DamagedDataset(GraspmeError):
+    """A subset's merged file (annotations.json, an index) that cannot be read as one: says which
+    and what, and how to make it again."""
+
+
+def _repair_hint(subset_dir: Path) -> str:
+    return (f"; `graspme-bench verify {Path(subset_dir).parent}` says more, and `graspme-bench generate` "
+            f"with the dataset's arguments and --repair makes it again")
+
+
+_NUM = (int, float)
+
+
+def _numbers(v, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(type(x) in _NUM for x in v)
+
+
+def _annotation_problem(n: int, a, images: set, cats: set, k: int) -> str | None:
+    if not isinstance(a, dict) or type(a.get("id")) is not int:
+        return f"annotation {n} is not an object with an integer id"
+    if a.get("image_id") not in images or a.get("category_id") not in cats:
+        return f"annotation {n} names no image or category of the file"
+    if not _numbers(a.get("bbox"), 4):
+        return f"annotation {n}: bbox is not 4 numbers"
+    if not _numbers(a.get("keypoints"), 3 * k):
+        return f"annotation {n}: keypoints are not {3 * k} numbers"
+    seg = a.get("segmentation")
+    if not (isinstance(seg, dict) and isinstance(seg.get("size"), list) and "counts" in seg
+            and type(a.get("area")) in _NUM):
+        return f"annotation {n}: segmentation is not an RLE, or area is missing"
+    return None
+
+
+def annotations_problem(coco) -> str | None:
+    """What makes `coco` not a subset's annotations.json (None if nothing): the top level, and
+    each image, annotation and category with the fields every reader takes from them."""
+    if not isinstance(coco, dict):
+        return (f"the top level is a {type(coco).__name__}, not an object with images, annotations "
+                f"and categories")
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(coco.get(key), list):
+            return f"{key!r} is missing or not a list"
+    cats = set()
+    for n, c in enumerate(coco["categories"]):
+        if not (isinstance(c, dict) and type(c.get("id")) is int and isinstance(c.get("name"), str)
+                and isinstance(c.get("keypoints"), list)):
+            return f"category {n} lacks an integer id, a name or its keypoint names"
+        cats.add(c["id"])
+    k = len(coco["categories"][0]["keypoints"]) if cats else 0
+    images = set()
+    for n, im in enumerate(coco["images"]):
+        if not (isinstance(im, dict) and type(im.get("id")) is int and type(im.get("width")) is int
+                and type(im.get("height")) is int and isinstance(im.get("file_name"), str)):
+            return f"image {n} lacks an integer id, width or height, or a file_name"
+        images.add(im["id"])
+    for n, a in enumerate(coco["annotations"]):
+        problem = _annotation_problem(n, a, images, cats, k)
+        if problem:
+            return problem
+    return None
+
+
+def read_annotations(subset_dir: Path, with_bytes: bool = False):
+    """A subset's annotations.json, read and checked (DamagedDataset, one line, if it cannot be
+    one); with its bytes when `with_bytes` (for its digest)."""
+    path = Path(subset_dir) / ANNOTATIONS
+    try:
+        raw = path.read_bytes()
+    except OSError:
+        raise GraspmeError(f"no ground truth at {path} (a folder made by graspme-bench generate)") from None
+    try:
+        coco = json.loads(raw)
+    except (ValueError, UnicodeDecodeError):
+        raise DamagedDataset(f"{path} is damaged: not valid JSON (cut short?)"
+                             f"{_repair_hint(subset_dir)}") from None
+    problem = annotations_problem(coco)
+    if problem:
+        raise DamagedDataset(f"{path} is damaged: {problem}{_repair_hint(subset_dir)}")
+    return (coco, raw) if with_bytes else coco
+
+
+def read_index(subset_dir: Path, name: str = SCENES_INDEX) -> list[dict]:
+    """A subset's Parquet index (scenes.parquet or objects.parquet) as rows, checked for the
+    columns the writer writes (DamagedDataset, one line, if it cannot be read or lacks one)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(subset_dir) / name
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise DamagedDataset(f"{path} is missing{_repair_hint(subset_dir)}") from None
+    except (OSError, pa.ArrowException) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:100]
+        raise DamagedDataset(f"{path} is damaged: not a Parquet file ({first})"
+                             f"{_repair_hint(subset_dir)}") from None
+    from graspme_bench.dataset.writer import OBJECT_SCHEMA, SCENE_SCHEMA
+
+    schema = SCENE_SCHEMA if name == SCENES_INDEX else OBJECT_SCHEMA
+    missing = [c for c in schema.names if c not in table.column_names]
+    if missing:
+        raise DamagedDataset(f"{path} is damaged: no column {missing[0]!r}{_repair_hint(subset_dir)}")
+    return table.to_pylist()
+
+
+def read_image(subset_dir: Path, name: str):
+    """A scene's PNG (`name` as annotations.json names it), loaded (DamagedDataset, one line, if
+    it is missing or cannot be decoded)."""
+    from PIL import Image, UnidentifiedImageError
+
+    path = Path(subset_dir) / name
+    try:
+        img = Image.open(path)
+        img.load()
+    except FileNotFoundError:
+        raise DamagedDataset(f"{path} is missing{_repair_hint(subset_dir)}") from None
+    except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
+        raise DamagedDataset(f"{path} is damaged: not a readable image ({str(e)[:80]})"
+                             f"{_repair_hint(subset_dir)}") from None
+    return img

@@ -7,13 +7,19 @@ or host names, so a subset's bytes do not depend on who made which scene when.
 from __future__ import annotations
 
 import io
-import json
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from graspme_bench.dataset.layout import ANNOTATIONS, OBJECTS_INDEX, SCENES_INDEX, scene_index
+from graspme_bench.dataset.layout import (
+    ANNOTATIONS,
+    OBJECTS_INDEX,
+    SCENES_INDEX,
+    read_annotations,
+    read_index,
+    scene_index,
+)
 from graspme_bench.io import dumps, write_bytes_atomic
 
 _F = pa.float64()
@@ -60,9 +66,9 @@ def write_subset(subset_dir: Path, records: list[dict], categories: list[dict], 
 
 def read_subset_records(subset_dir: Path) -> list[dict]:
     """The per-scene records back from a subset's merged files (to extend a subset)."""
-    coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
-    scenes = pq.read_table(subset_dir / SCENES_INDEX).to_pylist()
-    objects = pq.read_table(subset_dir / OBJECTS_INDEX).to_pylist()
+    coco = read_annotations(subset_dir)
+    scenes = read_index(subset_dir)
+    objects = read_index(subset_dir, OBJECTS_INDEX)
     by_image: dict[int, list] = {}
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from graspme_bench.dataset.layout import ANNOTATIONS
+from graspme_bench.dataset.layout import ANNOTATIONS, read_annotations
 from graspme_bench.errors import GraspmeError, MissingDependency
 
 BOX_MODE_XYWH_ABS = 1  # detectron2.structures.BoxMode.XYWH_ABS
@@ -49,7 +49,7 @@ def dataset_dicts(subset_dir: str | Path) -> list[dict]:
     """detectron2's standard dataset dicts of a subset: one per image, our coordinates as they
     are (no half-pixel shift), category ids contiguous from 0, masks as COCO RLE."""
     sdir = Path(subset_dir)
-    coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+    coco = read_annotations(sdir)
     contiguous = {c["id"]: i for i, c in enumerate(coco["categories"])}
     by_image: dict[int, list[dict]] = {}
     for a in coco["annotations"]:

@@ -24,7 +24,7 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from graspme_bench.dataset.layout import ANNOTATIONS, open_dataset
+from graspme_bench.dataset.layout import open_dataset, read_annotations
 from graspme_bench.io import write_bytes_atomic
 
 SHARD = 500
@@ -91,7 +91,7 @@ def export_parquet(data: Path, out: Path) -> list[Path]:
     written, cats, counts, sizes = [], None, {}, {}
     for subset in view.subsets:
         sdir = data / subset
-        coco = json.loads((sdir / ANNOTATIONS).read_bytes())
+        coco = read_annotations(sdir)
         cats = coco["categories"]
         sch = schema([c["name"] for c in cats])
         by_image: dict[int, list] = {}

@@ -23,7 +23,6 @@ export does (docs/FORMAT.md, "Exports"):
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from pathlib import Path
@@ -31,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from graspme_bench.dataset.layout import ANNOTATIONS, open_dataset
+from graspme_bench.dataset.layout import open_dataset, read_annotations
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.keypoint_order import canonical, check_order, reversible_ids
 
@@ -227,7 +226,7 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None,
     cats = None
     summary: dict = {}
     for subset in view.subsets:
-        coco = json.loads((data / subset / ANNOTATIONS).read_bytes())
+        coco = read_annotations(data / subset)
         cats = coco["categories"]
         by_image: dict[int, list[dict]] = {}
         for a in coco["annotations"]:  # once: the export is linear in the number of scenes

@@ -29,9 +29,12 @@ from graspme_bench.dataset.layout import (
     LOCK_FILE,
     MERGED,
     OBJECTS_INDEX,
-    SCENES_INDEX,
     SHARDS,
+    DamagedDataset,
     damaged_files,
+    read_annotations,
+    read_index,
+    scene_digests,
 )
 from graspme_bench.dataset.writer import read_subset_records, write_subset
 from graspme_bench.errors import GraspmeError
@@ -111,38 +114,48 @@ def _check_identity(out: Path, ident: dict) -> dict:
 
 
 def _repair(req: Request, subset: str, sdir: Path, have: int, image_size: int,
-            log: Callable[[str], None]) -> int:
-    """Make again the scenes whose files are missing or differ from the index's digests. An
-    unreadable index or annotations file means the whole subset is made again (returns 0)."""
-    import pyarrow.parquet as pq
-
+            log: Callable[[str], None], cats: list[dict], info: dict) -> int:
+    """Make again the scenes whose files are missing or differ from the index's digests, and
+    those whose COCO entries differ from the digest the index records (what `verify` reports as
+    changed annotations): their records replace the merged files' ones. An unreadable or
+    ill-formed index or annotations file means the whole subset is made again (returns 0)."""
     try:
-        rows = pq.read_table(sdir / SCENES_INDEX).to_pylist()
-        pq.read_table(sdir / OBJECTS_INDEX)
-        json.loads((sdir / ANNOTATIONS).read_bytes())
-        if len(rows) != have:
-            raise ValueError("index length")
-    except Exception:  # truncated or corrupted merged files: they are rebuilt from scratch
-        log(f"{req.split}/{subset}: the index is damaged; making the subset again")
+        rows = read_index(sdir)
+        coco = read_annotations(sdir)
+        read_index(sdir, OBJECTS_INDEX)
+        if len(rows) != have or [r["index"] for r in rows] != list(range(have)):
+            raise DamagedDataset("index length")
+    except DamagedDataset:  # truncated or corrupted merged files: they are rebuilt from scratch
+        log(f"{req.split}/{subset}: the index or annotations.json is damaged; making the subset again")
         for name in MERGED:
             (sdir / name).unlink(missing_ok=True)
         return 0
-    bad = sorted({i for i, _, _ in damaged_files(sdir, rows)})
+    digests = scene_digests(sdir, coco, rows)
+    edited = {r["index"] for r in rows
+              if digests.get(r["index"], {}).get("annotations") != r["annotations_sha256"]}
+    bad = sorted({i for i, _, _ in damaged_files(sdir, rows)} | edited)
     if not bad:
         log(f"{req.split}/{subset}: all {have} scenes match the index")
         return have
     log(f"{req.split}/{subset}: {len(bad)} damaged scene(s), making them again: {bad[:10]}")
     by_index = {r["index"]: r for r in rows}
+    remade: dict[int, dict] = {}
 
     def check(indices, result):
         for rec in result[0]:
             r = by_index[rec["index"]]
-            if any(rec["scene"][f"{k}_sha256"] != r[f"{k}_sha256"] for k in FILES):
+            if any(rec["scene"][f"{k}_sha256"] != r[f"{k}_sha256"] for k in FILES) or \
+                    rec["scene"]["annotations_sha256"] != r["annotations_sha256"]:
                 raise GraspmeError(f"scene {rec['index']} of {sdir} does not regenerate to the bytes its "
                                    f"index records (another pybullet or platform?); see graspme-bench verify")
+            remade[rec["index"]] = rec
 
     run_shards(req, subset, [bad[i:i + SHARD_SIZE] for i in range(0, len(bad), SHARD_SIZE)], str(sdir),
-         image_size, check, log)
+               image_size, check, log)
+    if edited:  # the merged files again, with the remade scenes' records in place of theirs
+        kept = {r["index"]: r for r in read_subset_records(sdir) if r["index"] not in remade}
+        records = [remade.get(i) or kept[i] for i in range(have)]
+        write_subset(sdir, records, cats, {**info, "subset": subset})
     return have
 
 
@@ -186,7 +199,7 @@ def generate(req: Request, progress: bool = False, log: Callable[[str], None] = 
             sdir = req.out / subset
             have = int(meta["subsets"].get(subset, 0)) if (sdir / ANNOTATIONS).exists() else 0
             if req.repair and have:
-                have = _repair(req, subset, sdir, have, image_size, log)
+                have = _repair(req, subset, sdir, have, image_size, log, cats, info)
             if have >= n:
                 log(f"{spec.name}/{subset}: complete ({have} scenes), nothing to do")
                 continue

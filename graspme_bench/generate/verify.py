@@ -16,7 +16,6 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from graspme_bench.dataset.layout import (
     ANNOTATIONS,
@@ -24,12 +23,14 @@ from graspme_bench.dataset.layout import (
     FILES,
     MERGED,
     OBJECTS_INDEX,
-    SCENES_INDEX,
+    DamagedDataset,
     annotation_digest,
     annotation_fields,
     damaged_files,
     first_difference,
     image_id,
+    read_annotations,
+    read_index,
     scene_digests,
     scene_index,
 )
@@ -82,11 +83,11 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
         rep.problems.extend(f"missing file: {sdir / m}" for m in missing)
         return None
     try:
-        rows = pq.read_table(sdir / SCENES_INDEX).to_pylist()
-        coco = json.loads((sdir / ANNOTATIONS).read_bytes())
-        pq.read_table(sdir / OBJECTS_INDEX)
-    except Exception as e:  # a truncated or corrupted index file
-        rep.problems.append(f"unreadable index in {sdir}: {type(e).__name__}: {e}")
+        rows = read_index(sdir)
+        coco = read_annotations(sdir)
+        read_index(sdir, OBJECTS_INDEX)
+    except DamagedDataset as e:  # a truncated or corrupted merged file, or one of another shape
+        rep.problems.append(str(e))
         return None
     listed = set(MERGED) | {r[f"{k}_file"] for r in rows for k in FILES}
     damaged = damaged_files(sdir, rows)
@@ -171,7 +172,7 @@ def _check_official(root: Path, meta: dict, digests: dict, rep: VerifyReport) ->
 @lru_cache(maxsize=2)
 def _subset_coco(sdir: Path) -> dict:
     """A subset's annotations.json, read once in a verify however many of its scenes differ."""
-    return json.loads((sdir / ANNOTATIONS).read_bytes())
+    return read_annotations(sdir)
 
 
 def _scene_coco(sdir: Path, index: int) -> tuple[dict, list[dict]]:

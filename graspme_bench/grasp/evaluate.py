@@ -22,10 +22,9 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 from graspme_bench.baselines.random_keypoints import points_in_box
-from graspme_bench.dataset.layout import MERGED, scene_index
+from graspme_bench.dataset.layout import MERGED, read_image, scene_index
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.geometry import (
     APPROACHES,
@@ -115,7 +114,7 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
     the image, or nothing but the far plane or the table under the pixel). Also the scene's
     table size and objects."""
     subset_dir, image, table_size, objects, tgts, n, seed, approach, methods = job
-    depth_png = np.asarray(Image.open(Path(subset_dir) / image["depth_file"]), dtype=np.float64)
+    depth_png = np.asarray(read_image(subset_dir, image["depth_file"]), dtype=np.float64)
     depth_m = depth_png * image["depth_scale"] / 1000.0
     far = float(image["far"])
     cam = Camera(np.asarray(image["K"], float), np.asarray(image["world_to_camera"], float))

@@ -22,9 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
-from graspme_bench.dataset.layout import OBJECTS_INDEX, SCENES_INDEX
+from graspme_bench.dataset.layout import OBJECTS_INDEX, read_index
 from graspme_bench.grasp.geometry import GraspPose
 from graspme_bench.grasp.gripper import DEFAULT, Gripper, GripperSpec
 from graspme_bench.objects.catalog import default_catalog
@@ -63,11 +62,9 @@ def scene_objects(subset_dir: Path, scenes: set[int] | None = None
     records them (their meshes built only for those scenes)."""
     subset_dir = Path(subset_dir)
     cat = default_catalog()
-    tables = {s["index"]: s["table_size"] for s in
-              pq.read_table(subset_dir / SCENES_INDEX, columns=["index", "table_size"]).to_pylist()}
+    tables = {s["index"]: s["table_size"] for s in read_index(subset_dir)}
     objects: dict[int, list[SceneObject]] = {}
-    cols = ["scene_index", "instance_id", "type", "params", "position", "orientation"]
-    for o in pq.read_table(subset_dir / OBJECTS_INDEX, columns=cols).to_pylist():
+    for o in read_index(subset_dir, OBJECTS_INDEX):
         if scenes is not None and o["scene_index"] not in scenes:
             continue
         inst = build_instance(cat[o["type"]], json.loads(o["params"]))

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
-from graspme_bench.dataset.layout import ANNOTATIONS, DATASET_FILE
+from graspme_bench.dataset.layout import DATASET_FILE, read_annotations
 from graspme_bench.errors import GraspmeError
 
 
@@ -49,18 +49,16 @@ def symmetry_permutations(symmetry: str, k: int) -> list[list[int]]:
 
 
 def load_ground_truth(subset_dir: Path) -> GroundTruth:
-    path = Path(subset_dir) / ANNOTATIONS
-    try:
-        raw = path.read_bytes()
-        coco = json.loads(raw)
-    except OSError:
-        raise GraspmeError(f"no ground truth at {path} (a folder made by graspme-bench generate)") from None
-    except ValueError:
-        raise GraspmeError(f"{path} is not valid JSON") from None
+    coco, raw = read_annotations(subset_dir, with_bytes=True)
     meta = {}
     ds = Path(subset_dir).parent / DATASET_FILE
     if ds.exists():
-        meta = json.loads(ds.read_bytes())
+        try:
+            meta = json.loads(ds.read_bytes())
+        except ValueError:
+            meta = None
+        if not isinstance(meta, dict):
+            raise GraspmeError(f"{ds} is damaged: not a JSON object (graspme-bench generate writes it)")
     k = meta.get("num_keypoints") or len(coco["categories"][0]["keypoints"])
     return GroundTruth(coco=coco, subset_dir=Path(subset_dir), digest=hashlib.sha256(raw).hexdigest(),
                        num_keypoints=int(k), oks_sigma=float(meta.get("oks_sigma", 0.05)),

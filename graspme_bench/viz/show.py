@@ -4,14 +4,13 @@ the grasp manifold in black (an outline for surfaces)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 from PIL import Image, ImageDraw
 from pycocotools import mask as mask_utils
 
-from graspme_bench.dataset.layout import ANNOTATIONS, scene_index
+from graspme_bench.dataset.layout import read_annotations, read_image, scene_index
 from graspme_bench.errors import GraspmeError
 from graspme_bench.viz.draw import draw_manifold, grid, label
 
@@ -33,12 +32,12 @@ def colormap(x: np.ndarray) -> np.ndarray:
 
 def base_image(subset_dir: Path, image: dict, view: str) -> Image.Image:
     if view == "rgb":
-        return Image.open(subset_dir / image["file_name"]).convert("RGB")
+        return read_image(subset_dir, image["file_name"]).convert("RGB")
     if view == "segmentation":
-        seg = np.asarray(Image.open(subset_dir / image["segmentation_file"]))
+        seg = np.asarray(read_image(subset_dir, image["segmentation_file"]))
         rgb = np.where(seg[..., None] > 0, PALETTE[(seg.astype(int) - 1) % len(PALETTE)], 40.0)
         return Image.fromarray(rgb.astype(np.uint8))
-    depth = np.asarray(Image.open(subset_dir / image["depth_file"])).astype(np.float64)
+    depth = np.asarray(read_image(subset_dir, image["depth_file"])).astype(np.float64)
     depth *= image["depth_scale"] / 1000.0  # metres
     valid = depth < image["far"] * 0.999
     lo, hi = (depth[valid].min(), depth[valid].max()) if valid.any() else (0.0, 1.0)
@@ -128,10 +127,7 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
     subset_dir = Path(subset_dir)
     if view not in VIEWS:
         raise GraspmeError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
-    try:
-        coco = json.loads((subset_dir / ANNOTATIONS).read_bytes())
-    except OSError:
-        raise GraspmeError(f"no annotations.json in {subset_dir}: give a subset folder") from None
+    coco = read_annotations(subset_dir)
     by_index = {scene_index(im["id"]): im for im in coco["images"]}
     cats = {c["id"]: c for c in coco["categories"]}
     for i in image_ids:
