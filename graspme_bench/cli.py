@@ -27,7 +27,8 @@ def _resumable() -> None:
 
 
 def _stopped(how: str) -> str:
-    """The one line for a stopped command: only generate and baseline train resume."""
+    """The one line for a stopped command: generate, baseline train and a score that generates
+    the official ground truth resume."""
     if _RESUMES["now"]:
         return f"{how}; nothing half-written is left: run the same command again to resume"
     return (f"{how}; nothing half-written is left; this command keeps no partial results: "
@@ -360,9 +361,15 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
 
     if json_out:
         _writable(json_out, (preds,))
+
+    def log(m: str) -> None:
+        if "is not cached: generating" in m:  # the official ground truth is made: that resumes
+            _resumable()
+        click.echo(m, err=True)
+
     report = score_file(preds, data=data, subset=subset, split=split, seed=seed,
-                        class_agnostic=class_agnostic, max_mb=max_size_mb,
-                        log=lambda m: click.echo(m, err=True), progress=True, score_min=score_min)
+                        class_agnostic=class_agnostic, max_mb=max_size_mb, log=log, progress=True,
+                        score_min=score_min)
     click.echo(table(report, per_category))
     if json_out:
         write_bytes_atomic(json_out, dumps(report))

@@ -149,6 +149,28 @@ def test_a_stopped_command_that_keeps_nothing_does_not_promise_to_resume(monkeyp
     assert "start over" in err and "resume" not in err
 
 
+def test_a_score_stopped_while_it_generates_the_ground_truth_says_a_rerun_resumes(monkeypatch, part_ds,
+                                                                                  capsys, tmp_path):
+    """score stopped while it makes the official ground truth in the cache: a rerun resumes that
+    (generate keeps each finished shard), so the line says so, not "start over"."""
+    import graspme_bench.generate.run as gen
+    from graspme_bench import cli
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(gen, "generate", stop)
+    monkeypatch.setitem(cli._RESUMES, "now", False)
+    monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    preds = tmp_path / "preds.json"
+    preds.write_text(json.dumps(oracle.predict(part_ds, {})))
+    with pytest.raises(SystemExit) as e:
+        cli.main(["score", str(preds), "--split", "part", "--subset", "test", "--seed", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert e.value.code == 130 and "again to resume" in err[-1] and "start over" not in err[-1]
+
+
 def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
     """Every command that writes refuses, with one line and exit 2 and before any work, an
     output that is one of its inputs or lies inside a dataset folder (annotations, index,

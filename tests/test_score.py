@@ -435,6 +435,24 @@ def test_ground_truth_from_the_cache(tmp_path, part_root, monkeypatch):
     assert len(calls) == 1 and again.digest == gt.digest
 
 
+def test_predictions_of_another_subset_are_refused_before_anything_is_generated(tmp_path, part_ds,
+                                                                                monkeypatch):
+    """Test-subset predictions scored against the official val subset, not yet cached: refused
+    on their image ids (known without the data) before the 4,000 scenes are generated."""
+    import graspme_bench.generate.run as gen
+    from graspme_bench.errors import GraspmeError
+
+    monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    calls = []
+    monkeypatch.setattr(gen, "generate", lambda req, **kw: calls.append(req))
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps(oracle.predict(part_ds, {})))
+    with pytest.raises(GraspmeError, match="is not an image of part/val .*nothing was generated"):
+        score_file(p, split="part", subset="val", seed=0, log=lambda m: None)
+    assert calls == []
+
+
 def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_root, monkeypatch):
     """score --split finds data/<split>/<subset> when it is the complete official subset; a
     folder of another size or seed is not taken for it."""

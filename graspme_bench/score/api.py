@@ -51,9 +51,12 @@ def official_data_here(split: str, subset: str, seed: int, root: Path = Path("da
 
 
 def resolve_ground_truth(data: Path | None, subset: str | None, split: str | None, seed: int | None,
-                         log: Callable[[str], None] = _log.info, progress: bool = False) -> GroundTruth:
+                         log: Callable[[str], None] = _log.info, progress: bool = False,
+                         check_first: Callable[[int, int], None] | None = None) -> GroundTruth:
     """`data` as a subset folder or a dataset folder (+ subset); or the official split/subset/
-    seed, generated into the cache the first time (the full subset: it is what is scored)."""
+    seed, generated into the cache the first time (the full subset: it is what is scored).
+    `check_first(scenes, image_size)` runs before any generation starts: the cheap checks of
+    the predictions against what the ground truth will hold."""
     if data is not None:
         return load_ground_truth(open_subset(data, subset))
     if split is None or subset is None:
@@ -73,6 +76,9 @@ def resolve_ground_truth(data: Path | None, subset: str | None, split: str | Non
     sdir = out / subset
     if not (sdir / ANNOTATIONS).exists():
         from graspme_bench.generate.request import plan
+
+        if check_first is not None:
+            check_first(spec.subset_size(subset), spec.image_size)
 
         n, cores = spec.subset_size(subset), os.cpu_count() or 1
         log(f"ground truth {split}/{subset} (seed {seed or 0}) is not cached: generating its {n:,} scenes "
@@ -140,6 +146,21 @@ def score_records(predictions: list | dict, *, data: Path | None = None, subset:
                              split, seed, class_agnostic, log, score_min=score_min)
 
 
+def _ids_first(raw: list, subset: str | None, split: str | None, scenes: int) -> None:
+    """Before the official ground truth is generated (minutes to an hour): the records' image
+    ids must be the subset's, which are known without it (docs/FORMAT.md, image ids)."""
+    from graspme_bench.dataset.layout import SUBSET_ID_OFFSET, image_id
+
+    if subset not in SUBSET_ID_OFFSET:
+        return
+    lo, hi = image_id(subset, 0), image_id(subset, scenes - 1)
+    for i, r in enumerate(raw):
+        v = r.get("image_id") if isinstance(r, dict) else None
+        if type(v) is int and not lo <= v <= hi:
+            raise PredictionsError(f"prediction {i}: image_id {v} is not an image of {split}/{subset} "
+                                   f"({lo}..{hi}); nothing was generated")
+
+
 def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic: bool,
                   log: Callable[[str], None], progress: bool = False, score_min: float = SCORE_MIN) -> dict:
     """Score parsed predictions (a list or the wrapper object) whose bytes had `digest`."""
@@ -153,8 +174,9 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
             raise PredictionsError(f"top level: unknown split {meta['split']!r}")
     # a subset folder names its subset; the wrapper's is then checked against it (below)
     named = subset if data is not None and is_subset(Path(data)) else subset or meta.get("subset")
-    gt = resolve_ground_truth(data, named, split or meta.get("split"),
-                              seed if seed is not None else meta.get("seed"), log, progress)
+    official = split or meta.get("split")
+    gt = resolve_ground_truth(data, named, official, seed if seed is not None else meta.get("seed"), log,
+                              progress, lambda scenes, _size: _ids_first(raw, named, official, scenes))
     if data is not None:  # a data folder and an official split named as well: they must agree
         have_seed = gt.coco.get("info", {}).get("seed")
         for key, given, have in (("split", split, gt.split), ("seed", seed, have_seed)):
