@@ -294,6 +294,9 @@ def generate(split, seed, subsets, scenes, workers, out, image_size, renderer, e
     from graspme_bench.generate.run import generate as run
     from graspme_bench.specs.registry import get_split
 
+    if executor != "ray" and (address is not None or ray_return_files):
+        raise click.BadParameter("--address and --ray-return-files are for --executor ray",
+                                 param_hint="--executor")
     names, counts_given = [], []
     for item in subsets:
         name, eq, count = item.partition("=")
@@ -701,6 +704,11 @@ def _output_folder(out: Path) -> None:
     parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
     if not parent.is_dir() or not os.access(parent, os.W_OK):
         raise GraspmeError(f"cannot write into {out}: {parent} is not a writable folder")
+    # an export writes over an export of its own (data.yaml: Ultralytics; README.md with data/:
+    # Hugging Face), never into an unrelated folder that holds other files
+    ours = (out / "data.yaml").is_file() or ((out / "README.md").is_file() and (out / "data").is_dir())
+    if out.is_dir() and any(out.iterdir()) and not ours:
+        raise GraspmeError(f"{out} is not empty and holds no earlier export; name a new or empty folder")
 
 
 @export.command("yolo-pose")

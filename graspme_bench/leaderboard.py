@@ -167,13 +167,25 @@ def check_entry(entry: dict, official: dict) -> list[str]:
         out.append(f"scored against another splits/{entry['split']}.toml")
     key = f"{entry['split']}/{entry['subset']}"
     if entry["seed"] != 0 or official.get(key) != entry["dataset_sha256"]:
-        out.append(f"not scored on the official {key} (seed 0, 512 px) ground truth")
+        out.append(f"not scored on the official {key} (seed 0, 512 px) ground truth{_partial(entry)}")
     if not isinstance(rep, dict) or set(METRIC_KEYS) - set(rep.get("metrics", {})):
         out.append("the report lacks metrics")
     elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \
             rep.get("dataset", {}).get("annotations_sha256") != entry["dataset_sha256"]:
         out.append("the digests disagree with the report")
     return out
+
+
+def _partial(entry: dict) -> str:
+    """Why an entry is not on the official ground truth when it was scored on part of it."""
+    rep = entry["report"] if isinstance(entry["report"], dict) else {}
+    held = (rep.get("dataset") or {}).get("images")
+    want = dict(get_split(entry["split"]).subsets).get(entry["subset"])
+    if type(held) is not int or not want or held >= want:
+        return ""
+    return (f": its ground truth holds {held:,} of the official {want:,} scenes; make the whole subset "
+            f"(`graspme-bench generate --split {entry['split']} --seed 0 --subset {entry['subset']}`) "
+            f"and score on it")
 
 
 def _ranking_ok(r) -> bool:

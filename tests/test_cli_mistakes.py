@@ -18,6 +18,8 @@ def files(tmp_path_factory, part_root):
     preds.write_text(json.dumps(oracle.predict(part_root / "test", {})))
     (d / "empty").mkdir()
     (d / "a_file").write_text("x")
+    (d / "full").mkdir()
+    (d / "full" / "notes.txt").write_text("someone's files")
     return d, preds
 
 
@@ -52,7 +54,14 @@ def _cases(d, preds, data):
         (["objects", "check-grasps", "nosuch"], "unknown object type"),
         (["objects", "check-grasps", "cuboid", "--json", str(d / "nowhere" / "c.json")], "does not exist"),
         (["generate", "--split", "nosuch"], "nosuch"),
+        (["generate", "--split", "part", "--subset", "test=1", "--address", "10.0.0.1:6379", "--out",
+          str(d / "g")], "for --executor ray"),
         (["score", str(preds), "--bogus-flag"], "bogus"),
+        (["export", "yolo-pose", str(data), str(d / "full")], "holds no earlier export"),
+        (["baseline", "run", "ultralytics", "--weights", str(preds), "--data", test, "-o", str(d / "p.json")],
+         "is not Ultralytics weights"),
+        (["baseline", "run", "maskrcnn", "--checkpoint", str(d / "missing.pt"), "--data", test, "-o",
+          str(d / "p.json")], "no checkpoint file"),
     ]
 
 
@@ -66,7 +75,8 @@ def test_every_mistake_gets_one_line_and_exit_2(files, part_root):
         assert r.returncode == 2, (argv, r.returncode, r.stderr)
         assert "Traceback" not in r.stderr, (argv, r.stderr)
         assert len(lines) == 1 and words in lines[0], (argv, r.stderr)
-    assert not (d / "nowhere").exists() and not (d / "p.json").exists()
+    assert not (d / "nowhere").exists() and not (d / "p.json").exists() and not (d / "g").exists()
+    assert [p.name for p in (d / "full").iterdir()] == ["notes.txt"]
 
 
 def test_a_subset_folder_and_a_dataset_folder_with_subset_are_alike(files, part_root, tmp_path):

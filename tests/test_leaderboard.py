@@ -67,7 +67,8 @@ def test_check_catches_a_tampered_entry(board):
 def test_entries_on_unofficial_data_are_refused(board, tmp_path):
     root, reports = board
     (root / "official.json").write_text(json.dumps({"part/test": "0" * 64}))
-    with pytest.raises(GraspmeError, match="not scored on the official part/test"):
+    with pytest.raises(GraspmeError, match="not scored on the official part/test .*holds 7 of the official "
+                                           "4,000 scenes; make the whole subset"):
         lb.add(reports["oracle"], "Oracle", root=root)
 
 

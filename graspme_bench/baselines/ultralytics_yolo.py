@@ -26,6 +26,9 @@ def _yolo(path: Path, task: str):
         raise MissingDependency("ultralytics (for the ultralytics baseline)", "ultralytics") from None
     if not Path(path).is_file():
         raise GraspmeError(f"{path}: no such weights file")
+    if Path(path).suffix.lower() != ".pt":  # Ultralytics reads any other name as a model to build
+        raise GraspmeError(f"{path} is not Ultralytics weights: give the .pt file `yolo ... train` saved "
+                           f"(runs/.../weights/best.pt)")
     try:
         model = YOLO(str(path))
     except Exception as e:  # noqa: BLE001 - not a model file: one line, not Ultralytics' traceback

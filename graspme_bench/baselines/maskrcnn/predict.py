@@ -15,6 +15,8 @@ from graspme_bench.torch_data import GraspmeDataset
 
 
 def load_model(checkpoint: Path, device: str = "cpu"):
+    if not Path(checkpoint).is_file():
+        raise GraspmeError(f"no checkpoint file {checkpoint} (`baseline train` writes RUN/model_final.pt)")
     try:
         ck = torch.load(checkpoint, map_location=device, weights_only=True)
     except Exception as e:  # noqa: BLE001  (torch raises UnpicklingError, RuntimeError, EOFError, ...)
