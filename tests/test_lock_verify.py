@@ -83,7 +83,7 @@ def test_verify_catches_a_truncated_index(copy_of):
     p = copy_of / "test" / "scenes.parquet"
     p.write_bytes(p.read_bytes()[:100])
     rep = verify(copy_of, sample=0)
-    assert any("unreadable index" in x for x in rep.problems)
+    assert any("scenes.parquet is damaged: not a Parquet file" in x and "--repair" in x for x in rep.problems)
 
 
 def test_verify_cli_exit_status(copy_of):

@@ -101,16 +101,9 @@ def first_difference(a, b, path: str = "") -> tuple[str, object, object] | None:
     return None
 
 
-def scene_digests(subset_dir: Path, coco: dict | None = None,
-                  rows: list[dict] | None = None) -> dict[int, dict[str, str]]:
-    """Per scene index (not image id): the SHA-256 of its three PNGs (from the index) and of
-    its COCO entries.
-    `coco` and `rows` (annotations.json, scenes.parquet) are read unless given."""
-
-    if coco is None:
-        coco = read_annotations(subset_dir)
-    if rows is None:
-        rows = read_index(subset_dir)
+def scene_digests(subset_dir: Path, coco: dict, rows: list[dict]) -> dict[int, dict[str, str]]:
+    """Per scene index (not image id): the SHA-256 of its three PNGs (from the index `rows`) and
+    of its COCO entries (in `coco`, the subset's annotations.json)."""
     by_image: dict[int, list] = {}
     for a in coco["annotations"]:
         by_image.setdefault(a["image_id"], []).append(a)
@@ -224,7 +217,7 @@ class DamagedDataset(GraspmeError):
     and what, and how to make it again."""
 
 
-def _repair_hint(subset_dir: Path) -> str:
+def repair_hint(subset_dir: Path) -> str:
     return (f"; `graspme-bench verify {Path(subset_dir).parent}` says more, and `graspme-bench generate` "
             f"with the dataset's arguments and --repair makes it again")
 
@@ -293,35 +286,11 @@ def read_annotations(subset_dir: Path, with_bytes: bool = False):
         coco = json.loads(raw)
     except (ValueError, UnicodeDecodeError):
         raise DamagedDataset(f"{path} is damaged: not valid JSON (cut short?)"
-                             f"{_repair_hint(subset_dir)}") from None
+                             f"{repair_hint(subset_dir)}") from None
     problem = annotations_problem(coco)
     if problem:
-        raise DamagedDataset(f"{path} is damaged: {problem}{_repair_hint(subset_dir)}")
+        raise DamagedDataset(f"{path} is damaged: {problem}{repair_hint(subset_dir)}")
     return (coco, raw) if with_bytes else coco
-
-
-def read_index(subset_dir: Path, name: str = SCENES_INDEX) -> list[dict]:
-    """A subset's Parquet index (scenes.parquet or objects.parquet) as rows, checked for the
-    columns the writer writes (DamagedDataset, one line, if it cannot be read or lacks one)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    path = Path(subset_dir) / name
-    try:
-        table = pq.read_table(path)
-    except FileNotFoundError:
-        raise DamagedDataset(f"{path} is missing{_repair_hint(subset_dir)}") from None
-    except (OSError, pa.ArrowException) as e:
-        first = (str(e).splitlines() or [type(e).__name__])[0][:100]
-        raise DamagedDataset(f"{path} is damaged: not a Parquet file ({first})"
-                             f"{_repair_hint(subset_dir)}") from None
-    from graspme_bench.dataset.writer import OBJECT_SCHEMA, SCENE_SCHEMA
-
-    schema = SCENE_SCHEMA if name == SCENES_INDEX else OBJECT_SCHEMA
-    missing = [c for c in schema.names if c not in table.column_names]
-    if missing:
-        raise DamagedDataset(f"{path} is damaged: no column {missing[0]!r}{_repair_hint(subset_dir)}")
-    return table.to_pylist()
 
 
 def read_image(subset_dir: Path, name: str):
@@ -334,8 +303,8 @@ def read_image(subset_dir: Path, name: str):
         img = Image.open(path)
         img.load()
     except FileNotFoundError:
-        raise DamagedDataset(f"{path} is missing{_repair_hint(subset_dir)}") from None
+        raise DamagedDataset(f"{path} is missing{repair_hint(subset_dir)}") from None
     except (OSError, UnidentifiedImageError, SyntaxError, ValueError) as e:
         raise DamagedDataset(f"{path} is damaged: not a readable image ({str(e)[:80]})"
-                             f"{_repair_hint(subset_dir)}") from None
+                             f"{repair_hint(subset_dir)}") from None
     return img

@@ -16,8 +16,9 @@ from graspme_bench.dataset.layout import (
     ANNOTATIONS,
     OBJECTS_INDEX,
     SCENES_INDEX,
+    DamagedDataset,
     read_annotations,
-    read_index,
+    repair_hint,
     scene_index,
 )
 from graspme_bench.io import dumps, write_bytes_atomic
@@ -62,6 +63,28 @@ def write_subset(subset_dir: Path, records: list[dict], categories: list[dict], 
     write_bytes_atomic(subset_dir / OBJECTS_INDEX,
                        _parquet_bytes([o for r in records for o in r["objects"]], OBJECT_SCHEMA, info))
     write_bytes_atomic(subset_dir / ANNOTATIONS, dumps(coco))
+
+
+def read_index(subset_dir: Path, name: str = SCENES_INDEX) -> list[dict]:
+    """A subset's Parquet index (scenes.parquet or objects.parquet) as rows, checked for the
+    columns the writer writes (DamagedDataset, one line, if it cannot be read or lacks one)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = Path(subset_dir) / name
+    try:
+        table = pq.read_table(path)
+    except FileNotFoundError:
+        raise DamagedDataset(f"{path} is missing{repair_hint(subset_dir)}") from None
+    except (OSError, pa.ArrowException) as e:
+        first = (str(e).splitlines() or [type(e).__name__])[0][:100]
+        raise DamagedDataset(f"{path} is damaged: not a Parquet file ({first})"
+                             f"{repair_hint(subset_dir)}") from None
+    schema = SCENE_SCHEMA if name == SCENES_INDEX else OBJECT_SCHEMA
+    missing = [c for c in schema.names if c not in table.column_names]
+    if missing:
+        raise DamagedDataset(f"{path} is damaged: no column {missing[0]!r}{repair_hint(subset_dir)}")
+    return table.to_pylist()
 
 
 def read_subset_records(subset_dir: Path) -> list[dict]:

@@ -165,6 +165,7 @@ def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
     machine's exp() rounds a number within 1e-16 of 1, so the figure differed between machines."""
     from graspme_bench.score.coco import evaluate
     from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.validate import canonical_order
 
     existing = dropped = objects_dropped = 0
     sizes = {im["id"]: (im["width"], im["height"]) for im in coco["images"]}
@@ -186,6 +187,8 @@ def pose_summary(subset_dir: Path, labels_dir: Path, coco: dict) -> dict:
             left_out = (np.asarray(r["keypoints"]).reshape(-1, 3) == 0).all(axis=1)
             kp[left_out] = 0.0
             records.append({**r, "keypoints": kp.reshape(-1).tolist()})
+    # in the scorer's order (equal scores by content), as `score` would rank these records
+    records = canonical_order(records)
     ceiling = evaluate(load_ground_truth(subset_dir), records, "keypoints", False)[0] if records else None
     return {"objects": len(coco["annotations"]), "keypoints": existing, "keypoints_not_labelled": dropped,
             "objects_with_keypoints_not_labelled": objects_dropped,

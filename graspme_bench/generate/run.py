@@ -33,10 +33,9 @@ from graspme_bench.dataset.layout import (
     DamagedDataset,
     damaged_files,
     read_annotations,
-    read_index,
     scene_digests,
 )
-from graspme_bench.dataset.writer import read_subset_records, write_subset
+from graspme_bench.dataset.writer import read_index, read_subset_records, write_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.generate.executors import run_shards
 from graspme_bench.generate.request import SHARD_SIZE, Request, scenes_of, validate

@@ -30,10 +30,10 @@ from graspme_bench.dataset.layout import (
     first_difference,
     image_id,
     read_annotations,
-    read_index,
     scene_digests,
     scene_index,
 )
+from graspme_bench.dataset.writer import read_index
 from graspme_bench.errors import GraspmeError
 from graspme_bench.generate.worker import environment, run_shard
 from graspme_bench.specs.registry import OFFICIAL_SEED, read_lock

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from graspme_bench.dataset.layout import OBJECTS_INDEX, read_index
+from graspme_bench.dataset.layout import OBJECTS_INDEX
+from graspme_bench.dataset.writer import read_index
 from graspme_bench.grasp.geometry import GraspPose
 from graspme_bench.grasp.gripper import DEFAULT, Gripper, GripperSpec
 from graspme_bench.objects.catalog import default_catalog
