@@ -6,6 +6,18 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 
+# Modules whose tests train models, run physics trials or regenerate scenes in other processes:
+# `pytest -m "not slow"` leaves them out for iterating; CI and the README's command run them all.
+SLOW_MODULES = {"test_maskrcnn", "test_gpu_reference", "test_grasp", "test_check_grasps", "test_readme_tour",
+                "test_cpu_independence", "test_ultralytics_plugin", "test_ray_executor", "test_reliability",
+                "test_objects", "test_at_rest", "test_drop", "test_torch_data", "test_collision_geometry"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
 
 @pytest.fixture(scope="session", autouse=True)
 def _isolated_cache(tmp_path_factory):

@@ -68,13 +68,14 @@ def scenes_of(req: Request, subset: str) -> int | None:
     return dict(req.subset_scenes).get(subset, req.scenes)
 
 
-# Planning figures measured here (docs/BENCHMARKS.md): files per 512 px scene, scenes a second a core.
+# Planning figures measured here (README.md, a fresh clone on 2 cores, 2026-12-23: 200 Part scenes
+# in 21.1 s with 2 workers): files per 512 px scene, scenes a second a core.
 BYTES_PER_SCENE_512 = 76_000
-SCENES_PER_SECOND_PER_CORE = 7.5
+SCENES_PER_SECOND_PER_CORE = 4.7
 
 
 def plan(scenes: int, workers: int, image_size: int = 512) -> str:
-    """'about 3.0 GB and 1 h 7 min on 2 cores' for `scenes` scenes (the figures measured here)."""
+    """'about 3.0 GB and 1 h 11 min on 2 cores' for `scenes` scenes (the figures measured here)."""
     gb = scenes * BYTES_PER_SCENE_512 * (image_size / 512) ** 2 / 1e9
     seconds = scenes / (SCENES_PER_SECOND_PER_CORE * max(workers, 1))
     h, m = divmod(round(seconds / 60), 60)
