@@ -52,3 +52,17 @@ def test_unknown_renderer_is_one_line(tmp_path):
     r = subprocess.run([sys.executable, "-m", "graspme_bench", "generate", "--split", "part",
                         "--renderer", "vulkan", "--out", str(tmp_path / "x")], capture_output=True, text=True)
     assert r.returncode == 2 and "vulkan" in r.stderr and r.stderr.strip().count("\n") == 0
+
+
+def test_quiet_egl_runs_print_only_their_last_line(tmp_path):
+    """--quiet with --renderer egl: nothing of the EGL plugin's (its GL vendor line, printed with
+    its first images, and its goodbye) reaches the terminal, with one worker or two."""
+    _egl_or_skip()
+    for workers in (1, 2):
+        argv = ["generate", "--split", "simple", "--subset", "test", "--scenes", "2", "--image-size", "64",
+                "--workers", str(workers), "--renderer", "egl", "--quiet", "--out",
+                str(tmp_path / f"w{workers}")]
+        r = subprocess.run([sys.executable, "-m", "graspme_bench", *argv], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        out = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()]
+        assert out == [f"simple/test: 2 scenes in {tmp_path / f'w{workers}' / 'test'}"], out

@@ -116,7 +116,8 @@ class Simulator:
 
     def close(self) -> None:
         if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
+            with quiet():  # the EGL plugin says "Destroy EGL OpenGL window." on the way out
+                pb.disconnect(self.client)
         self.client = None
         if self._tmp is not None:
             self._tmp.cleanup()
@@ -137,6 +138,9 @@ class Simulator:
             self.client = None
             raise GraspmeError("the EGL renderer is not available here (pybullet's eglRenderer plugin "
                                "did not load: no EGL/OpenGL driver); use --renderer tiny")
+        with quiet():  # it prints the GL vendor with each of its first two images (measured): made here
+            for _ in range(2):
+                pb.getCameraImage(1, 1, renderer=pb.ER_BULLET_HARDWARE_OPENGL, physicsClientId=self.client)
 
     def reset(self) -> None:
         c = self.client
