@@ -27,7 +27,6 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from graspme_bench.score.groundtruth import GroundTruth
-from graspme_bench.score.region import iou as region_iou
 from graspme_bench.score.region import ious as region_ious
 from graspme_bench.score.region import region
 from graspme_bench.score.region import regions as regions_of
@@ -52,7 +51,7 @@ def manifold_ious(gt_pts: np.ndarray, preds: list[np.ndarray], manifold: str, wi
     """IoU of the ground-truth manifold's region with each predicted one's (coordinates
     clipped to [-limit, 2 * limit]); the ground truth's region is made once."""
     g = region(gt_pts, manifold, width, limit)
-    return [region_iou(g, region(p, manifold, width, limit)) for p in preds]
+    return region_ious([g] * len(preds), regions_of([(p, manifold, width, limit) for p in preds])).tolist()
 
 
 def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width: float,

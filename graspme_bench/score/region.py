@@ -124,12 +124,6 @@ def ious(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def iou(a, b) -> float:
-    """Area of the intersection over area of the union of two regions (0 when both are empty).
+    """Area of the intersection over area of the union of two regions (0 when either is empty).
     Equal geometries give 1 exactly."""
-    if a.is_empty or b.is_empty:
-        return 0.0
-    if shapely.equals_exact(a, b, 0.0):
-        return 1.0
-    inter = intersection_area(a, b)
-    union = float(a.area) + float(b.area) - inter
-    return min(1.0, inter / union) if union > 0 else 0.0
+    return float(ious([a], [b])[0])
