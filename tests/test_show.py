@@ -45,3 +45,14 @@ def test_show_random_and_errors(tmp_path, part_ds):
     assert r.exit_code == 2 and "no scene 999" in r.output
     r = CliRunner().invoke(cli, ["show", str(part_ds), "-o", str(out)])
     assert r.exit_code == 2 and "one of --image, --images or --random" in r.output
+
+
+def test_the_grasp_cells_caption_names_where_its_grasps_came_from():
+    """The caption is read at PIL's default font, where a space is one pixel: 'predictions grasps'
+    read as 'predictionsgrasps' (issue 46). The source is said in words, with the held count."""
+    from graspme_bench.viz.show import grasp_caption
+
+    trials = [{"held": True}, {"held": False}, {"held": True}]
+    assert grasp_caption(0, "predictions", trials) == "0: grasps from the predictions (2/3 held)"
+    assert grasp_caption(4, "ground_truth", trials[:1]) == "4: grasps from the ground truth (1/1 held)"
+    assert grasp_caption(1, "random", []) == "1: grasps from random points (0/0 held)"

@@ -38,7 +38,13 @@ from graspme_bench.dataset.layout import (
 from graspme_bench.dataset.writer import read_index, read_subset_records, write_subset
 from graspme_bench.errors import GraspmeError
 from graspme_bench.generate.executors import run_shards
-from graspme_bench.generate.request import SHARD_SIZE, Request, scenes_of, validate
+from graspme_bench.generate.request import (
+    SCENES_PER_SECOND_PER_CORE,
+    SHARD_SIZE,
+    Request,
+    scenes_of,
+    validate,
+)
 from graspme_bench.generate.scene import DEPTH_SCALE_MM, Timings
 from graspme_bench.generate.worker import _simulator, environment
 from graspme_bench.io import dumps, write_bytes_atomic
@@ -210,7 +216,8 @@ def generate(req: Request, progress: bool = False, log: Callable[[str], None] = 
             # Enough shards to keep every worker busy; the bytes do not depend on the cut.
             size = req.shard_size or max(1, min(SHARD_SIZE, -(-len(missing) // (8 * req.workers))))
             shards = [missing[k:k + size] for k in range(0, len(missing), size)]
-            bar = Progress(len(missing), f"{spec.name}/{subset}", enabled=progress)
+            bar = Progress(len(missing), f"{spec.name}/{subset}", enabled=progress,
+                           planned_rate=SCENES_PER_SECOND_PER_CORE * req.workers)
             shard_dir.mkdir(parents=True, exist_ok=True)
 
             def finish(indices, result, shard_dir=shard_dir, bar=bar):

@@ -119,6 +119,17 @@ def draw_grasps(img: Image.Image, trials: list[dict]) -> Image.Image:
     return img
 
 
+GRASP_SOURCES = {"predictions": "the predictions", "ground_truth": "the ground truth",
+                 "random": "random points"}
+
+
+def grasp_caption(scene: int, method: str, trials: list[dict]) -> str:
+    """'0: grasps from the predictions (2/4 held)': the method in words (PIL's default font
+    draws a space one pixel wide, so 'predictions grasps' read as one word)."""
+    held = sum(bool(t["held"]) for t in trials)
+    return f"{scene}: grasps from {GRASP_SOURCES.get(method, method)} ({held}/{len(trials)} held)"
+
+
 def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None, view: str = "rgb",
          score_min: float = 0.5, columns: int | None = None, grasps: list[dict] | None = None,
          grasp_label: str = "predictions") -> Image.Image:
@@ -157,7 +168,7 @@ def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None,
         if grasps is not None:
             mine = [t for t in grasps if t["image_id"] == i]
             gc = draw_grasps(base, mine)
-            label(gc, f"{n}: {grasp_label} grasps ({sum(t['held'] for t in mine)}/{len(mine)} held)")
+            label(gc, grasp_caption(n, grasp_label, mine))
             cells.append(gc)
     per_cell = 1 + (preds is not None) + (grasps is not None)
     per_row = columns or per_cell * (1 if len(image_ids) == 1 else 2)
