@@ -2,18 +2,23 @@
 a subset's images, written as benchmark predictions (pip install 'graspme-bench[ultralytics]';
 imported only when used).
 
-The model's outputs become the records Ultralytics' own `save_json` writes (image id, class index
-+ 1, bbox x y w h, score, keypoints x y conf, an RLE mask at the image's size) and go through the
-converter of `graspme-bench convert ultralytics`: categories by the model's class names, v = 2 for
-each type's own keypoints and 0 for its padding, the segment model's masks merged into the pose
-detections by box IoU. So the plugin and the converter give the same predictions for the same
-detections."""
+The detections are Ultralytics' own: the plugin exports the subset (`export yolo-pose` /
+`yolo-seg`, into a temporary folder) and runs the model's validator on it with `save_json`, as
+`yolo pose val ... save_json=True` does, then converts that predictions.json with the converter of
+`graspme-bench convert ultralytics` (categories by the model's class names, v = 2 for each type's
+own keypoints and 0 for its padding, the segment model's masks merged into the pose detections by
+box IoU). So the plugin and `yolo pose val` + `convert ultralytics` give the same predictions.
+Not `predict`: its NMS keeps one class a box where val keeps every class above `conf`
+(multi-label), and it resizes with another interpolation than val's loader, so on the same
+weights and images it gave other (and far fewer) detections than val (issue 46)."""
 
 from __future__ import annotations
 
+import json
+import logging
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
-
-import numpy as np
 
 from graspme_bench.baselines.options import Option
 from graspme_bench.errors import GraspmeError, MissingDependency
@@ -38,48 +43,44 @@ def _yolo(path: Path, task: str):
     return model
 
 
-def _polygons_rle(polys, h: int, w: int) -> dict:
-    """The union of a detection's outline polygons (image pixels) as a COCO RLE of h x w."""
-    from pycocotools import mask as mask_utils
+@contextmanager
+def _quiet_ultralytics():
+    """Ultralytics' validator logs its metric tables to stdout: kept to warnings here."""
+    from ultralytics.utils import LOGGER
 
-    flat = [p.reshape(-1).astype(np.float64).tolist() for p in polys if len(p) >= 3]
-    if not flat:
-        rle = mask_utils.encode(np.zeros((h, w), dtype=np.uint8, order="F"))
+    level = LOGGER.level
+    LOGGER.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        LOGGER.setLevel(level)
+
+
+def run_val(model, subset_dir: Path, options: dict, work: Path) -> list[dict]:
+    """Ultralytics' save_json records of `model` on the subset's images: its validator run on the
+    subset's export in `work`, with the options as `yolo ... val` arguments."""
+    from graspme_bench.export.yolo import export_yolo_pose, export_yolo_seg
+
+    subset = Path(subset_dir).name
+    if subset not in ("train", "val", "test"):
+        raise GraspmeError(f"{subset_dir}: the ultralytics plugin runs on a train, val or test subset")
+    task = model.task
+    data = work / f"data-{task}"
+    if task == "pose":
+        yaml = export_yolo_pose(subset_dir, data, summary=False)
     else:
-        rle = mask_utils.merge(mask_utils.frPyObjects(flat, h, w))
-    return {"size": [int(v) for v in rle["size"]], "counts": rle["counts"].decode("ascii")}
-
-
-def run_model(model, images: list[tuple[int, Path]], options: dict, field: str) -> list[dict]:
-    """The model's detections on `images` [(image id, file)] as Ultralytics save_json records."""
-    from graspme_bench.progress import Progress
-
-    out = []
-    bar = Progress(len(images), f"ultralytics {model.task}", unit="images",
-                   enabled=options.get("progress", False))
-    for s in range(0, len(images), options["batch_size"]):
-        chunk = images[s:s + options["batch_size"]]
-        results = model.predict([str(f) for _, f in chunk], imgsz=options["image_size"],
-                                conf=options["score_min"], max_det=options["max_detections"],
-                                device=options["device"], verbose=False)
-        for (image_id, _), r in zip(chunk, results, strict=True):
-            h, w = r.orig_shape
-            xyxy = r.boxes.xyxy.cpu().numpy().astype(np.float64)
-            conf = r.boxes.conf.cpu().numpy().astype(np.float64)
-            cls = r.boxes.cls.cpu().numpy().astype(int)
-            kps = r.keypoints.data.cpu().numpy().astype(np.float64) if field == "keypoints" else None
-            for j in range(len(conf)):
-                x1, y1, x2, y2 = xyxy[j].tolist()
-                rec = {"image_id": image_id, "category_id": int(cls[j]) + 1,  # as save_json: index + 1
-                       "score": round(float(conf[j]), 5),
-                       "bbox": [round(x1, 2), round(y1, 2), round(x2 - x1, 2), round(y2 - y1, 2)]}
-                if field == "keypoints":
-                    rec["keypoints"] = [round(float(v), 2) for v in kps[j].reshape(-1)]
-                else:
-                    rec["segmentation"] = _polygons_rle([r.masks.xy[j]], h, w)
-                out.append(rec)
-        bar.update(len(chunk))
-    return out
+        yaml = export_yolo_seg(subset_dir, data)
+    # Ultralytics refuses a data.yaml without train and val: both name the subset, which is read alone
+    text = yaml.read_text()
+    missing = [k for k in ("train", "val") if f"\n{k}:" not in text]
+    yaml.write_text(text + "".join(f"{k}: images/{subset}\n" for k in missing))
+    with _quiet_ultralytics():
+        model.val(data=str(yaml), split=subset, imgsz=options["image_size"], conf=options["score_min"],
+                  iou=options["nms_iou"], max_det=options["max_detections"], batch=options["batch_size"],
+                  device=options["device"], save_json=True, plots=False, project=str(work), name=task,
+                  exist_ok=True, verbose=False)
+    path = work / task / "predictions.json"
+    return json.loads(path.read_bytes()) if path.exists() else []  # none written: no detections
 
 
 class UltralyticsBaseline:
@@ -92,10 +93,12 @@ class UltralyticsBaseline:
                "into the pose detections by box IoU."),
         Option("image_size", int, 512, "Inference size (Ultralytics' imgsz): the size it was trained at.",
                min=32, max=4096),
-        Option("score_min", float, 0.001, "Drop detections below this confidence (Ultralytics' val uses "
-               "0.001).", min=0.0, max=1.0),
-        Option("max_detections", int, 100, "Detections kept per image.", min=1, max=100),
-        Option("batch_size", int, 16, "Images per call.", min=1, max=512),
+        Option("score_min", float, 0.001, "Drop detections below this confidence (Ultralytics' val "
+               "conf; its default 0.001).", min=0.0, max=1.0),
+        Option("nms_iou", float, 0.7, "NMS IoU (Ultralytics' val iou; its default 0.7).", min=0.0, max=1.0),
+        Option("max_detections", int, 100, "Detections kept per image (Ultralytics' val max_det: its "
+               "default 300, but the scorer keeps the 100 best of each image).", min=1, max=300),
+        Option("batch_size", int, 16, "Images per batch (Ultralytics' val batch).", min=1, max=512),
         Option("device", str, "cpu", "cpu, cuda, or a CUDA index (Ultralytics' device)."),
     )
 
@@ -104,18 +107,18 @@ class UltralyticsBaseline:
         from graspme_bench.dataset.layout import read_annotations
 
         coco = read_annotations(subset_dir)
-        images = [(im["id"], Path(subset_dir) / im["file_name"]) for im in coco["images"]]
         pose = _yolo(options["weights"], "pose")
         names = [pose.names[i] for i in range(len(pose.names))]
-        opts = {**options, "progress": True}
-        poses = run_model(pose, images, opts, "keypoints")
-        segs = None
+        seg = None
         if options["seg_weights"] is not None:
             seg = _yolo(options["seg_weights"], "segment")
             if [seg.names[i] for i in range(len(seg.names))] != names:
                 raise GraspmeError(f"{options['seg_weights']} has other classes than {options['weights']}")
-            segs = run_model(seg, images, opts, "segmentation")
-        preds, _ = convert(poses, names, coco["categories"], {i for i, _ in images}, segs, index_base="1")
+        with tempfile.TemporaryDirectory(prefix="graspme-ultralytics-") as tmp:
+            poses = run_val(pose, Path(subset_dir), options, Path(tmp))
+            segs = run_val(seg, Path(subset_dir), options, Path(tmp)) if seg is not None else None
+        ids = {im["id"] for im in coco["images"]}
+        preds, _ = convert(poses, names, coco["categories"], ids, segs, index_base="1")
         return preds
 
 

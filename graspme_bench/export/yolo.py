@@ -223,11 +223,11 @@ def _data_yaml(out: Path, meta: dict, subsets, cats: list[dict], task: str, keyp
 
 
 def _export(data: Path, out: Path, line, task: str, log=lambda m: None,
-            keypoint_order: str = "as-labelled") -> Path:
+            keypoint_order: str = "as-labelled", summary: bool = True) -> Path:
     view = open_dataset(data)
     data, out, meta = view.root, Path(out), view.meta
     cats = None
-    summary: dict = {}
+    summaries: dict = {}
     for subset in view.subsets:
         coco = read_annotations(data / subset)
         cats = coco["categories"]
@@ -243,28 +243,29 @@ def _export(data: Path, out: Path, line, task: str, log=lambda m: None,
             lines = [line(a, im["width"], im["height"], rev) for a in by_image.get(im["id"], [])]
             write_bytes_atomic(out / "labels" / subset / f"{stem}.txt",
                                "".join(f"{x}\n" for x in lines).encode(), durable=False)
-        if task == "pose":
-            s = summary[subset] = pose_summary(data / subset, out / "labels" / subset, coco)
+        if task == "pose" and summary:
+            s = summaries[subset] = pose_summary(data / subset, out / "labels" / subset, coco)
             log(f"{subset}: {s['keypoints_not_labelled']:,} of {s['keypoints']:,} keypoints lie outside "
                 f"the image and cannot be labelled for Ultralytics "
                 f"({s['objects_with_keypoints_not_labelled']:,} of {s['objects']:,} objects); the labels "
                 f"read back score AP_kp {s['ap_kp_of_the_labels']} (the ceiling of a model that learns "
                 f"them exactly)")
     yaml = _data_yaml(out, meta, view.subsets, cats, task, keypoint_order)
-    if summary:
+    if summaries:
         from graspme_bench.io import write_json_atomic
 
-        write_json_atomic(out / "export.json", {"task": task, "subsets": summary})
+        write_json_atomic(out / "export.json", {"task": task, "subsets": summaries})
     path = out / "data.yaml"
     write_bytes_atomic(path, ("\n".join(yaml) + "\n").encode())
     return path
 
 
 def export_yolo_pose(data: Path, out: Path, log=lambda m: None,
-                     keypoint_order: str = "as-labelled") -> Path:
-    """The pose export; also OUT/export.json, per subset what the labels cannot carry.
+                     keypoint_order: str = "as-labelled", summary: bool = True) -> Path:
+    """The pose export; also OUT/export.json, per subset what the labels cannot carry (summary:
+    False leaves that out, for a caller that needs only the dataset Ultralytics reads).
     keypoint_order "canonical": reversible types listed left end first (keypoint_order.py)."""
-    return _export(data, out, pose_line, "pose", log, check_order(keypoint_order))
+    return _export(data, out, pose_line, "pose", log, check_order(keypoint_order), summary)
 
 
 def export_yolo_seg(data: Path, out: Path) -> Path:
