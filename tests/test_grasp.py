@@ -183,27 +183,28 @@ def report(simple_ds, oracle_preds):
 
 
 def test_the_printed_table_is_the_report_recounted_from_its_trials(report, simple_ds):
-    """Every row of the printed table (category, method): its objects, grasps, held %, collided %
-    and no-surface %, recounted from the report's per-trial records (not from its summaries);
-    the interval holds the rate and is no narrower than the extremes allow."""
+    """Every row of the printed table (all objects, the matched ones, each category; method): its
+    objects, grasps, held %, collided %, no-surface % and unmatched %, recounted from the report's
+    per-trial records (not from its summaries); the interval holds the rate."""
     from graspme_bench.grasp.evaluate import table
 
     coco = json.loads((simple_ds / "annotations.json").read_text())
     names = {c["id"]: c["name"] for c in coco["categories"]}
     groups: dict = {}
     for t in report["trials"]:
-        for key in ("all", names[t["category_id"]]):
+        for key in ("all", names[t["category_id"]], *(("matched",) if t["matched"] else ())):
             groups.setdefault((key, t["method"]), []).append(t)
     rows = [line.split() for line in table(report).splitlines()[1:]]
     assert sorted((r[0], r[1]) for r in rows) == sorted(groups)
-    for name, method, objects, n, held, interval, collided, no_surface in rows:
+    for name, method, objects, n, held, interval, collided, no_surface, unmatched in rows:
         trials = groups[(name, method)]
         assert int(n) == len(trials)
         assert int(objects) == len({(t["image_id"], t["annotation_id"]) for t in trials})
         rate = 100 * sum(t["held"] for t in trials) / len(trials)
         lo, hi = (float(v) for v in interval.split("-"))
         assert lo - 0.05 <= rate <= hi + 0.05
-        for shown, key in ((held, "held"), (collided, "collided"), (no_surface, "no_surface")):
+        for shown, key in ((held, "held"), (collided, "collided"), (no_surface, "no_surface"),
+                           (unmatched, "unmatched")):
             want = 100 * sum(bool(t.get(key)) for t in trials) / len(trials)
             assert abs(float(shown) - want) <= 0.051, (name, method, key)
 
@@ -286,15 +287,61 @@ def test_poses_are_backed_off_until_the_open_gripper_clears_the_table():
     assert clear_of_table(high, corners) is high
 
 
-def test_predictions_that_match_nothing_give_an_empty_report_and_a_warning(simple_ds, tmp_path):
+def test_predictions_that_match_nothing_grasp_nothing_and_the_ceiling_stays(simple_ds, tmp_path):
+    """Protocol 1.5, the robot's view: every object in view is tried; where no prediction matches
+    it, each of its grasps fails without a simulation (`unmatched`), and the truth's and random's
+    grasps of it are tried as for any object."""
     preds = tmp_path / "far.json"
     preds.write_text(json.dumps([{"image_id": FIRST, "category_id": 1, "score": 0.9, "bbox": [0, 0, 3, 3],
                                   "keypoints": [1, 1, 1, 2, 2, 1]}]))
     said = []
-    r = grasp_eval(preds, simple_ds, grasps_per_object=1, log=said.append)
-    assert r["trials"] == [] and r["ground_truth"]["matched"] == 0
-    assert r["methods"]["predictions"]["overall"]["trials"] == 0
-    assert any("nothing to grasp" in m for m in said)
+    r = grasp_eval(preds, simple_ds, grasps_per_object=1, scenes=3, log=said.append)
+    g = r["ground_truth"]
+    assert g["matched"] == 0 and g["tried"] + g["out_of_view"] == g["objects"] > 0
+    mine = [t for t in r["trials"] if t["method"] == "predictions"]
+    assert len(mine) == g["tried"] and all(t["unmatched"] and not t["held"] and "fingers_uv" not in t
+                                           for t in mine)
+    pred = r["methods"]["predictions"]
+    assert pred["overall"]["success"] == 0 and pred["overall"]["unmatched"] == 1
+    assert pred["matched"]["trials"] == 0
+    truth = r["methods"]["ground_truth"]["overall"]
+    assert truth["trials"] == g["tried"] and truth["held"] > 0 and truth["unmatched"] == 0
+    assert any("the predictions grasp nothing" in m for m in said)
+
+
+def test_a_detector_that_misses_objects_is_rated_over_all_of_them(simple_ds, oracle_preds, report, tmp_path):
+    """The oracle with every second object left out: its rate over the matched objects is the
+    oracle's on those objects, its rate over all objects counts each missed one as failed grasps
+    (so a detector that finds only easy objects cannot look better than one that finds all), and
+    the truth's and random's trials of every object are the oracle run's, matched or not."""
+    full = json.loads(oracle_preds.read_text())
+    kept = [p for j, p in enumerate(full) if j % 2 == 0]
+    half = tmp_path / "half.json"
+    half.write_text(json.dumps(kept))
+    r = grasp_eval(half, simple_ds, grasps_per_object=3, seed=0, approach="top", log=lambda m: None)
+    def by_object(trials):
+        out: dict = {}
+        for t in trials:  # in the report's order: an object's grasps as they were sampled
+            out.setdefault((t["method"], t["image_id"], t["annotation_id"]), []).append(
+                {k: v for k, v in t.items() if k != "matched"})
+        return out
+
+    before, after = by_object(report["trials"]), by_object(r["trials"])
+    missed = {(t["image_id"], t["annotation_id"]) for t in r["trials"] if not t["matched"]}
+    assert missed and r["ground_truth"]["matched"] == r["ground_truth"]["tried"] - len(missed)
+    assert set(after) == set(before)
+    for (method, *obj), trials in after.items():
+        if method != "predictions" or tuple(obj) not in missed:
+            assert trials == before[(method, *obj)]  # the same trials as in the full oracle's run
+        else:
+            assert all(t["unmatched"] and not t["held"] for t in trials)
+    pred, truth = r["methods"]["predictions"], r["methods"]["ground_truth"]
+    assert pred["overall"]["held"] == pred["matched"]["held"]
+    assert pred["overall"]["trials"] == truth["overall"]["trials"] == 3 * r["ground_truth"]["tried"]
+    assert pred["overall"]["success"] < pred["matched"]["success"]
+    on_matched = [t for t in report["trials"] if t["method"] == "predictions"
+                  and (t["image_id"], t["annotation_id"]) not in missed]
+    assert pred["matched"]["held"] == sum(t["held"] for t in on_matched)
 
 
 def test_the_closing_point_is_centred_on_the_part_under_it():

@@ -1,8 +1,11 @@
 """`grasp-eval`: try grasps sampled from predicted manifolds on the rebuilt scenes.
 
-For every ground-truth object the scorer's matching pairs with a prediction, N points are
-sampled along three manifolds of that object: the prediction's, the ground truth's (the
-ceiling) and the random baseline's (k keypoints uniform in the ground-truth box: the floor).
+For every ground-truth object of the chosen scenes whose true manifold is in view, N points are
+sampled along three manifolds of that object: the prediction's that the scorer's matching pairs
+with it (an object no prediction with keypoints matches gets N failed grasps: a robot grasps
+nothing there), the ground truth's (the ceiling) and the random baseline's (k keypoints uniform
+in the ground-truth box: the floor). Rates are given over all those objects (the robot's view)
+and over the matched objects alone, each method on the same objects.
 Each point becomes one grasp trial (geometry.py, trial.py). The random numbers of object o of
 image i for method m come from SeedSequence([seed, i, o, m]), and every trial starts in a fresh
 world, so the report depends on the seed alone (not on workers, order, or the other methods'
@@ -51,8 +54,13 @@ _log = logging.getLogger(__name__)
 
 # 1.1: top-down by default, in-image points, centred closing; 1.2: fingers put down in free space;
 # 1.3: a point with only table under its pixel fails, objects with the true manifold out of view left out;
-# 1.4: every trial in a fresh world (trial.py), 95 % intervals by resampling objects (bootstrap)
-REPORT_VERSION = "1.4"
+# 1.4: every trial in a fresh world (trial.py), 95 % intervals by resampling objects (bootstrap);
+# 1.5: every object in view tried (an unmatched one fails for the predictions), rates over all
+# objects and over the matched ones; the official protocol of the leaderboard (OFFICIAL)
+REPORT_VERSION = "1.5"
+# The leaderboard's grasp protocol: one entry's run is about 4 minutes on 2 cores (about 400
+# objects, 2,400 trials) and its intervals over objects about +-4 points (docs/GRASPING.md).
+OFFICIAL = {"scenes": 100, "grasps_per_object": 2, "seed": 0, "approach": "top", "class_agnostic": True}
 BOOTSTRAP = 2000  # resamples of the objects for the 95 % intervals
 METHODS = ("predictions", "ground_truth", "random")
 
@@ -65,7 +73,11 @@ class Target:
     instance_id: int
     category_id: int
     manifold: str
-    points: dict[str, list[list[float]]]  # method -> [k, 2]
+    points: dict[str, list[list[float]] | None]  # method -> [k, 2]; predictions None: unmatched
+
+    @property
+    def matched(self) -> bool:
+        return self.points.get("predictions") is not None
 
 
 def wilson(held: int, n: int, z: float = 1.96) -> list[float]:
@@ -83,16 +95,20 @@ def _rng(*key: int) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(list(key))))
 
 
-def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> tuple[dict[int, list[Target]], int]:
-    """Per image id, the matched objects with their predicted, true and random manifolds; and
-    how many matched objects were left out because their true manifold lies wholly outside the
-    image (no method can be asked to grasp what the camera does not show)."""
+def targets(gt, records: list[dict], seed: int, class_agnostic: bool,
+            image_ids: set[int] | None = None) -> tuple[dict[int, list[Target]], int]:
+    """Per image id (all of gt's, or `image_ids`), every object with its true and random
+    manifolds and, where a prediction with keypoints matches it, the predicted one; and how many
+    objects were left out because their true manifold lies wholly outside the image (no method
+    can be asked to grasp what the camera does not show)."""
+    matched = {pair.gt["id"]: pair.pred for pair in match(gt, records, class_agnostic)
+               if "keypoints" in pair.pred}
     out: dict[int, list[Target]] = {}
     out_of_view = 0
-    for pair in match(gt, records, class_agnostic):
-        if "keypoints" not in pair.pred:
+    for a in sorted(gt.coco["annotations"], key=lambda a: (a["image_id"], a["id"])):
+        if image_ids is not None and a["image_id"] not in image_ids:
             continue
-        a, manifold = pair.gt, gt.categories[pair.category_id].get("manifold", "line")
+        manifold = gt.categories[a["category_id"]].get("manifold", "line")
         kg = np.asarray(a["keypoints"], float).reshape(-1, 3)
         k = int((kg[:, 2] > 0).sum())
         image = gt.images[a["image_id"]]
@@ -100,11 +116,12 @@ def targets(gt, records: list[dict], seed: int, class_agnostic: bool) -> tuple[d
             out_of_view += 1
             continue
         rand = points_in_box(_rng(seed, a["image_id"], a["id"], 2), a["bbox"], k)
-        pts = {"predictions": np.asarray(pair.pred["keypoints"], float).reshape(-1, 3)[:k, :2],
-               "ground_truth": kg[:k, :2], "random": rand}
+        pred = matched.get(a["id"])
+        mine = None if pred is None else np.asarray(pred["keypoints"], float).reshape(-1, 3)[:k, :2]
+        pts = {"predictions": mine, "ground_truth": kg[:k, :2], "random": rand}
         out.setdefault(a["image_id"], []).append(Target(
             a["id"], a["segmentation_id"], a["category_id"], manifold,
-            {m: np.round(p, 4).tolist() for m, p in pts.items()}))
+            {m: None if p is None else np.round(p, 4).tolist() for m, p in pts.items()}))
     return out, out_of_view
 
 
@@ -125,11 +142,15 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
         for code, method in enumerate(METHODS):
             if method not in methods:
                 continue
+            base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
+                    "category_id": t.category_id, "matched": t.matched}
+            if t.points[method] is None:  # no prediction of this object: nothing is grasped
+                planned += [({**base, "uv": None, **failed, "no_surface": False, "unmatched": True},
+                             None, None)] * n
+                continue
             uvs, dirs = sample_in_image(np.asarray(t.points[method]), t.manifold, n,
                                         _rng(seed, image["id"], t.annotation_id, code + 10),
                                         image["width"], image["height"])
-            base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
-                    "category_id": t.category_id}
             for _ in range(n - len(uvs)):  # no point of this manifold in the image
                 planned.append(({**base, "uv": None, **failed}, None, None))
             z = depth_at(depth_m, uvs)
@@ -182,22 +203,26 @@ def _summary(trials: list[dict], rng: np.random.Generator) -> dict:
     n = len(trials)
     held = sum(t["held"] for t in trials)
     lo, hi = object_bootstrap(trials, rng)
+    share = lambda key: round(sum(bool(t.get(key)) for t in trials) / n, 6) if n else None  # noqa: E731
     return {"trials": n, "held": held, "success": round(held / n, 6) if n else None,
             "objects": len({(t["image_id"], t["annotation_id"]) for t in trials}),
-            "ci95": [round(lo, 4), round(hi, 4)],
-            "collided": round(sum(t["collided"] for t in trials) / n, 6) if n else None,
-            "no_surface": round(sum(bool(t.get("no_surface")) for t in trials) / n, 6) if n else None}
+            "ci95": [round(lo, 4), round(hi, 4)], "collided": share("collided"),
+            "no_surface": share("no_surface"), "unmatched": share("unmatched")}
 
 
 def summarize(trials: list[dict], categories: dict[int, dict], seed: int = 0) -> dict:
-    """Per method, overall and per category; each interval's resamples seeded by (seed, method,
-    category), so the report depends on the seed alone."""
+    """Per method: over all objects tried (`overall`, an unmatched object's grasps failed), over
+    the objects a prediction matched (`matched`), and per category over all; each interval's
+    resamples seeded by (seed, method, category, which objects), so the report depends on the
+    seed alone."""
     out = {}
     for code, m in enumerate(METHODS):
         mine = [t for t in trials if t["method"] == m]
         per_cat = {c["name"]: _summary([t for t in mine if t["category_id"] == cid], _rng(seed, 3, code, cid))
                    for cid, c in categories.items() if any(t["category_id"] == cid for t in mine)}
-        out[m] = {"overall": _summary(mine, _rng(seed, 3, code, 0)), "per_category": per_cat}
+        out[m] = {"overall": _summary(mine, _rng(seed, 3, code, 0)),
+                  "matched": _summary([t for t in mine if t["matched"]], _rng(seed, 4, code, 0)),
+                  "per_category": per_cat}
     return out
 
 
@@ -228,10 +253,12 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         log(f"warning: {w}")
     image_ids = sorted(gt.images)[:scenes] if scenes else sorted(gt.images)
     chosen = set(image_ids)
-    tg, out_of_view = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic)
-    if not tg:
+    tg, out_of_view = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic,
+                              chosen)
+    n_matched = sum(t.matched for v in tg.values() for t in v)
+    if not n_matched:
         log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
-            ">= 0.5): nothing to grasp")
+            ">= 0.5): the predictions grasp nothing")
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
     jobs = image_jobs(subset_dir, gt, tg, image_ids, grasps_per_object, seed, approach, methods)
@@ -253,14 +280,14 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     log(f"{len(trials)} grasps ({tried} simulated) on {len(jobs)} images in {seconds:.1f} s: "
         f"{seconds / max(tried, 1) * workers:.3f} s per simulated grasp and worker")
     if out_of_view:
-        log(f"{out_of_view} matched objects left out: their true manifold lies wholly outside the image")
+        log(f"{out_of_view} objects left out: their true manifold lies wholly outside the image")
     n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)
     return {
         "grasp_eval_version": REPORT_VERSION,
         "predictions": {"file": Path(preds_path).name, "sha256": preds.sha256},
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
-                         "images": len(image_ids), "objects": n_gt,
-                         "matched": sum(len(v) for v in tg.values()), "out_of_view": out_of_view},
+                         "images": len(image_ids), "objects": n_gt, "tried": sum(len(v) for v in tg.values()),
+                         "matched": n_matched, "out_of_view": out_of_view},
         "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
                      "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
                      "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT, "min_part_height_m": MIN_HEIGHT,
@@ -288,17 +315,20 @@ def read_report(path: Path) -> dict:
 
 
 def table(report: dict) -> str:
-    """A plain-text summary per method and category: success (95 % interval over objects), and
-    the grasps that collided on the approach or had no surface under their pixel."""
-    lines = [f"{'':<14} {'method':<13} {'objects':>7} {'grasps':>7} {'held %':>7} {'95 % interval':>15} "
-             f"{'collided %':>11} {'no surface %':>13}"]
+    """A plain-text summary per method: over all objects tried ("all"), over the matched ones
+    ("matched"), and per category: success (95 % interval over objects), and the grasps that collided on the
+    approach, had no surface under their pixel, or had no prediction to come from."""
+    lines = [f"{'':<16} {'method':<13} {'objects':>7} {'grasps':>7} {'held %':>7} {'95 % interval':>15} "
+             f"{'collided %':>11} {'no surface %':>13} {'unmatched %':>12}"]
     for m, res in report["methods"].items():
-        for name, s in [("all", res["overall"]), *res["per_category"].items()]:
-            if not s["trials"]:
+        rows = [("all", res["overall"]), ("matched", res.get("matched")),
+                *res["per_category"].items()]
+        for name, s in rows:
+            if not s or not s["trials"]:
                 continue
             lo, hi = s["ci95"]
             held = 100 * s["held"] / s["trials"]
-            lines.append(f"{name:<14} {m:<13} {s['objects']:>7} {s['trials']:>7} {held:>7.1f} "
+            lines.append(f"{name:<16} {m:<13} {s['objects']:>7} {s['trials']:>7} {held:>7.1f} "
                          f"{f'{100 * lo:.1f}-{100 * hi:.1f}':>15} {100 * s['collided']:>11.1f} "
-                         f"{100 * s['no_surface']:>13.1f}")
+                         f"{100 * s['no_surface']:>13.1f} {100 * (s.get('unmatched') or 0):>12.1f}")
     return "\n".join(lines)
