@@ -543,14 +543,29 @@ def baseline_configs() -> None:
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the full report (summary and every trial) here.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
-def grasp_eval_cmd(preds, data, subset, grasps_per_object, seed, approach, scenes, class_agnostic,
-                   workers, json_out, quiet) -> None:
+@click.option("--official", is_flag=True,
+              help="The leaderboard's grasp protocol: the first 100 scenes, 2 grasps an object, seed 0, "
+                   "top approach, class-agnostic matching (what `leaderboard add --grasps` takes); "
+                   "other values of those options are refused.")
+@click.pass_context
+def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, scenes, class_agnostic,
+                   workers, json_out, quiet, official) -> None:
     """Do the predicted manifolds give grasps that hold? Rebuild each scene in pybullet, sample
-    grasps along the manifold of every object a prediction matches (and along the ground truth's
-    and random ones, the ceiling and the floor), and try each with a parallel gripper: approach,
-    close, lift 10 cm, hold 1 s (docs/GRASPING.md)."""
-    from graspme_bench.grasp.evaluate import grasp_eval, table, write_report
+    grasps along the manifold of every object in view (and along the ground truth's and random
+    ones, the ceiling and the floor), and try each with a parallel gripper: approach, close, lift
+    10 cm, hold 1 s. An object no prediction matches gets failed grasps; rates are given over all
+    objects and over the matched ones (docs/GRASPING.md)."""
+    from graspme_bench.grasp.evaluate import OFFICIAL, grasp_eval, table, write_report
 
+    if official:
+        given = {"scenes": scenes, "grasps_per_object": grasps_per_object, "seed": seed, "approach": approach,
+                 "class_agnostic": class_agnostic}
+        for k, v in given.items():
+            explicit = ctx.get_parameter_source(k) is not click.core.ParameterSource.DEFAULT
+            if explicit and v != OFFICIAL[k]:
+                raise GraspmeError(f"--official fixes --{k.replace('_', '-')} to {OFFICIAL[k]}; leave it out")
+        scenes, grasps_per_object, seed = OFFICIAL["scenes"], OFFICIAL["grasps_per_object"], OFFICIAL["seed"]
+        approach, class_agnostic = OFFICIAL["approach"], OFFICIAL["class_agnostic"]
     sdir = open_subset(data, subset)
     if not Path(preds).is_file():
         raise GraspmeError(f"no predictions file {preds}")
@@ -826,12 +841,15 @@ def leaderboard() -> None:
 @click.option("--floor", "floor", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="The score report of random keypoints in this method's own boxes (`baseline run "
                    "random --boxes PREDS`, scored alike): kept in the entry as the floor it must beat.")
+@click.option("--grasps", "grasps", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The grasp track: the report `grasp-eval PREDS --official --json GRASPS` wrote on the "
+                   "same predictions; its figures go into the entry (refused when made otherwise).")
 @_root_option
-def leaderboard_add(report, method, url, config, floor, root) -> None:
+def leaderboard_add(report, method, url, config, floor, grasps, root) -> None:
     """Add the score REPORT (graspme-bench score --json) as an entry."""
     from graspme_bench import leaderboard as lb
 
-    click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor)}")
+    click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps)}")
 
 
 @leaderboard.command("render")
@@ -848,9 +866,12 @@ def leaderboard_render(root) -> None:
 @_root_option
 @click.option("--rescore", "rescore_data", type=click.Path(file_okay=False, exists=True, path_type=Path),
               default=None, help="A folder with official data (<split>/<subset>, as generate writes "
-              "it): make the predictions of every reproducible entry (oracle, random) again and "
-              "re-score them.")
-def leaderboard_check(root, rescore_data) -> None:
+              "it): make the predictions of every reproducible entry (oracle, random) again, "
+              "re-score them and re-run the official grasp protocol on them (about 4 minutes an "
+              "entry on 2 cores).")
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes for the grasp runs of --rescore (default: every core).")
+def leaderboard_check(root, rescore_data, workers) -> None:
     """Re-validate every entry (schema, digests, metric version, official ground truth); with
     --rescore also re-score the reproducible ones. Exit 1 naming a bad one.
     """
@@ -858,7 +879,7 @@ def leaderboard_check(root, rescore_data) -> None:
 
     if root is not None and not (Path(root) / "entries").is_dir():
         raise GraspmeError(f"no leaderboard at {root} (no entries/ folder in it)")
-    problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True))
+    problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True), workers=_cores(workers))
     n = len(lb.load_entries(root))
     for p in problems:
         click.echo(f"FAIL {p}")
@@ -869,13 +890,19 @@ def leaderboard_check(root, rescore_data) -> None:
 @leaderboard.command("remake-baselines")
 @click.argument("data", type=click.Path(file_okay=False, exists=True, path_type=Path))
 @_root_option
-def leaderboard_remake_baselines(data, root) -> None:
+@click.option("--no-grasps", is_flag=True, help="Leave the grasp track out (it takes about 4 minutes an "
+              "entry on 2 cores).")
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes for the grasp runs (default: every core).")
+def leaderboard_remake_baselines(data, root, no_grasps, workers) -> None:
     """(Re)write the oracle and random entries of every official test subset under DATA
-    (<split>/test, seed 0, 512 px), after `record-official` (a new benchmark version).
+    (<split>/test, seed 0, 512 px), with their grasp figures, after `record-official` (a new
+    benchmark version) or a new grasp protocol.
     """
     from graspme_bench import leaderboard as lb
 
-    lb.remake_baseline_entries(data, root, log=lambda m: click.echo(m, err=True))
+    lb.remake_baseline_entries(data, root, log=lambda m: click.echo(m, err=True), grasps=not no_grasps,
+                               workers=_cores(workers))
 
 
 @leaderboard.command("record-official")

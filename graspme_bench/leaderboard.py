@@ -57,8 +57,9 @@ BASELINE_ENTRIES = (
 RETAINED_METRIC_VERSIONS = ("1.2",)
 
 # Optional fields, covered by the digest where present: how to remake the predictions, the
-# floor (random keypoints in the entry's own boxes, scored alike), the run's timings.
-OPTIONAL_KEYS = ("reproduce", "floor", "timings")
+# floor (random keypoints in the entry's own boxes, scored alike), the run's timings, the grasp
+# track's figures (grasp/official.py: grasp-eval --official on the entry's predictions).
+OPTIONAL_KEYS = ("reproduce", "floor", "timings", "grasps")
 
 
 def _digest(entry: dict) -> str:
@@ -73,9 +74,10 @@ def slug(text: str) -> str:
 
 def make_entry(report: dict, method: str, url: str = "", config: str = "",
                date: str | None = None, reproduce: dict | None = None, floor: dict | None = None,
-               timings: dict | None = None) -> dict:
+               timings: dict | None = None, grasps: dict | None = None) -> dict:
     """A leaderboard entry for a score report. `floor`: the report of random keypoints in this
-    method's own boxes (`baseline run random --boxes PREDS`), scored alike; kept as its metrics."""
+    method's own boxes (`baseline run random --boxes PREDS`), scored alike; kept as its metrics.
+    `grasps`: the grasp track's field (grasp/official.py entry_grasps)."""
     ds = report.get("dataset", {})
     if not method.strip():
         raise GraspmeError("the method name must not be empty")
@@ -91,6 +93,8 @@ def make_entry(report: dict, method: str, url: str = "", config: str = "",
         entry["floor"] = floor_of(floor, report)
     if timings is not None:
         entry["timings"] = timings
+    if grasps is not None:
+        entry["grasps"] = grasps
     entry["entry_sha256"] = _digest(entry)
     return entry
 
@@ -124,21 +128,29 @@ def _read_report(path: Path) -> dict:
 
 
 def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None,
-        floor_path: Path | None = None) -> Path:
+        floor_path: Path | None = None, grasps_path: Path | None = None) -> Path:
     report = _read_report(report_path)
     floor = _read_report(floor_path) if floor_path is not None else None
+    grasps = None
+    if grasps_path is not None:
+        from graspme_bench.grasp.official import entry_grasps, read_grasp_report
+
+        try:
+            grasps = entry_grasps(*read_grasp_report(grasps_path))
+        except GraspmeError as e:
+            raise GraspmeError(f"not added: {e}") from None
     for r, what in ((report, "report"), (floor, "floor report")):
         if r is not None and r.get("metric_version") != METRIC_VERSION:
             raise GraspmeError(f"not added: the {what} is scored under metric version "
                                f"{r.get('metric_version')}, not {METRIC_VERSION}: score the predictions "
                                f"again")
-    entry = make_entry(report, method, url, config, floor=floor)
+    entry = make_entry(report, method, url, config, floor=floor, grasps=grasps)
     problems = check_entry(entry, official_digests(root))
     if problems:
         raise GraspmeError(f"not added: {problems[0]}")
     root = root or board_dir()
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
-    for given in (report_path, floor_path):
+    for given in (report_path, floor_path, grasps_path):
         if given is not None and Path(given).resolve() == path.resolve():
             raise GraspmeError(f"not added: the entry would be written over its own input {given}; "
                                f"keep the report elsewhere")
@@ -173,6 +185,10 @@ def check_entry(entry: dict, official: dict) -> list[str]:
     elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \
             rep.get("dataset", {}).get("annotations_sha256") != entry["dataset_sha256"]:
         out.append("the digests disagree with the report")
+    if "grasps" in entry:
+        from graspme_bench.grasp.official import grasps_problems
+
+        out += grasps_problems(entry)
     return out
 
 
@@ -204,7 +220,7 @@ def load_entries(root: Path | None = None) -> list[tuple[Path, dict]]:
 
 
 def check(root: Path | None = None, rescore_data: Path | None = None,
-          log=lambda m: None) -> list[str]:
+          log=lambda m: None, workers: int = 1) -> list[str]:
     """Problems of every entry; with `rescore_data` (a folder holding <split>/<subset> official
     data, or one dataset folder) the reproducible entries are also made and scored again."""
     official = official_digests(root)
@@ -216,7 +232,7 @@ def check(root: Path | None = None, rescore_data: Path | None = None,
             if sdir is None:
                 log(f"{p.name}: not re-scored (no {e['split']}/{e['subset']} under {rescore_data})")
             else:
-                found = rescore_entry(e, sdir)
+                found = rescore_entry(e, sdir, workers)
                 log(f"{p.name}: re-scored on {sdir}: {'same numbers' if not found else found[0]}")
         problems += [f"{p.name}: {x}" for x in found]
     return problems
@@ -269,8 +285,9 @@ def _incomplete(entry: dict, subset_dir: Path) -> str | None:
             f"{entry['split']} --seed 0 --subset {entry['subset']}` (it resumes) and check again")
 
 
-def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
-    """Make a reproducible entry's predictions on `subset_dir` and score them again."""
+def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m: None) -> list[str]:
+    """Make a reproducible entry's predictions on `subset_dir`, score them again and, where the
+    entry has grasp figures, run the official grasp protocol on them again."""
     r = entry["reproduce"]
     if not isinstance(r, dict) or not isinstance(r.get("baseline"), str) or \
             not isinstance(r.get("options", {}), dict):
@@ -288,11 +305,33 @@ def rescore_entry(entry: dict, subset_dir: Path) -> list[str]:
             mine, theirs = report[part], entry["report"].get(part) or {}
             key = next((k for k in mine if mine[k] != theirs.get(k)), part)
             return [f"re-scored, {part} differ ({key}: {mine.get(key)} here, {theirs.get(key)} in the entry)"]
+    if "grasps" in entry:
+        mine = _grasps_bytes(data, subset_dir, workers, log)
+        for k in ("objects", "matched", "figures"):
+            if mine[k] != entry["grasps"].get(k):
+                theirs = entry["grasps"].get(k)
+                return [f"grasp protocol re-run, {k} differ ({mine[k]} here, {theirs} in the entry)"]
     return []
 
 
-def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info) -> list[Path]:
-    """(Re)write the oracle and random entries of every official test subset found in `data`."""
+def _grasps_bytes(data: bytes, subset_dir: Path, workers: int = 1, log=lambda m: None) -> dict:
+    """The grasp track's field for predictions `data`: grasp-eval --official run on them."""
+    import tempfile
+
+    from graspme_bench.grasp.evaluate import write_report
+    from graspme_bench.grasp.official import entry_grasps, official_grasp_eval, read_grasp_report
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p, out = Path(tmp) / "predictions.json", Path(tmp) / "grasps.json"
+        p.write_bytes(data)
+        write_report(official_grasp_eval(p, subset_dir, workers, log=log), out)
+        return entry_grasps(*read_grasp_report(out))
+
+
+def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info, grasps: bool = True,
+                            workers: int = 1) -> list[Path]:
+    """(Re)write the oracle and random entries of every official test subset found in `data`,
+    with their grasp figures (the official grasp protocol) unless `grasps` is False."""
     root = root or board_dir()
     written = []
     for split in SPLITS:
@@ -303,8 +342,9 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info)
         for method, baseline, options, config in BASELINE_ENTRIES:
             preds = baseline_predictions(baseline, options, sdir)
             report = _score_bytes(preds, sdir, False)
+            g = _grasps_bytes(preds, sdir, workers, log) if grasps else None
             entry = make_entry(report, method, config=config,
-                               reproduce={"baseline": baseline, "options": options})
+                               reproduce={"baseline": baseline, "options": options}, grasps=g)
             problems = check_entry(entry, official_digests(root))
             if problems:
                 raise GraspmeError(f"{split}/test {method}: {problems[0]}")
@@ -345,6 +385,20 @@ def _cells(report_like: dict) -> list[str]:
     return [_fmt(rank, k) for k, _ in RANK_COLUMNS] + [_fmt(report_like["metrics"], k) for k, _ in COLUMNS]
 
 
+# The grasp track (grasp/official.py): held % with its 95 % interval over objects.
+GRASP_COLUMNS = [("held_all", "grasps held % (all objects)"), ("held_matched", "held % (matched)"),
+                 ("ceiling_all", "ceiling % (truth)"), ("floor_all", "floor % (random)")]
+
+
+def _grasp_cells(e: dict) -> list[str]:
+    figures = (e.get("grasps") or {}).get("figures") or {}
+    out = []
+    for k, _ in GRASP_COLUMNS:
+        f = figures.get(k)
+        out.append("–" if not f else f"{f['held']:.1f} ({f['ci95'][0]:.1f}-{f['ci95'][1]:.1f})")
+    return out
+
+
 def _scored(e: dict) -> str:
     mode = "class-agnostic" if e["report"].get("class_agnostic") else "per class"
     return mode if e["metric_version"] == METRIC_VERSION else f"{mode}, metric {e['metric_version']}"
@@ -369,7 +423,14 @@ def render(root: Path | None = None) -> Path:
              "Add a method: `graspme-bench score preds.json --split part --subset test --json report.json`,",
              "then `graspme-bench leaderboard add report.json --method \"My model\" --url ...` and",
              "`graspme-bench leaderboard render`; `graspme-bench leaderboard check` re-validates every",
-             "entry.", ""]
+             "entry.",
+             "The grasp columns are the grasp track (docs/GRASPING.md): `graspme-bench grasp-eval",
+             "preds.json --official --json grasps.json` on the same predictions (the first 100 test",
+             "scenes, 2 grasps an object, seed 0, top-down) and `leaderboard add ... --grasps grasps.json`.",
+             "Held % over all objects in view counts an object no prediction matches as failed grasps",
+             "(the robot's view); over the matched objects alone beside it; the truth's manifolds (the",
+             "ceiling) and random points in the true boxes (the floor) on all the same objects; 95 %",
+             "intervals over objects. \"–\": no grasp run recorded.", ""]
     for split in SPLITS:
         rows = [e for e in entries if e["split"] == split]
         lines += [f"## {split}", ""]
@@ -378,17 +439,18 @@ def render(root: Path | None = None) -> Path:
             continue
         rows.sort(key=lambda e: (e["metric_version"] != METRIC_VERSION, -(ranked(e["report"]) or -1),
                                  -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
-        lines.append("| method | subset | " + " | ".join(c for _, c in RANK_COLUMNS + COLUMNS)
+        lines.append("| method | subset | " + " | ".join(c for _, c in RANK_COLUMNS + COLUMNS + GRASP_COLUMNS)
                      + " | scored | config | date |")
-        lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + 5))
+        lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + len(GRASP_COLUMNS) + 5))
         for e in rows:
             name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
-            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]))
+            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]) + _grasp_cells(e))
                          + f" | {_scored(e)} | {e['config'] or '-'} | {e['date']} |")
             if "floor" in e:  # the fair floor, just under the method it is the floor of
-                lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | "
-                             + " | ".join(_cells(e["floor"])) + f" | {_scored(e)} | "
-                             f"`baseline run random --boxes` on its predictions | {e['date']} |")
+                cells = _cells(e["floor"]) + ["–"] * len(GRASP_COLUMNS)
+                lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | " + " | ".join(cells)
+                             + f" | {_scored(e)} | `baseline run random --boxes` on its predictions | "
+                             f"{e['date']} |")
         chart = root / f"{split}.png"
         write_bytes_atomic(chart, _bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]
@@ -399,14 +461,15 @@ def render(root: Path | None = None) -> Path:
 
 def _bar_chart(rows: list[dict]) -> bytes:
     """Grouped bars of AP_manifold (ranked: class-agnostic; 0 for an entry of an earlier metric
-    version), AP_kp, AP_kp_sym, IoU_clip and AP_segm per method (0-100)."""
+    version), AP_kp, AP_kp_sym, IoU_clip, AP_segm and the grasps held over all objects (no bar
+    where no grasp run is recorded) per method (0-100)."""
     import io
 
     keys = [("AP_manifold", (214, 39, 40)), ("AP_kp", (31, 119, 180)), ("AP_kp_sym", (255, 127, 14)),
-            ("IoU_clip", (44, 160, 44)), ("AP_segm", (148, 103, 189))]
+            ("IoU_clip", (44, 160, 44)), ("AP_segm", (148, 103, 189)), ("grasps held", (140, 86, 75))]
     bar, gap, left, top, height = 22, 70, 60, 34, 200
     width = left + len(rows) * (len(keys) * bar + gap) + 20
-    img = Image.new("RGB", (max(width, 580), top + height + 60), (255, 255, 255))
+    img = Image.new("RGB", (max(width, 40 + 100 * len(keys)), top + height + 60), (255, 255, 255))
     d = ImageDraw.Draw(img)
     for y in range(0, 101, 25):
         yy = top + height - y * height / 100
@@ -414,8 +477,11 @@ def _bar_chart(rows: list[dict]) -> bytes:
         d.text((left - 30, yy - 6), str(y), fill=(0, 0, 0))
     x = left + gap // 2
     for e in rows:
-        m = dict(e["report"]["metrics"], AP_manifold=ranked(e["report"]))
+        held = (((e.get("grasps") or {}).get("figures") or {}).get("held_all") or {}).get("held")
+        m = dict(e["report"]["metrics"], AP_manifold=ranked(e["report"]), **{"grasps held": held})
         for j, (k, color) in enumerate(keys):
+            if k == "grasps held" and held is None:
+                continue
             v = m.get(k) or 0.0
             d.rectangle((x + j * bar, top + height - v * height / 100, x + (j + 1) * bar - 2, top + height),
                         fill=color)

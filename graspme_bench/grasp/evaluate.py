@@ -234,6 +234,15 @@ def image_jobs(subset_dir: Path, gt, tg: dict[int, list[Target]], image_ids: lis
              n, seed, approach, tuple(methods)) for i in image_ids if i in tg]
 
 
+def settings(seed: int, grasps_per_object: int, approach: str, class_agnostic: bool) -> dict:
+    """The protocol's settings as a report records them (the geometry's constants and the gripper
+    with the options): two reports with equal settings and version were made alike."""
+    return {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
+            "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
+            "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT, "min_part_height_m": MIN_HEIGHT,
+            "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()}
+
+
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
                approach: str = "top", scenes: int | None = None, class_agnostic: bool = False,
                workers: int = 1, progress: bool = False,
@@ -288,10 +297,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                          "images": len(image_ids), "objects": n_gt, "tried": sum(len(v) for v in tg.values()),
                          "matched": n_matched, "out_of_view": out_of_view},
-        "settings": {"seed": seed, "grasps_per_object": grasps_per_object, "approach": approach,
-                     "inward_m": INWARD, "table_clearance_m": TABLE_CLEARANCE,
-                     "free_margin_m": FREE_MARGIN, "max_shift_m": MAX_SHIFT, "min_part_height_m": MIN_HEIGHT,
-                     "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()},
+        "settings": settings(seed, grasps_per_object, approach, class_agnostic),
         "methods": {m: v for m, v in summarize(trials, gt.categories, seed).items() if m in methods},
         "trials": trials,
     }
