@@ -49,6 +49,8 @@ def official_digests(root: Path | None = None) -> dict:
 BASELINE_ENTRIES = (
     ("Oracle (ground truth)", "oracle", {}, "graspme-bench baseline run oracle"),
     ("Random (ground-truth boxes)", "random", {"seed": 0}, "graspme-bench baseline run random --seed 0"),
+    ("Axis (ground-truth masks)", "axis", {"masks": "ground_truth"},
+     "graspme-bench baseline run axis --masks ground_truth"),
 )
 
 

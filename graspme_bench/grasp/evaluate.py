@@ -130,7 +130,7 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
     instance id and the grasp pose (None where nothing is tried: no point of the manifold in
     the image, or nothing but the far plane or the table under the pixel). Also the scene's
     table size and objects."""
-    subset_dir, image, table_size, objects, tgts, n, seed, approach, methods = job
+    subset_dir, image, table_size, objects, tgts, n, seed, approach, methods, grasps = job
     depth_png = np.asarray(read_image(subset_dir, image["depth_file"]), dtype=np.float64)
     depth_m = depth_png * image["depth_scale"] / 1000.0
     far = float(image["far"])
@@ -138,12 +138,18 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
     opening = DEFAULT.opening
     planned: list[tuple[dict, int | None, GraspPose | None]] = []
     failed = {"held": False, "collided": False, "rise": 0.0, "no_surface": True}
+    slots, off = ({}, []) if grasps is None else assign(grasps, tgts, n, subset_dir, image, cam)
     for t in tgts:
         for code, method in enumerate(METHODS):
             if method not in methods:
                 continue
+            matched = t.matched if grasps is None else bool(slots.get(t.annotation_id))
             base = {"method": method, "image_id": image["id"], "annotation_id": t.annotation_id,
-                    "category_id": t.category_id, "matched": t.matched}
+                    "category_id": t.category_id, "matched": matched}
+            if method == "predictions" and grasps is not None:  # a planner's grasps of this object
+                planned += _planner_trials(slots.get(t.annotation_id, []), base, n, cam, depth_m, far,
+                                           approach, t.instance_id)
+                continue
             if t.points[method] is None:  # no prediction of this object: nothing is grasped
                 planned += [({**base, "uv": None, **failed, "no_surface": False, "unmatched": True},
                              None, None)] * n
@@ -166,7 +172,80 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
                                              g.position + g.closing * opening / 2]))
                 rec["fingers_uv"] = np.round(tips, 2).tolist()
                 planned.append((rec, t.instance_id, g))
+    for j, g in enumerate(off):  # on no object: it lifts nothing, a failed grasp of its own
+        planned.append(({"method": "predictions", "image_id": image["id"], "annotation_id": -1 - j,
+                         "category_id": None, "matched": False, "uv": list(g.uv), **failed,
+                         "no_surface": False, "off_object": True, "grasp": g.index}, None, None))
     return planned, table_size, objects
+
+
+def assign(grasps: list, tgts: list[Target], n: int, subset_dir: str, image: dict, cam: Camera):
+    """A planner's grasps of one image to the objects under them: the first n * (objects in
+    view) by score (ties in file order) are taken, each given to the object its centre pixel
+    shows in the segmentation (a pose: its translation's pixel); an object keeps its first n.
+    Returns {annotation id: [grasps]} and the taken grasps on no object in view."""
+    seg = np.asarray(read_image(subset_dir, image["segmentation_file"]))
+    h, w = seg.shape[:2]
+    by_instance = {t.instance_id: t.annotation_id for t in tgts}
+    slots: dict[int, list] = {}
+    off = []
+    for g in sorted(grasps, key=lambda g: (-g.score, g.index))[:n * len(tgts)]:
+        u, v = _pixel_of(g, cam)
+        inside = 0 <= u < w and 0 <= v < h
+        ann = by_instance.get(int(seg[int(v), int(u)])) if inside else None
+        if ann is None:
+            off.append(g if g.kind == "rectangles" else _with_uv(g, u, v))
+        elif len(slots.setdefault(ann, [])) < n:
+            slots[ann].append(g)
+    return slots, off
+
+
+def _pixel_of(g, cam: Camera) -> tuple[float, float]:
+    if g.kind == "rectangles":
+        return g.uv
+    x = cam.K @ np.asarray(g.translation)
+    return float(x[0] / x[2]), float(x[1] / x[2])
+
+
+def _with_uv(g, u: float, v: float):
+    from dataclasses import replace
+
+    return replace(g, uv=(round(u, 2), round(v, 2)))
+
+
+def pose_in_world(g, cam: Camera) -> GraspPose:
+    """A 6-DoF grasp (camera frame, GraspNet's columns approach, closing, cross) as ours (world,
+    columns closing, jaw, approach)."""
+    R, t = cam.world_to_camera[:3, :3], cam.world_to_camera[:3, 3]
+    gn = np.asarray(g.rotation)
+    ours = R.T @ np.column_stack([gn[:, 1], gn[:, 2], gn[:, 0]])
+    return GraspPose(R.T @ (np.asarray(g.translation) - t), ours)
+
+
+def _planner_trials(mine: list, base: dict, n: int, cam: Camera, depth_m: np.ndarray, far: float,
+                    approach: str, instance_id: int) -> list:
+    """One object's n slots of a planner's grasps: each grasp tried, the missing ones failed."""
+    failed = {"held": False, "collided": False, "rise": 0.0, "no_surface": False}
+    out = []
+    for g in mine:
+        u, v = _pixel_of(g, cam)
+        rec = {**base, "uv": [round(u, 2), round(v, 2)], "grasp": g.index}
+        if g.kind == "poses":  # executed as given: the planner chose every degree of freedom
+            pose = pose_in_world(g, cam)
+        else:  # a rectangle is a pixel and a direction: lifted and put down as a manifold point
+            uv = np.array([u, v])
+            z = float(depth_at(depth_m, uv[None])[0])
+            if z >= far * 0.999 or cam.lift(uv[None], np.array([z]))[0, 2] <= MIN_HEIGHT:
+                out.append(({**rec, **failed, "no_surface": True}, None, None))
+                continue
+            pose = grasp_pose(cam, uv, np.asarray(g.direction), z, approach, gripper=DEFAULT,
+                              depth_image=depth_m)
+        tips = cam.project(np.stack([pose.position - pose.closing * DEFAULT.opening / 2,
+                                     pose.position + pose.closing * DEFAULT.opening / 2]))
+        rec["fingers_uv"] = np.round(tips, 2).tolist()
+        out.append((rec, instance_id, pose))
+    out += [({**base, "uv": None, **failed, "unmatched": True}, None, None)] * (n - len(mine))
+    return out
 
 
 def _image_trials(job: tuple) -> list[dict]:
@@ -227,11 +306,13 @@ def summarize(trials: list[dict], categories: dict[int, dict], seed: int = 0) ->
 
 
 def image_jobs(subset_dir: Path, gt, tg: dict[int, list[Target]], image_ids: list[int], n: int, seed: int,
-               approach: str, methods: tuple[str, ...] = METHODS) -> list[tuple]:
-    """One job per image with a target: what plan() and _image_trials() need."""
+               approach: str, methods: tuple[str, ...] = METHODS, planned: dict | None = None) -> list[tuple]:
+    """One job per image with a target: what plan() and _image_trials() need. `planned`: a
+    grasp planner's grasps by image id (planner_grasps.py), in place of manifold predictions."""
     tables, objects = scene_objects(subset_dir, {scene_index(i) for i in tg})  # by scene index
     return [(str(subset_dir), gt.images[i], tables[scene_index(i)], objects.get(scene_index(i), []), tg[i],
-             n, seed, approach, tuple(methods)) for i in image_ids if i in tg]
+             n, seed, approach, tuple(methods), None if planned is None else planned.get(i, []))
+            for i in image_ids if i in tg]
 
 
 def settings(seed: int, grasps_per_object: int, approach: str, class_agnostic: bool) -> dict:
@@ -243,13 +324,61 @@ def settings(seed: int, grasps_per_object: int, approach: str, class_agnostic: b
             "class_agnostic": class_agnostic, "gripper": DEFAULT.to_dict()}
 
 
+def _inputs(path: Path, gt, chosen: set, seed: int, class_agnostic: bool, log):
+    """What is tried: manifold predictions (matched to the objects), or a grasp planner's file
+    (planner_grasps.py). Returns (kind, planner grasps by image or None, SHA-256, targets,
+    objects out of view)."""
+    from graspme_bench.grasp.planner_grasps import is_grasp_file, read_grasps
+    from graspme_bench.score.api import load_predictions
+    from graspme_bench.score.validate import read_json
+
+    value, digest = read_json(path)
+    if not is_grasp_file(value):
+        preds = load_predictions(path, gt, parsed=(value, digest))
+        for w in preds.warnings:
+            log(f"warning: {w}")
+        tg, out_of_view = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed,
+                                  class_agnostic, chosen)
+        if not sum(t.matched for v in tg.values() for t in v):
+            log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
+                ">= 0.5): the predictions grasp nothing")
+        return "manifolds", None, digest, tg, out_of_view
+    kind, grasps = read_grasps(value, gt.images, gt.subset_dir, DEFAULT.opening)
+    _check_openings(grasps, gt)
+    planned: dict[int, list] = {}
+    for g in grasps:
+        if g.image_id in chosen:
+            planned.setdefault(g.image_id, []).append(g)
+    tg, out_of_view = targets(gt, [], seed, class_agnostic, chosen)
+    return kind, planned, digest, tg, out_of_view
+
+
+def _check_openings(grasps: list, gt) -> None:
+    """A rectangle's opening in metres at the depth under its centre must fit the gripper's
+    stroke (one line naming the first that does not)."""
+    depths: dict[int, np.ndarray] = {}
+    for g in grasps:
+        if g.kind != "rectangles":
+            continue
+        image = gt.images[g.image_id]
+        if g.image_id not in depths:
+            png = np.asarray(read_image(gt.subset_dir, image["depth_file"]), dtype=np.float64)
+            depths[g.image_id] = png * image["depth_scale"] / 1000.0
+        z = float(depth_at(depths[g.image_id], np.array([g.uv]))[0])
+        if z >= float(image["far"]) * 0.999:
+            continue  # nothing under it: it fails without a trial
+        metres = g.opening_px * z / float(image["K"][0][0])
+        if metres > DEFAULT.opening + 1e-9:
+            raise GraspmeError(f"grasp {g.index}: opening {g.opening_px:g} px is {metres:.3f} m at its "
+                               f"depth, wider than the gripper's {DEFAULT.opening:g} m stroke")
+
+
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
                approach: str = "top", scenes: int | None = None, class_agnostic: bool = False,
                workers: int = 1, progress: bool = False,
                log: Callable[[str], None] = _log.info, methods: tuple[str, ...] = METHODS) -> dict:
-    """The report (a JSON-able dict; no timings, so the same inputs give the same bytes)."""
-    from graspme_bench.score.api import load_predictions
-
+    """The report (a JSON-able dict; no timings, so the same inputs give the same bytes).
+    `preds_path`: manifold predictions, or a grasp planner's file (planner_grasps.py)."""
     subset_dir = Path(subset_dir)
     if approach not in APPROACHES:
         raise GraspmeError(f"unknown approach {approach!r}; known: {', '.join(APPROACHES)}")
@@ -257,20 +386,13 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         if not (subset_dir / f).is_file():
             raise GraspmeError(f"no {f} in {subset_dir}: give a subset folder made by generate")
     gt = load_ground_truth(subset_dir)
-    preds = load_predictions(Path(preds_path), gt)
-    for w in preds.warnings:
-        log(f"warning: {w}")
     image_ids = sorted(gt.images)[:scenes] if scenes else sorted(gt.images)
     chosen = set(image_ids)
-    tg, out_of_view = targets(gt, [r for r in preds.records if r["image_id"] in chosen], seed, class_agnostic,
-                              chosen)
+    kind, planned, digest, tg, out_of_view = _inputs(Path(preds_path), gt, chosen, seed, class_agnostic, log)
     n_matched = sum(t.matched for v in tg.values() for t in v)
-    if not n_matched:
-        log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
-            ">= 0.5): the predictions grasp nothing")
     if set(methods) - set(METHODS):
         raise GraspmeError(f"unknown methods {sorted(set(methods) - set(METHODS))}; known: {METHODS}")
-    jobs = image_jobs(subset_dir, gt, tg, image_ids, grasps_per_object, seed, approach, methods)
+    jobs = image_jobs(subset_dir, gt, tg, image_ids, grasps_per_object, seed, approach, methods, planned)
     trials: list[dict] = []
     t0 = time.perf_counter()
     bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)
@@ -291,9 +413,14 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     if out_of_view:
         log(f"{out_of_view} objects left out: their true manifold lies wholly outside the image")
     n_gt = sum(1 for a in gt.coco["annotations"] if a["image_id"] in chosen)
+    if planned is not None:
+        n_matched = len({(t["image_id"], t["annotation_id"]) for t in trials
+                         if t["method"] == "predictions" and t["matched"]})
+        off = sum(1 for t in trials if t.get("off_object"))
+        log(f"{n_matched} objects with a planned grasp on them; {off} of the grasps tried lie on no object")
     return {
         "grasp_eval_version": REPORT_VERSION,
-        "predictions": {"file": Path(preds_path).name, "sha256": preds.sha256},
+        "predictions": {"file": Path(preds_path).name, "sha256": digest, "kind": kind},
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                          "images": len(image_ids), "objects": n_gt, "tried": sum(len(v) for v in tg.values()),
                          "matched": n_matched, "out_of_view": out_of_view},

@@ -1,0 +1,135 @@
+"""Grasps from any grasp planner, as `grasp-eval` takes them beside manifold predictions
+(docs/GRASPING.md, "Any grasp planner"). Two formats, each a JSON object
+{"format": ..., "grasps": [...]}:
+
+- `rectangles` (planar grasps in the image, Cornell's and Jacquard's five numbers): image_id,
+  center [x, y] (pixels, COCO's continuous coordinates: the image spans 0..W), angle (degrees:
+  the direction the fingers close along, from the image's +x axis towards +y, i.e. clockwise as
+  the image is shown; 0 and 180 are the same grasp), opening (pixels between the fingers),
+  jaw (pixels: the fingers' size across the opening), score.
+- `poses` (6-DoF gripper poses in the camera frame, GraspNet-1Billion's convention): image_id,
+  translation [x, y, z] (metres, the camera frame of the image's world_to_camera: x right, y down,
+  z forward, OpenCV's), rotation [[3], [3], [3]] (rows of the matrix whose columns are the
+  approach direction, the closing direction and their cross product), width (metres between the
+  fingers), score.
+
+Checked as untrusted input: every defect is named in one line with the grasp's index."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from graspme_bench.errors import GraspmeError
+
+FORMATS = ("rectangles", "poses")
+MAX_GRASPS_PER_IMAGE = 100
+ROTATION_TOLERANCE = 1e-3  # |R^T R - I| and |det R - 1| beyond this: not a rotation
+FIELDS = {"rectangles": ("image_id", "center", "angle", "opening", "jaw", "score"),
+          "poses": ("image_id", "translation", "rotation", "width", "score")}
+
+
+@dataclass(frozen=True)
+class PlannedGrasp:
+    index: int  # in the file
+    image_id: int
+    score: float
+    kind: str  # rectangles or poses
+    uv: tuple[float, float]  # rectangles: the centre; poses: the translation's projection (later)
+    direction: tuple[float, float] | None = None  # rectangles: the jaw axis in the image (unit)
+    opening_px: float | None = None
+    translation: tuple[float, float, float] | None = None  # poses, camera frame (m)
+    rotation: tuple[tuple[float, ...], ...] | None = None  # poses: rows, columns approach, closing, cross
+    width_m: float | None = None
+
+
+def is_grasp_file(value) -> bool:
+    return isinstance(value, dict) and "format" in value and "grasps" in value
+
+
+def _finite(v) -> bool:
+    return type(v) in (int, float) and math.isfinite(v)
+
+
+def _vector(v, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(_finite(x) for x in v)
+
+
+def _bad(i: int, text: str) -> GraspmeError:
+    return GraspmeError(f"grasp {i}: {text}")
+
+
+def _rectangle(i: int, g: dict, image_id: int, score: float) -> PlannedGrasp:
+    if not _vector(g["center"], 2):
+        raise _bad(i, "center must be [x, y], two finite numbers (pixels)")
+    for key in ("angle", "opening", "jaw"):
+        if not _finite(g[key]):
+            raise _bad(i, f"{key} must be a finite number")
+    if g["opening"] <= 0 or g["jaw"] <= 0:
+        raise _bad(i, "opening and jaw must be positive (pixels)")
+    a = math.radians(g["angle"])
+    closing = (math.cos(a), math.sin(a))
+    return PlannedGrasp(i, image_id, score, "rectangles", (float(g["center"][0]), float(g["center"][1])),
+                        (-closing[1], closing[0]), float(g["opening"]))
+
+
+def _pose(i: int, g: dict, image_id: int, score: float, stroke: float) -> PlannedGrasp:
+    if not _vector(g["translation"], 3):
+        raise _bad(i, "translation must be [x, y, z], three finite numbers (metres)")
+    r = g["rotation"]
+    if not (isinstance(r, list) and len(r) == 3 and all(_vector(row, 3) for row in r)):
+        raise _bad(i, "rotation must be a 3 x 3 matrix of finite numbers (three rows of three)")
+    R = np.asarray(r, dtype=float)
+    off = float(np.abs(R.T @ R - np.eye(3)).max())
+    if off > ROTATION_TOLERANCE or abs(np.linalg.det(R) - 1) > ROTATION_TOLERANCE:
+        raise _bad(i, f"rotation is not a rotation (R^T R differs from I by {off:.3g}, "
+                      f"det {np.linalg.det(R):.3g})")
+    if not _finite(g["width"]) or g["width"] <= 0:
+        raise _bad(i, "width must be a positive finite number (metres)")
+    if g["width"] > stroke + 1e-9:
+        raise _bad(i, f"width {g['width']:g} m is wider than the gripper's {stroke:g} m stroke")
+    if g["translation"][2] <= 0:
+        raise _bad(i, "translation is behind the camera (z <= 0): poses are in the camera frame")
+    return PlannedGrasp(i, image_id, score, "poses", (0.0, 0.0),
+                        translation=tuple(map(float, g["translation"])),
+                        rotation=tuple(tuple(map(float, row)) for row in r), width_m=float(g["width"]))
+
+
+def read_grasps(value: dict, images: dict[int, dict], subset_dir: Path,
+                stroke: float) -> tuple[str, list[PlannedGrasp]]:
+    """The format and the checked grasps of a parsed grasp file."""
+    kind = value.get("format")
+    if kind not in FORMATS:
+        raise GraspmeError(f"format {kind!r} is not one of {', '.join(FORMATS)} (docs/GRASPING.md)")
+    unknown = set(value) - {"format", "grasps"}
+    if unknown:
+        raise GraspmeError(f"top level: unknown field {sorted(unknown)[0]!r} (allowed: format, grasps)")
+    if not isinstance(value["grasps"], list):
+        raise GraspmeError("\"grasps\" must be a list")
+    out, per_image = [], {}
+    fields = FIELDS[kind]
+    for i, g in enumerate(value["grasps"]):
+        if not isinstance(g, dict):
+            raise _bad(i, "must be an object")
+        missing = [f for f in fields if f not in g]
+        if missing:
+            raise _bad(i, f"missing field {missing[0]!r} ({kind}: {', '.join(fields)})")
+        extra = sorted(set(g) - set(fields))
+        if extra:
+            raise _bad(i, f"unknown field {extra[0]!r} ({kind}: {', '.join(fields)})")
+        image_id = g["image_id"]
+        if type(image_id) is not int or image_id not in images:
+            raise _bad(i, f"image_id {image_id!r} is not an image of {subset_dir} (a grasps file for other "
+                          f"scenes?)")
+        if not _finite(g["score"]):
+            raise _bad(i, "score must be a finite number")
+        per_image[image_id] = per_image.get(image_id, 0) + 1
+        if per_image[image_id] > MAX_GRASPS_PER_IMAGE:
+            raise _bad(i, f"more than {MAX_GRASPS_PER_IMAGE} grasps for image {image_id}")
+        score = float(g["score"])
+        out.append(_rectangle(i, g, image_id, score) if kind == "rectangles" else
+                   _pose(i, g, image_id, score, stroke))
+    return kind, out
