@@ -10,8 +10,8 @@ FIXTURES = Path(__file__).resolve().parent / "fixtures"
 # `pytest -m "not slow"` leaves them out for iterating; CI and the README's command run them all.
 SLOW_MODULES = {"test_maskrcnn", "test_gpu_reference", "test_grasp", "test_check_grasps", "test_readme_tour",
                 "test_cpu_independence", "test_ultralytics_plugin", "test_ray_executor", "test_reliability",
-                "test_objects", "test_grasp_track", "test_at_rest", "test_drop", "test_torch_data",
-                "test_collision_geometry"}
+                "test_objects", "test_grasp_track", "test_planner_grasps", "test_at_rest", "test_drop",
+                "test_torch_data", "test_collision_geometry"}
 
 
 def pytest_collection_modifyitems(config, items):

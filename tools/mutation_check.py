@@ -246,6 +246,15 @@ MUTATIONS = [
      "if k in ours and ours[k].shape == t.shape\n", "if k in ours\n", "tests/test_maskrcnn.py -k init_loads"),
     ("--init: COCO's predictors loaded where the shapes fit", "graspme_bench/baselines/maskrcnn/train.py",
      "and (ours_run or not k.startswith(_PREDICTORS))]", "]", "tests/test_maskrcnn.py -k init_loads"),
+    ("grasp poses: GraspNet's closing axis read the wrong way round",
+     "graspme_bench/grasp/evaluate.py", "np.column_stack([gn[:, 1], gn[:, 2], gn[:, 0]])",
+     "np.column_stack([-gn[:, 1], -gn[:, 2], gn[:, 0]])", "tests/test_planner_grasps.py -k same_trials"),
+    ("planner grasps: an object without a grasp on it not counted as failed",
+     "graspme_bench/grasp/evaluate.py", "* (n - len(mine))", "* 0", "tests/test_planner_grasps.py -k no_object"),
+    ("grasp protocol 1.5: an unmatched object left out instead of failed",
+     "graspme_bench/grasp/evaluate.py", """                             None, None)] * n
+                continue""", """                             None, None)] * 0
+                continue""", "tests/test_grasp.py -k match_nothing"),
     ("ultralytics plugin: class ids read from 0 (save_json writes the index + 1)",
      "graspme_bench/baselines/ultralytics_yolo.py", 'segs, index_base="1")', 'segs, index_base="0")',
      "tests/test_ultralytics_plugin.py"),

@@ -180,24 +180,49 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
 
 
 def assign(grasps: list, tgts: list[Target], n: int, subset_dir: str, image: dict, cam: Camera):
-    """A planner's grasps of one image to the objects under them: the first n * (objects in
+    """A planner's grasps of one image to the objects they are for: the first n * (objects in
     view) by score (ties in file order) are taken, each given to the object its centre pixel
-    shows in the segmentation (a pose: its translation's pixel); an object keeps its first n.
-    Returns {annotation id: [grasps]} and the taken grasps on no object in view."""
+    shows in the segmentation (a pose: its translation's pixel), or else to the object with a
+    pixel nearest that one within half the grasp's opening (the fingers straddle it); an object
+    keeps its first n. Returns {annotation id: [grasps]} and the taken grasps on no object."""
     seg = np.asarray(read_image(subset_dir, image["segmentation_file"]))
-    h, w = seg.shape[:2]
     by_instance = {t.instance_id: t.annotation_id for t in tgts}
     slots: dict[int, list] = {}
     off = []
     for g in sorted(grasps, key=lambda g: (-g.score, g.index))[:n * len(tgts)]:
         u, v = _pixel_of(g, cam)
-        inside = 0 <= u < w and 0 <= v < h
-        ann = by_instance.get(int(seg[int(v), int(u)])) if inside else None
+        ann = _object_at(seg, u, v, _half_opening_px(g, cam, v), by_instance)
         if ann is None:
             off.append(g if g.kind == "rectangles" else _with_uv(g, u, v))
         elif len(slots.setdefault(ann, [])) < n:
             slots[ann].append(g)
     return slots, off
+
+
+def _half_opening_px(g, cam: Camera, v: float) -> float:
+    if g.kind == "rectangles":
+        return g.opening_px / 2
+    return g.width_m / 2 * float(cam.K[0, 0]) / g.translation[2]
+
+
+def _object_at(seg: np.ndarray, u: float, v: float, radius: float, by_instance: dict) -> int | None:
+    """The annotation of the object at pixel (u, v), or of the one nearest it within `radius` px."""
+    h, w = seg.shape[:2]
+    r = int(np.ceil(max(radius, 0.0)))
+    c0, r0 = int(np.floor(u)), int(np.floor(v))
+    if 0 <= c0 < w and 0 <= r0 < h and int(seg[r0, c0]) in by_instance:
+        return by_instance[int(seg[r0, c0])]
+    rows = slice(max(r0 - r, 0), min(r0 + r + 1, h))
+    cols = slice(max(c0 - r, 0), min(c0 + r + 1, w))
+    window = seg[rows, cols]
+    ys, xs = np.nonzero(np.isin(window, list(by_instance)))
+    if not len(ys):
+        return None
+    d2 = (xs + cols.start + 0.5 - u) ** 2 + (ys + rows.start + 0.5 - v) ** 2
+    best = np.lexsort((window[ys, xs], d2))[0]  # nearest; equal distances: the lower id
+    if d2[best] > radius ** 2:
+        return None
+    return by_instance[int(window[ys[best], xs[best]])]
 
 
 def _pixel_of(g, cam: Camera) -> tuple[float, float]:
