@@ -489,8 +489,12 @@ def _run_baseline(plugin, options: dict, data: Path, subset: str | None, output:
     sdir = open_subset(data, subset)
     _writable(output, tuple(v for v in options.values() if isinstance(v, Path)))
     preds = registry.run(plugin, sdir, options)
-    write_bytes_atomic(output, dumps(preds))
-    click.echo(f"wrote {len(preds)} predictions of {plugin.name} to {output}", err=True)
+    kind = getattr(plugin, "output", "predictions")
+    if kind == "predictions":
+        write_bytes_atomic(output, dumps(preds))
+    else:  # a grasp planner: the grasp file grasp-eval takes (docs/GRASPING.md)
+        write_bytes_atomic(output, dumps({"format": kind, "grasps": preds}))
+    click.echo(f"wrote {len(preds)} {kind} of {plugin.name} to {output}", err=True)
 
 
 @baseline.group("train", cls=PluginCommands, action="train", common=[
