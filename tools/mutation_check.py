@@ -250,7 +250,8 @@ MUTATIONS = [
      "graspme_bench/grasp/evaluate.py", "np.column_stack([gn[:, 1], gn[:, 2], gn[:, 0]])",
      "np.column_stack([-gn[:, 1], -gn[:, 2], gn[:, 0]])", "tests/test_planner_grasps.py -k same_trials"),
     ("planner grasps: an object without a grasp on it not counted as failed",
-     "graspme_bench/grasp/evaluate.py", "* (n - len(mine))", "* 0", "tests/test_planner_grasps.py -k no_object"),
+     "graspme_bench/grasp/evaluate.py", "* (n - len(mine))", "* 0",
+     "tests/test_planner_grasps.py -k no_object"),
     ("grasp protocol 1.5: an unmatched object left out instead of failed",
      "graspme_bench/grasp/evaluate.py", """                             None, None)] * n
                 continue""", """                             None, None)] * 0
