@@ -927,7 +927,7 @@ def leaderboard_record_official(data, root) -> None:
     if not rep.ok or not any("compared with splits/" in line for line in rep.lines):
         raise GraspmeError(f"{data} is not verified official data: {(rep.problems or rep.lines)[0]}")
     meta = json.loads((data / DATASET_FILE).read_bytes())
-    root = root or lb.board_dir()
+    root = root or lb.board_dir(writing=True)
     table = lb.official_digests(root)
     for subset, n in meta["subsets"].items():
         spec_n = get_split(meta["split"]).subset_size(subset)

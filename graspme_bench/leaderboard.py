@@ -35,14 +35,29 @@ ENTRY_KEYS = ("method", "url", "config", "split", "subset", "seed", "date", "met
               "dataset_sha256", "split_spec_sha256", "predictions_sha256", "report")
 
 
-def board_dir() -> Path:
-    """leaderboard/ of the source checkout (entries are edited there and committed)."""
-    return data_dir("splits").parent / "leaderboard"
+def board_dir(writing: bool = False) -> Path:
+    """The leaderboard folder when no --root is given: ./leaderboard when the current folder has
+    one (a checkout, or a clone of the board a submitter works in), else the source checkout's
+    (an editable install). From a wheel the board it ships (graspme_bench/_data/leaderboard) is
+    read only: a command that writes says so instead of writing inside site-packages."""
+    here = Path.cwd() / "leaderboard"
+    if (here / "entries").is_dir():
+        return here
+    shipped = data_dir("leaderboard")
+    if writing and shipped.parent.name == "_data":
+        raise GraspmeError(f"no leaderboard/ folder here ({Path.cwd()}) to write to, and the one this "
+                           f"installed package ships is read only: run in a clone of the benchmark "
+                           f"(its leaderboard/) or give --root DIR")
+    return shipped
 
 
 def official_digests(root: Path | None = None) -> dict:
-    p = (root or board_dir()) / "official.json"
-    return json.loads(p.read_bytes()) if p.exists() else {}
+    """The official subsets' annotations digests: root's official.json, else the one shipped
+    with the package (the benchmark's, in a wheel too)."""
+    for p in ((root or board_dir()) / "official.json", data_dir("leaderboard") / "official.json"):
+        if p.exists():
+            return json.loads(p.read_bytes())
+    return {}
 
 
 # The built-in entries: (method, baseline, options, config shown on the board)
@@ -150,7 +165,7 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
     problems = check_entry(entry, official_digests(root))
     if problems:
         raise GraspmeError(f"not added: {problems[0]}")
-    root = root or board_dir()
+    root = root or board_dir(writing=True)
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
     for given in (report_path, floor_path, grasps_path):
         if given is not None and Path(given).resolve() == path.resolve():
@@ -334,7 +349,7 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info,
                             workers: int = 1) -> list[Path]:
     """(Re)write the oracle and random entries of every official test subset found in `data`,
     with their grasp figures (the official grasp protocol) unless `grasps` is False."""
-    root = root or board_dir()
+    root = root or board_dir(writing=True)
     written = []
     for split in SPLITS:
         sdir = find_subset(Path(data), split, "test")
@@ -407,7 +422,7 @@ def _scored(e: dict) -> str:
 
 
 def render(root: Path | None = None) -> Path:
-    root = root or board_dir()
+    root = root or board_dir(writing=True)
     entries = [e for _, e in load_entries(root) if e]
     lines = ["# graspme-bench leaderboard", "",
              "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",

@@ -116,7 +116,7 @@ def test_an_edited_grasp_figure_is_caught_and_rescore_runs_the_protocol_again(ma
     assert all("grasps" in json.loads(p.read_text()) for p in paths)
     r = runner.invoke(cli, ["leaderboard", "check", "--root", str(root), "--rescore", str(data),
                             "--workers", "2"])
-    assert r.exit_code == 0 and r.output.count("same numbers") == 2, r.output  # another worker count
+    assert r.exit_code == 0 and r.output.count("same numbers") == 3, r.output  # another worker count
 
     entry = json.loads(paths[1].read_text())
     entry["grasps"]["figures"]["held_all"]["held"] += 5.0

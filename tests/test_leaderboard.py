@@ -95,12 +95,14 @@ def test_rescore_remakes_and_rescores_reproducible_entries(board, part_root):
     r = runner.invoke(cli, ["leaderboard", "remake-baselines", str(data), "--root", str(root), "--no-grasps"])
     assert r.exit_code == 0, r.output
     paths = sorted((root / "entries").glob("part-test-*.json"))
-    assert [p.name for p in paths] == ["part-test-oracle-ground-truth.json",
+    assert [p.name for p in paths] == ["part-test-axis-ground-truth-masks.json",
+                                       "part-test-oracle-ground-truth.json",
                                        "part-test-random-ground-truth-boxes.json"]
     r = runner.invoke(cli, ["leaderboard", "check", "--root", str(root), "--rescore", str(data)])
     assert r.exit_code == 0, r.output
-    assert r.output.count("same numbers") == 2 and "2 entries, all valid" in r.output
+    assert r.output.count("same numbers") == 3 and "3 entries, all valid" in r.output
 
+    paths = paths[1:]  # the oracle and random entries
     entry = json.loads(paths[1].read_text())
     entry["report"]["metrics"]["mDist"] -= 1.0  # a better number than the predictions give
     entry["entry_sha256"] = lb._digest(entry)

@@ -1,0 +1,69 @@
+"""The package as a user installs it from a wheel, outside the checkout (issue 44): the shipped
+leaderboard and official digests travel with it, `leaderboard check` reads them, and a command
+that would write into site-packages says so instead."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    pytest.importorskip("hatchling", reason="hatchling is not installed (the test extra has it)")
+    tmp = tmp_path_factory.mktemp("wheel")
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                        "-w", str(tmp / "dist"), str(ROOT)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    wheel, = (tmp / "dist").glob("graspme_bench-*.whl")
+    site = tmp / "site"
+    r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site),
+                        str(wheel)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    work = tmp / "elsewhere"  # a folder with no leaderboard/ in it
+    work.mkdir()
+    return site, work
+
+
+def _run(site, cwd, *args):
+    env = {**os.environ, "PYTHONPATH": str(site)}  # before the checkout's editable install
+    return subprocess.run([sys.executable, "-m", "graspme_bench", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_the_wheel_checks_the_board_it_ships(installed):
+    site, work = installed
+    shipped = site / "graspme_bench" / "_data" / "leaderboard"
+    assert (shipped / "official.json").is_file()
+    n = len(list((shipped / "entries").glob("*.json")))
+    assert n == len(list((ROOT / "leaderboard" / "entries").glob("*.json"))) > 0
+    r = subprocess.run([sys.executable, "-c", "import graspme_bench; print(graspme_bench.__file__)"],
+                       cwd=work, env={**os.environ, "PYTHONPATH": str(site)}, capture_output=True, text=True)
+    assert r.stdout.strip().startswith(str(site))  # the wheel's package, not the checkout's
+    r = _run(site, work, "leaderboard", "check")
+    assert r.returncode == 0 and f"{n} entries, all valid" in r.stdout, r.stdout + r.stderr
+
+
+def test_from_a_wheel_a_writing_command_needs_a_folder_to_write_to(installed, tmp_path):
+    site, work = installed
+    r = _run(site, work, "leaderboard", "render")
+    lines = [x for x in (r.stdout + r.stderr).splitlines() if x.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and "read only" in lines[0], r.stdout + r.stderr
+    shipped = site / "graspme_bench" / "_data" / "leaderboard" / "README.md"
+    assert shipped.read_bytes() == (ROOT / "leaderboard" / "README.md").read_bytes()  # not written
+    board = tmp_path / "board"
+    (board / "entries").mkdir(parents=True)
+    r = _run(site, work, "leaderboard", "render", "--root", str(board))
+    assert r.returncode == 0 and (board / "README.md").is_file(), r.stderr
+    # a clone of the board in the current folder is the default root
+    r = _run(site, tmp_path, "leaderboard", "check")
+    assert r.returncode == 0, r.stdout + r.stderr  # tmp_path/leaderboard is not there: the shipped one
+    (tmp_path / "leaderboard").symlink_to(board, target_is_directory=True)
+    r = _run(site, tmp_path, "leaderboard", "check")
+    assert r.returncode == 0 and "0 entries, all valid" in r.stdout
+    assert json.loads((site / "graspme_bench" / "_data" / "leaderboard" / "official.json").read_text())
