@@ -856,6 +856,22 @@ def leaderboard_add(report, method, url, config, floor, grasps, root) -> None:
     click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps)}")
 
 
+@leaderboard.command("add-planner")
+@click.argument("grasps", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", required=True, help="The planner's name as it should appear.")
+@click.option("--url", default="", help="Link to the paper or code.")
+@click.option("--config", default="", help="Configuration, in a few words.")
+@_root_option
+def leaderboard_add_planner(grasps, method, url, config, root) -> None:
+    """Add a grasp planner (rectangles or 6-DoF poses, no manifolds): GRASPS is the report
+    `grasp-eval PLANNER_FILE --official --json GRASPS` wrote; the entry holds its grasp figures."""
+    from graspme_bench import leaderboard as lb
+    from graspme_bench.planner_board import add_planner
+
+    root = root or lb.board_dir(writing=True)
+    click.echo(f"wrote {add_planner(grasps, method, url, config, root, lb.official_digests(root))}")
+
+
 @leaderboard.command("render")
 @_root_option
 def leaderboard_render(root) -> None:
@@ -884,7 +900,9 @@ def leaderboard_check(root, rescore_data, workers) -> None:
     if root is not None and not (Path(root) / "entries").is_dir():
         raise GraspmeError(f"no leaderboard at {root} (no entries/ folder in it)")
     problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True), workers=_cores(workers))
-    n = len(lb.load_entries(root))
+    from graspme_bench.planner_board import load_planner_entries
+
+    n = len(lb.load_entries(root)) + len(load_planner_entries(root or lb.board_dir()))
     for p in problems:
         click.echo(f"FAIL {p}")
     click.echo(f"{n} entries, {'all valid' if not problems else f'{len(problems)} problem(s)'}")
@@ -904,9 +922,13 @@ def leaderboard_remake_baselines(data, root, no_grasps, workers) -> None:
     benchmark version) or a new grasp protocol.
     """
     from graspme_bench import leaderboard as lb
+    from graspme_bench.planner_board import remake_planner_entries
 
-    lb.remake_baseline_entries(data, root, log=lambda m: click.echo(m, err=True), grasps=not no_grasps,
-                               workers=_cores(workers))
+    log = lambda m: click.echo(m, err=True)  # noqa: E731
+    lb.remake_baseline_entries(data, root, log=log, grasps=not no_grasps, workers=_cores(workers))
+    if not no_grasps:  # the grasp planners' entries are grasp figures alone
+        board = root or lb.board_dir(writing=True)
+        remake_planner_entries(data, board, lb.official_digests(board), _cores(workers), log)
 
 
 @leaderboard.command("record-official")

@@ -17,11 +17,11 @@ import datetime
 import hashlib
 import json
 import logging
-import re
 from pathlib import Path
 
 from PIL import Image, ImageDraw
 
+from graspme_bench.board_shared import GRASP_COLUMNS, find_subset, grasp_cells, slug
 from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic, write_json_atomic
@@ -83,10 +83,6 @@ def _digest(entry: dict) -> str:
     body = {k: entry[k] for k in ENTRY_KEYS}
     body.update({k: entry[k] for k in OPTIONAL_KEYS if k in entry})
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
-
-
-def slug(text: str) -> str:
-    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "method"
 
 
 def make_entry(report: dict, method: str, url: str = "", config: str = "",
@@ -252,18 +248,23 @@ def check(root: Path | None = None, rescore_data: Path | None = None,
                 found = rescore_entry(e, sdir, workers)
                 log(f"{p.name}: re-scored on {sdir}: {'same numbers' if not found else found[0]}")
         problems += [f"{p.name}: {x}" for x in found]
+    return problems + _check_planners(root or board_dir(), official, rescore_data, log, workers)
+
+
+def _check_planners(root: Path, official: dict, rescore_data, log, workers: int) -> list[str]:
+    """The grasp planners' entries (planner_board.py), re-run with --rescore where reproducible."""
+    from graspme_bench.planner_board import check_planner_entry, load_planner_entries, rescore_planner
+
+    problems = []
+    for p, e in load_planner_entries(root):
+        found = check_planner_entry(e, official)
+        if not found and rescore_data is not None and "reproduce" in e:
+            sdir = find_subset(Path(rescore_data), e["split"], e["subset"])
+            if sdir is not None:
+                found = rescore_planner(e, sdir, workers, log)
+                log(f"planners/{p.name}: re-run on {sdir}: {'same numbers' if not found else found[0]}")
+        problems += [f"planners/{p.name}: {x}" for x in found]
     return problems
-
-
-def find_subset(data: Path, split: str, subset: str) -> Path | None:
-    """<data>/<split>/<subset>, or <data>/<subset> when data is a dataset folder of `split`."""
-    from graspme_bench.dataset.layout import DATASET_FILE, is_dataset, is_subset
-
-    for ds in (data / split, data):
-        if is_dataset(ds) and is_subset(ds / subset):
-            if json.loads((ds / DATASET_FILE).read_bytes()).get("split") == split:
-                return ds / subset
-    return None
 
 
 def baseline_predictions(baseline: str, options: dict, subset_dir: Path) -> bytes:
@@ -402,28 +403,17 @@ def _cells(report_like: dict) -> list[str]:
     return [_fmt(rank, k) for k, _ in RANK_COLUMNS] + [_fmt(report_like["metrics"], k) for k, _ in COLUMNS]
 
 
-# The grasp track (grasp/official.py): held % with its 95 % interval over objects.
-GRASP_COLUMNS = [("held_all", "grasps held % (all objects)"), ("held_matched", "held % (matched)"),
-                 ("ceiling_all", "ceiling % (truth)"), ("floor_all", "floor % (random)")]
-
-
-def _grasp_cells(e: dict) -> list[str]:
-    figures = (e.get("grasps") or {}).get("figures") or {}
-    out = []
-    for k, _ in GRASP_COLUMNS:
-        f = figures.get(k)
-        out.append("–" if not f else f"{f['held']:.1f} ({f['ci95'][0]:.1f}-{f['ci95'][1]:.1f})")
-    return out
-
-
 def _scored(e: dict) -> str:
     mode = "class-agnostic" if e["report"].get("class_agnostic") else "per class"
     return mode if e["metric_version"] == METRIC_VERSION else f"{mode}, metric {e['metric_version']}"
 
 
 def render(root: Path | None = None) -> Path:
+    from graspme_bench.planner_board import load_planner_entries, planner_rows
+
     root = root or board_dir(writing=True)
     entries = [e for _, e in load_entries(root) if e]
+    planners = [e for _, e in load_planner_entries(root) if e]
     lines = ["# graspme-bench leaderboard", "",
              "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",
              f"(metric version {METRIC_VERSION}; docs/METRICS.md). Every table is ranked by",
@@ -452,7 +442,7 @@ def render(root: Path | None = None) -> Path:
         rows = [e for e in entries if e["split"] == split]
         lines += [f"## {split}", ""]
         if not rows:
-            lines += ["No entries yet.", ""]
+            lines += ["No entries yet.", *planner_rows(planners, split), ""]
             continue
         rows.sort(key=lambda e: (e["metric_version"] != METRIC_VERSION, -(ranked(e["report"]) or -1),
                                  -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
@@ -461,13 +451,14 @@ def render(root: Path | None = None) -> Path:
         lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + len(GRASP_COLUMNS) + 5))
         for e in rows:
             name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
-            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]) + _grasp_cells(e))
+            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]) + grasp_cells(e))
                          + f" | {_scored(e)} | {e['config'] or '-'} | {e['date']} |")
             if "floor" in e:  # the fair floor, just under the method it is the floor of
                 cells = _cells(e["floor"]) + ["–"] * len(GRASP_COLUMNS)
                 lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | " + " | ".join(cells)
                              + f" | {_scored(e)} | `baseline run random --boxes` on its predictions | "
                              f"{e['date']} |")
+        lines += planner_rows(planners, split)
         chart = root / f"{split}.png"
         write_bytes_atomic(chart, _bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]

@@ -116,7 +116,8 @@ def test_an_edited_grasp_figure_is_caught_and_rescore_runs_the_protocol_again(ma
     assert all("grasps" in json.loads(p.read_text()) for p in paths)
     r = runner.invoke(cli, ["leaderboard", "check", "--root", str(root), "--rescore", str(data),
                             "--workers", "2"])
-    assert r.exit_code == 0 and r.output.count("same numbers") == 3, r.output  # another worker count
+    assert r.exit_code == 0 and r.output.count("same numbers") == 4, r.output  # another worker count
+    assert "planners/part-test-depth-planner" in r.output  # the grasp planner re-run too
 
     entry = json.loads(paths[1].read_text())
     entry["grasps"]["figures"]["held_all"]["held"] += 5.0
@@ -130,3 +131,32 @@ def test_an_edited_grasp_figure_is_caught_and_rescore_runs_the_protocol_again(ma
     entry["entry_sha256"] = lb._digest(entry)
     paths[1].write_text(json.dumps(entry))
     assert "other predictions than the ones scored" in lb.check(root)[0]
+
+
+def test_a_grasp_planner_gets_an_entry_of_grasp_figures(made, part_ds, tmp_path):
+    root, out = made
+    runner = CliRunner()
+    rects = tmp_path / "rects.json"
+    r = runner.invoke(cli, ["baseline", "run", "depth-planner", "--data", str(part_ds), "-o", str(rects)])
+    assert r.exit_code == 0 and json.loads(rects.read_text())["format"] == "rectangles", r.output
+    g = tmp_path / "planner-grasps.json"
+    r = runner.invoke(cli, ["grasp-eval", str(rects), "--data", str(part_ds), "--official", "--workers", "1",
+                            "--quiet", "--json", str(g)])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(cli, ["leaderboard", "add-planner", str(g), "--method", "My planner", "--root", str(root)])
+    assert r.exit_code == 0, r.output
+    (path,) = (root / "planners").glob("*.json")
+    entry = json.loads(path.read_text())
+    assert entry["grasps"]["kind"] == "rectangles"
+    assert entry["predictions_sha256"] == hashlib.sha256(rects.read_bytes()).hexdigest()
+    assert lb.check(root) == []
+    lb.render(root)
+    page = (root / "README.md").read_text()
+    assert "Grasp planners on part" in page and "| My planner | test | rectangles |" in page
+    # a manifold method's grasp report is not a planner's, and an edited planner entry is caught
+    r = runner.invoke(cli, ["leaderboard", "add-planner", str(out["oracle"][2]), "--method", "X",
+                            "--root", str(root)])
+    assert r.exit_code == 2 and "not of a grasp planner's file" in r.output
+    entry["grasps"]["figures"]["held_all"]["held"] = 99.0
+    path.write_text(json.dumps(entry))
+    assert "entry_sha256" in lb.check(root)[0]
