@@ -143,7 +143,8 @@ def test_a_grasp_planner_gets_an_entry_of_grasp_figures(made, part_ds, tmp_path)
     r = runner.invoke(cli, ["grasp-eval", str(rects), "--data", str(part_ds), "--official", "--workers", "1",
                             "--quiet", "--json", str(g)])
     assert r.exit_code == 0, r.output
-    r = runner.invoke(cli, ["leaderboard", "add-planner", str(g), "--method", "My planner", "--root", str(root)])
+    r = runner.invoke(cli, ["leaderboard", "add-planner", str(g), "--method", "My planner",
+                            "--root", str(root)])
     assert r.exit_code == 0, r.output
     (path,) = (root / "planners").glob("*.json")
     entry = json.loads(path.read_text())
