@@ -36,3 +36,58 @@ def grasp_cells(e: dict) -> list[str]:
         f = figures.get(k)
         out.append("–" if not f else f"{f['held']:.1f} ({f['ci95'][0]:.1f}-{f['ci95'][1]:.1f})")
     return out
+
+
+# An entry's strings are a stranger's input (issue 44): checked on add and check, escaped where
+# they are rendered. Limits in characters.
+TEXT_LIMITS = {"method": 120, "config": 400, "url": 500}
+
+
+def _bad_character(text: str) -> str | None:
+    import unicodedata
+
+    for ch in text:
+        if unicodedata.category(ch) in ("Cc", "Cf", "Zl", "Zp"):  # controls, bidi overrides, line breaks
+            return f"U+{ord(ch):04X}"
+    return None
+
+
+def text_problems(entry: dict) -> list[str]:
+    """What is wrong with an entry's free-text fields (method, config, url)."""
+    out = []
+    for key, limit in TEXT_LIMITS.items():
+        v = entry.get(key, "")
+        if not isinstance(v, str):
+            out.append(f"{key} must be text")
+            continue
+        if len(v) > limit:
+            out.append(f"{key} is {len(v):,} characters, more than {limit}")
+            continue
+        bad = _bad_character(v)
+        if bad:
+            out.append(f"{key} holds a control or direction character ({bad})")
+    url = entry.get("url", "")
+    if isinstance(url, str) and url and not out:
+        if not re.fullmatch(r"https?://[^\s<>\"'`\\]+", url):
+            out.append("url must be an https:// or http:// address without spaces, quotes or angle brackets")
+    return out
+
+
+_MD_SPECIAL = re.compile(r"([\\`*_{}\[\]()|~])")
+
+
+def md_text(text: str) -> str:
+    """Text as Markdown shows it literally in a table cell: HTML escaped (no raw HTML), Markdown's
+    punctuation (the table's | included) backslash-escaped."""
+    import html
+
+    return _MD_SPECIAL.sub(r"\\\1", html.escape(text, quote=True))
+
+
+def md_name(method: str, url: str) -> str:
+    """The method's name, linked to its url when it has one (checked: http(s) only)."""
+    if not url:
+        return md_text(method)
+    from urllib.parse import quote
+
+    return f"[{md_text(method)}](<{quote(url, safe=':/?#[]@!$&*+,;=%~.-_')}>)"

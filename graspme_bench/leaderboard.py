@@ -21,7 +21,15 @@ from pathlib import Path
 
 from PIL import Image, ImageDraw
 
-from graspme_bench.board_shared import GRASP_COLUMNS, find_subset, grasp_cells, slug
+from graspme_bench.board_shared import (
+    GRASP_COLUMNS,
+    find_subset,
+    grasp_cells,
+    md_name,
+    md_text,
+    slug,
+    text_problems,
+)
 from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic, write_json_atomic
@@ -177,7 +185,7 @@ def check_entry(entry: dict, official: dict) -> list[str]:
         return [f"missing field {missing[0]!r}"]
     if entry["entry_sha256"] != _digest(entry):
         return ["its content does not match its entry_sha256 (edited by hand?)"]
-    out = []
+    out = text_problems(entry)
     rep = entry["report"]
     version = entry["metric_version"]
     if version != METRIC_VERSION and version not in RETAINED_METRIC_VERSIONS:
@@ -450,9 +458,10 @@ def render(root: Path | None = None) -> Path:
                      + " | scored | config | date |")
         lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + len(GRASP_COLUMNS) + 5))
         for e in rows:
-            name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
-            lines.append(f"| {name} | {e['subset']} | " + " | ".join(_cells(e["report"]) + grasp_cells(e))
-                         + f" | {_scored(e)} | {e['config'] or '-'} | {e['date']} |")
+            name = md_name(e["method"], e["url"])
+            lines.append(f"| {name} | {md_text(str(e['subset']))} | "
+                         + " | ".join(_cells(e["report"]) + grasp_cells(e))
+                         + f" | {_scored(e)} | {md_text(e['config']) or '-'} | {md_text(str(e['date']))} |")
             if "floor" in e:  # the fair floor, just under the method it is the floor of
                 cells = _cells(e["floor"]) + ["–"] * len(GRASP_COLUMNS)
                 lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | " + " | ".join(cells)

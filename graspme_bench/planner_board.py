@@ -13,7 +13,15 @@ import hashlib
 import json
 from pathlib import Path
 
-from graspme_bench.board_shared import GRASP_COLUMNS, find_subset, grasp_cells, slug
+from graspme_bench.board_shared import (
+    GRASP_COLUMNS,
+    find_subset,
+    grasp_cells,
+    md_name,
+    md_text,
+    slug,
+    text_problems,
+)
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_json_atomic
 
@@ -96,7 +104,7 @@ def check_planner_entry(entry: dict, official: dict) -> list[str]:
         return ["its content does not match its entry_sha256 (edited by hand?)"]
     if entry["split"] not in SPLITS:
         return [f"unknown split {entry['split']!r}"]
-    out = []
+    out = text_problems(entry)
     key = f"{entry['split']}/{entry['subset']}"
     if official.get(key) != entry["dataset_sha256"]:
         out.append(f"its grasps were not tried on the official {key} (seed 0, 512 px) ground truth")
@@ -220,10 +228,10 @@ def planner_rows(entries: list[dict], split: str) -> list[str]:
         "|" + " --- |" * (len(GRASP_COLUMNS) + 5),
     ]
     for e in rows:
-        name = f"[{e['method']}]({e['url']})" if e["url"] else e["method"]
+        name = md_name(e["method"], e["url"])
         out.append(
             f"| {name} | {e['subset']} | {e['grasps']['kind']} | "
             + " | ".join(grasp_cells(e))
-            + f" | {e['config'] or '-'} | {e['date']} |"
+            + f" | {md_text(e['config']) or '-'} | {md_text(str(e['date']))} |"
         )
     return out

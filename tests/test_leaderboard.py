@@ -271,3 +271,56 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle 2",
                             "--root", str(root), "--floor", str(tmp_path / "unlike.json")])
     assert r.exit_code == 2 and "floor" in r.output
+
+
+ACCEPTED = ["<script>alert(1)</script>", "<img src=x onerror=alert(1)>", "a | b | c", "| --- | --- |",
+            "[click](javascript:alert(1))", "**bold** _it_ `code` ~~s~~", "&lt;b&gt; &amp;", "#1 > all \\ |"]
+REFUSED = [("method", "two\nlines"), ("method", "nul\x00"), ("method", "rtl \u202egnp.exe"),
+           ("method", "x" * 1_000_000), ("config", "tab\there"), ("url", "javascript:alert(1)"),
+           ("url", "data:text/html,<script>alert(1)</script>"), ("url", 'https://x.org/" onmouseover="a'),
+           ("url", "https://x.org/a b"), ("url", "ftp://x.org/")]
+
+
+def _cells_of(row: str) -> list[str]:
+    import re
+
+    return re.split(r"(?<!\\)\|", row.strip().strip("|"))
+
+
+@pytest.mark.parametrize("text", ACCEPTED)
+def test_a_hostile_name_renders_as_text(board, text):
+    """Markdown and HTML in an entry's strings are shown, never run: the table keeps its columns,
+    no raw tag reaches the page, and no link is made but to the entry's http(s) url."""
+    root, reports = board
+    path = lb.add(reports["oracle"], text, url="https://example.org/a_(b)", config=text, root=root)
+    assert lb.check(root) == []
+    lb.render(root)
+    page = (root / "README.md").read_text()
+    header = next(line for line in page.splitlines() if line.startswith("| method |"))
+    row = next(line for line in page.splitlines() if "example.org" in line)
+    assert len(_cells_of(row)) == len(_cells_of(header))  # no | of the name split the row
+    assert "<script" not in page and "<img" not in page and "](javascript:" not in page
+    assert "](<https://example.org/a_%28b%29>)" in row  # the one link, to the entry's own url
+    assert json.loads(path.read_text())["method"] == text  # kept as given, escaped when shown
+
+
+@pytest.mark.parametrize("field, text", REFUSED)
+def test_a_hostile_string_is_refused_in_one_line(board, field, text):
+    root, reports = board
+    kw = {"method": "M", "url": "", "config": "", field: text}
+    r = CliRunner().invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", kw["method"],
+                                 "--url", kw["url"], "--config", kw["config"], "--root", str(root)])
+    lines = [x for x in r.output.splitlines() if x.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and field in lines[0] and len(lines[0]) < 300, r.output
+    assert lb.load_entries(root) == []
+
+
+def test_check_refuses_a_committed_entry_with_a_hostile_url(board):
+    root, reports = board
+    path = lb.add(reports["oracle"], "M", root=root)
+    entry = json.loads(path.read_text())
+    entry["url"] = "javascript:alert(document.cookie)"
+    entry["entry_sha256"] = lb._digest(entry)  # consistent on its face
+    path.write_text(json.dumps(entry))
+    problems = lb.check(root)
+    assert len(problems) == 1 and "url must be an https:// or http://" in problems[0]
