@@ -40,7 +40,7 @@ def grasp_cells(e: dict) -> list[str]:
 
 # An entry's strings are a stranger's input (issue 44): checked on add and check, escaped where
 # they are rendered. Limits in characters.
-TEXT_LIMITS = {"method": 120, "config": 400, "url": 500}
+TEXT_LIMITS = {"method": 120, "config": 2000, "url": 500}
 
 
 def _bad_character(text: str) -> str | None:
