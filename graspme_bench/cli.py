@@ -590,7 +590,7 @@ def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, 
 @cli.command()
 @click.argument("subset_dir", type=click.Path(file_okay=False, path_type=Path))
 @click.option("--image", "image", type=int, default=None,
-              help="One scene, by its index in the subset (its file number, not its COCO image id).")
+              help="One scene, by its index in the subset (its file number) or its COCO image id.")
 @click.option("--images", "images", default=None, help="Several scene indices: 0-15, or 1,4,9.")
 @click.option("--random", "random_n", type=click.IntRange(1, 64), default=None,
               help="N scenes chosen at random (with --seed).")

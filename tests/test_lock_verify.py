@@ -147,3 +147,30 @@ def test_verify_catches_an_edited_annotation_of_any_scene(copy_of, edit):
     scene = im["id"] - 2_000_000
     assert any(p.startswith("changed annotations:") and f"scene {scene:06d}" in p for p in rep.problems), \
         rep.problems
+
+
+def test_verify_says_a_run_is_in_progress_when_the_lock_is_held(tmp_path):
+    """A live .lock (a generate writing now) is said in one line with a non-zero exit, not
+    reported as an extra file; one a killed run left behind says how to complete the dataset."""
+    import fcntl
+    import os
+
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+    from graspme_bench.generate import Request, generate
+
+    out = tmp_path / "d"
+    generate(Request(split="simple", seed=0, subsets=("test",), scenes=1, workers=1, out=out, image_size=64),
+             progress=False, log=lambda m: None)
+    fd = os.open(out / ".lock", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running generate holds it
+        r = CliRunner().invoke(cli, ["verify", str(out)])
+        lines = [x for x in r.output.splitlines() if x.strip()]
+        assert r.exit_code == 2 and len(lines) == 1 and "is writing" in lines[0], r.output
+    finally:
+        os.close(fd)
+    r = CliRunner().invoke(cli, ["verify", str(out)])  # the lock file left, no longer held
+    assert r.exit_code == 1 and "left by a generate that was stopped" in r.output
+    assert "extra file" not in r.output

@@ -56,3 +56,20 @@ def test_the_grasp_cells_caption_names_where_its_grasps_came_from():
     assert grasp_caption(0, "predictions", trials) == "0: grasps from the predictions (2/3 held)"
     assert grasp_caption(4, "ground_truth", trials[:1]) == "4: grasps from the ground truth (1/1 held)"
     assert grasp_caption(1, "random", []) == "1: grasps from random points (0/0 held)"
+
+
+def test_show_takes_an_image_id_as_well_as_a_scene_index(tmp_path, part_ds):
+    """`--image 2000001` (the COCO image id score and predictions use) is scene 1 of test (issue 44)."""
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+    from graspme_bench.dataset.layout import image_id
+
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    runner = CliRunner()
+    assert runner.invoke(cli, ["show", str(part_ds), "--image", "1", "-o", str(a)]).exit_code == 0
+    r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("test", 1)), "-o", str(b)])
+    assert r.exit_code == 0, r.output
+    assert a.read_bytes() == b.read_bytes()
+    r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("val", 1)), "-o", str(b)])
+    assert r.exit_code == 2 and "image ids 2000000 to 2000006" in r.output

@@ -21,6 +21,7 @@ from graspme_bench.dataset.layout import (
     ANNOTATIONS,
     DATASET_FILE,
     FILES,
+    LOCK_FILE,
     MERGED,
     OBJECTS_INDEX,
     DamagedDataset,
@@ -49,10 +50,31 @@ class VerifyReport:
         return not self.problems
 
 
+def _lock_held(path: Path) -> bool:
+    """Whether a running generate holds the dataset's lock file (run.py dataset_lock)."""
+    import fcntl
+    import os
+
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing releases a lock taken here
+    return False
+
+
 def verify(root: Path, sample: int = 3, seed: int = 0,
            log: Callable[[str], None] = lambda m: None) -> VerifyReport:
     root = Path(root)
     rep = VerifyReport()
+    if _lock_held(root / LOCK_FILE):
+        raise GraspmeError(f"a graspme-bench generate is writing {root} now (it holds {LOCK_FILE}): verify "
+                           f"it when that run has ended")
     _subset_coco.cache_clear()  # the files may have changed since the last call
     try:
         meta = json.loads((root / DATASET_FILE).read_bytes())
@@ -61,7 +83,10 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
     subsets = meta.get("subsets", {})
     expected_top = {DATASET_FILE, *subsets}
     for p in sorted(root.iterdir()):
-        if p.name not in expected_top:
+        if p.name == LOCK_FILE:  # not held (checked above): left by a generate that was killed
+            rep.problems.append(f"{p}: left by a generate that was stopped; run it again with the same "
+                                f"arguments to complete the dataset (it resumes and removes the lock)")
+        elif p.name not in expected_top:
             rep.problems.append(f"extra file: {p}")
     digests: dict[str, dict[int, dict]] = {}
     for subset, n in subsets.items():

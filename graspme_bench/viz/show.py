@@ -133,17 +133,23 @@ def grasp_caption(scene: int, method: str, trials: list[dict]) -> str:
 def show(subset_dir: Path, image_ids: list[int], preds_path: Path | None = None, view: str = "rgb",
          score_min: float = 0.5, columns: int | None = None, grasps: list[dict] | None = None,
          grasp_label: str = "predictions") -> Image.Image:
-    """Truth (and predictions, grasps) of the scenes `image_ids` names by their scene index (the
-    file number, 0 to N - 1: what `--images 0-3` means), not by COCO image id."""
+    """Truth (and predictions, grasps) of the scenes `image_ids` names, each by its scene index (the
+    file number, 0 to N - 1: what `--images 0-3` means) or by its COCO image id (2000017 is
+    scene 17 of test)."""
     subset_dir = Path(subset_dir)
     if view not in VIEWS:
         raise GraspmeError(f"unknown view {view!r}; known: {', '.join(VIEWS)}")
     coco = read_annotations(subset_dir)
     by_index = {scene_index(im["id"]): im for im in coco["images"]}
+    by_id = {im["id"]: scene_index(im["id"]) for im in coco["images"]}
     cats = {c["id"]: c for c in coco["categories"]}
+    # a COCO image id (as score, predictions and annotations name an image) stands for its scene
+    image_ids = [by_id.get(i, i) if i not in by_index else i for i in image_ids]
     for i in image_ids:
         if i not in by_index:
-            raise GraspmeError(f"no scene {i} in {subset_dir} (it has 0 to {len(by_index) - 1})")
+            first = min(by_id) if by_id else 0
+            raise GraspmeError(f"no scene {i} in {subset_dir} (it has scenes 0 to {len(by_index) - 1}, "
+                               f"image ids {first} to {first + len(by_index) - 1})")
     preds = None
     if preds_path is not None:
         from graspme_bench.score.api import load_predictions
