@@ -1,0 +1,157 @@
+"""`graspme-bench leaderboard ...`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from graspme_bench.cli.core import (
+    _cores,
+    cli,
+)
+from graspme_bench.dataset.layout import (
+    DATASET_FILE,
+    annotations_sha256,
+    open_dataset,
+)
+from graspme_bench.errors import GraspmeError
+
+# -- leaderboard -----------------------------------------------------------------------------
+
+_root_option = click.option("--root", type=click.Path(file_okay=False, path_type=Path), default=None,
+                            help="Leaderboard folder (default: ./leaderboard when the current folder has "
+                                 "one, else this checkout's; from a wheel the board it ships, read only).")
+
+
+@cli.group()
+def leaderboard() -> None:
+    """The leaderboard: entries in leaderboard/entries/, rendered to leaderboard/README.md."""
+
+
+@leaderboard.command("add")
+@click.argument("report", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", required=True, help="The method's name as it should appear.")
+@click.option("--url", default="", help="Link to the paper or code.")
+@click.option("--config", default="", help="Configuration, in a few words.")
+@click.option("--floor", "floor", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The score report of random keypoints in this method's own boxes (`baseline run "
+                   "random --boxes PREDS`, scored alike): kept in the entry as the floor it must beat.")
+@click.option("--grasps", "grasps", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="The grasp track: the report `grasp-eval PREDS --official --json GRASPS` wrote on the "
+                   "same predictions; its figures go into the entry (refused when made otherwise).")
+@_root_option
+def leaderboard_add(report, method, url, config, floor, grasps, root) -> None:
+    """Add the score REPORT (graspme-bench score --json) as an entry."""
+    from graspme_bench import leaderboard as lb
+
+    click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps)}")
+
+
+@leaderboard.command("add-planner")
+@click.argument("grasps", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--method", required=True, help="The planner's name as it should appear.")
+@click.option("--url", default="", help="Link to the paper or code.")
+@click.option("--config", default="", help="Configuration, in a few words.")
+@_root_option
+def leaderboard_add_planner(grasps, method, url, config, root) -> None:
+    """Add a grasp planner (rectangles or 6-DoF poses, no manifolds): GRASPS is the report
+    `grasp-eval PLANNER_FILE --official --json GRASPS` wrote; the entry holds its grasp figures."""
+    from graspme_bench import leaderboard as lb
+    from graspme_bench.planner_board import add_planner
+
+    root = root or lb.board_dir(writing=True)
+    click.echo(f"wrote {add_planner(grasps, method, url, config, root, lb.official_digests(root))}")
+
+
+@leaderboard.command("render")
+@_root_option
+def leaderboard_render(root) -> None:
+    """Write leaderboard/README.md (a table per split, ranked by AP_manifold class-agnostic) and a
+    bar chart per split."""
+    from graspme_bench import leaderboard as lb
+
+    click.echo(f"wrote {lb.render(root)}")
+
+
+@leaderboard.command("check")
+@_root_option
+@click.option("--rescore", "rescore_data", type=click.Path(file_okay=False, exists=True, path_type=Path),
+              default=None, help="A folder with official data (<split>/<subset>, as generate writes "
+              "it): make the predictions of every reproducible entry (oracle, random) again, "
+              "re-score them and re-run the official grasp protocol on them (about 4 minutes an "
+              "entry on 2 cores).")
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes for the grasp runs of --rescore (default: every core).")
+def leaderboard_check(root, rescore_data, workers) -> None:
+    """Re-validate every entry (schema, digests, metric version, official ground truth); with
+    --rescore also re-score the reproducible ones. Exit 1 naming a bad one.
+    """
+    from graspme_bench import leaderboard as lb
+
+    if root is not None and not (Path(root) / "entries").is_dir():
+        raise GraspmeError(f"no leaderboard at {root} (no entries/ folder in it)")
+    problems = lb.check(root, rescore_data, log=lambda m: click.echo(m, err=True), workers=_cores(workers))
+    from graspme_bench.planner_board import load_planner_entries
+
+    n = len(lb.load_entries(root)) + len(load_planner_entries(root or lb.board_dir()))
+    for p in problems:
+        click.echo(f"FAIL {p}")
+    click.echo(f"{n} entries, {'all valid' if not problems else f'{len(problems)} problem(s)'}")
+    sys.exit(1 if problems else 0)
+
+
+@leaderboard.command("remake-baselines")
+@click.argument("data", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@_root_option
+@click.option("--no-grasps", is_flag=True, help="Leave the grasp track out (it takes about 4 minutes an "
+              "entry on 2 cores).")
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes for the grasp runs (default: every core).")
+def leaderboard_remake_baselines(data, root, no_grasps, workers) -> None:
+    """(Re)write the oracle and random entries of every official test subset under DATA
+    (<split>/test, seed 0, 512 px), with their grasp figures, after `record-official` (a new
+    benchmark version) or a new grasp protocol.
+    """
+    from graspme_bench import leaderboard as lb
+    from graspme_bench.planner_board import remake_planner_entries
+
+    log = lambda m: click.echo(m, err=True)  # noqa: E731
+    lb.remake_baseline_entries(data, root, log=log, grasps=not no_grasps, workers=_cores(workers))
+    if not no_grasps:  # the grasp planners' entries are grasp figures alone
+        board = root or lb.board_dir(writing=True)
+        remake_planner_entries(data, board, lb.official_digests(board), _cores(workers), log)
+
+
+@leaderboard.command("record-official")
+@click.argument("data", type=click.Path(file_okay=False, path_type=Path))
+@_root_option
+def leaderboard_record_official(data, root) -> None:
+    """Record the annotations digests of an official dataset folder DATA (seed 0, 512 px),
+    after verifying it against the lock, in leaderboard/official.json."""
+    import json
+
+    from graspme_bench import leaderboard as lb
+    from graspme_bench.generate.verify import verify as run_verify
+    from graspme_bench.io import write_json_atomic
+    from graspme_bench.specs.registry import get_split
+
+    data = open_dataset(data).root  # a subset folder stands for its dataset
+    rep = run_verify(data, sample=1)
+    if not rep.ok or not any("compared with splits/" in line for line in rep.lines):
+        raise GraspmeError(f"{data} is not verified official data: {(rep.problems or rep.lines)[0]}")
+    meta = json.loads((data / DATASET_FILE).read_bytes())
+    root = root or lb.board_dir(writing=True)
+    table = lb.official_digests(root)
+    for subset, n in meta["subsets"].items():
+        spec_n = get_split(meta["split"]).subset_size(subset)
+        if n != spec_n:
+            raise GraspmeError(f"{data}/{subset} has {n} of its {spec_n} scenes; generate all of them")
+        digest = annotations_sha256(data / subset)
+        table[f"{meta['split']}/{subset}"] = digest
+        click.echo(f"{meta['split']}/{subset}: {digest}")
+    write_json_atomic(root / "official.json", dict(sorted(table.items())))
+
+
+# Every command's --help ends with real examples (tests/test_cli_mistakes.py checks each has some).
