@@ -40,8 +40,9 @@ def test_the_wheel_checks_the_board_it_ships(installed):
     site, work = installed
     shipped = site / "graspme_bench" / "_data" / "leaderboard"
     assert (shipped / "official.json").is_file()
-    n = len(list((shipped / "entries").glob("*.json")))
-    assert n == len(list((ROOT / "leaderboard" / "entries").glob("*.json"))) > 0
+    n = len(list((shipped / "entries").glob("*.json"))) + len(list((shipped / "planners").glob("*.json")))
+    here = ROOT / "leaderboard"
+    assert n == len(list((here / "entries").glob("*.json"))) + len(list((here / "planners").glob("*.json"))) > 0
     r = subprocess.run([sys.executable, "-c", "import graspme_bench; print(graspme_bench.__file__)"],
                        cwd=work, env={**os.environ, "PYTHONPATH": str(site)}, capture_output=True, text=True)
     assert r.stdout.strip().startswith(str(site))  # the wheel's package, not the checkout's
@@ -67,3 +68,29 @@ def test_from_a_wheel_a_writing_command_needs_a_folder_to_write_to(installed, tm
     r = _run(site, tmp_path, "leaderboard", "check")
     assert r.returncode == 0 and "0 entries, all valid" in r.stdout
     assert json.loads((site / "graspme_bench" / "_data" / "leaderboard" / "official.json").read_text())
+
+
+def test_the_readme_tour_runs_from_the_wheel(installed, tmp_path):
+    """generate, verify, baseline run, score and leaderboard add/check/render, from the installed
+    wheel in a folder outside the checkout, with the board in ./leaderboard (a submitter's fork)."""
+    site, _ = installed
+    work = tmp_path / "fork"
+    (work / "leaderboard" / "entries").mkdir(parents=True)
+    steps = [
+        ("generate", "--split", "simple", "--subset", "test", "--scenes", "2", "--image-size", "64",
+         "--workers", "1", "--out", "data/simple", "--quiet"),
+        ("verify", "data/simple", "--sample", "1"),
+        ("baseline", "run", "oracle", "--data", "data/simple", "--subset", "test", "-o", "preds.json"),
+        ("score", "preds.json", "--data", "data/simple/test", "--json", "report.json"),
+    ]
+    for args in steps:
+        r = _run(site, work, *args)
+        assert r.returncode == 0, (args, r.stdout[-1000:], r.stderr[-1000:])
+    report = json.loads((work / "report.json").read_text())
+    assert report["ranking"]["AP_manifold_class_agnostic"] == 100.0
+    # not the official ground truth (2 scenes at 64 px): refused in one line, nothing written
+    r = _run(site, work, "leaderboard", "add", "report.json", "--method", "Mine")
+    assert r.returncode == 2 and "not scored on the official simple/test" in r.stderr
+    assert list((work / "leaderboard" / "entries").iterdir()) == []
+    r = _run(site, work, "leaderboard", "render")
+    assert r.returncode == 0 and (work / "leaderboard" / "README.md").is_file()
