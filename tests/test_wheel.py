@@ -42,7 +42,8 @@ def test_the_wheel_checks_the_board_it_ships(installed):
     assert (shipped / "official.json").is_file()
     n = len(list((shipped / "entries").glob("*.json"))) + len(list((shipped / "planners").glob("*.json")))
     here = ROOT / "leaderboard"
-    assert n == len(list((here / "entries").glob("*.json"))) + len(list((here / "planners").glob("*.json"))) > 0
+    mine = len(list((here / "entries").glob("*.json"))) + len(list((here / "planners").glob("*.json")))
+    assert n == mine > 0
     r = subprocess.run([sys.executable, "-c", "import graspme_bench; print(graspme_bench.__file__)"],
                        cwd=work, env={**os.environ, "PYTHONPATH": str(site)}, capture_output=True, text=True)
     assert r.stdout.strip().startswith(str(site))  # the wheel's package, not the checkout's
