@@ -130,16 +130,19 @@ def load_planner_entries(root: Path) -> list[tuple[Path, dict]]:
 def add_planner(grasps_path: Path, method: str, url: str, config: str, root: Path, official: dict) -> Path:
     from graspme_bench.grasp.official import read_grasp_report
 
+    report, sha = read_grasp_report(grasps_path)
+    gt = report["ground_truth"]
+    path = planner_dir(root) / f"{gt.get('split')}-{gt.get('subset')}-{slug(method)}.json"
+    if Path(grasps_path).resolve() == path.resolve():  # before anything else: never its own input
+        raise GraspmeError(f"not added: the entry would be written over its own input {grasps_path}; "
+                           f"keep the report elsewhere")
     try:
-        entry = make_planner_entry(*read_grasp_report(grasps_path), method, url, config)
+        entry = make_planner_entry(report, sha, method, url, config)
     except GraspmeError as e:
         raise GraspmeError(f"not added: {e}") from None
     problems = check_planner_entry(entry, official)
     if problems:
         raise GraspmeError(f"not added: {problems[0]}")
-    path = planner_dir(root) / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
-    if Path(grasps_path).resolve() == path.resolve():
-        raise GraspmeError(f"not added: the entry would be written over its own input {grasps_path}")
     write_json_atomic(path, entry, sort_keys=True)
     return path
 

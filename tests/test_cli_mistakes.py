@@ -184,8 +184,8 @@ def test_a_score_stopped_while_it_generates_the_ground_truth_says_a_rerun_resume
 def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
     """Every command that writes refuses, with one line and exit 2 and before any work, an
     output that is one of its inputs or lies inside a dataset folder (annotations, index,
-    images), and leaves every file as it was: score, baseline run, show, grasp-eval, convert,
-    export, leaderboard add."""
+    images), and leaves every file as it was: score, baseline run (a grasp planner's too), show,
+    grasp-eval, convert, export, leaderboard add and add-planner."""
     import hashlib
     import shutil
 
@@ -220,6 +220,8 @@ def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
          "command's input"),
         (["export", "yolo-pose", str(data), str(data / "test" / "yolo")], "dataset folder"),
         (["export", "parquet", str(data), str(data)], "dataset folder"),
+        (["baseline", "run", "depth-planner", "--data", str(data), "--subset", "test", "-o", ann],
+         "dataset folder"),
     ]
     runner = CliRunner()
     for argv, words in cases:
@@ -234,5 +236,12 @@ def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
     shutil.copy(scored, report)
     r = runner.invoke(cli, ["leaderboard", "add", str(report), "--method", "M", "--root", str(board)])
     assert r.exit_code == 2 and "its own input" in r.output, r.output
+    planner = board / "planners" / "part-test-m.json"  # a grasp report where its entry would go
+    planner.parent.mkdir()
+    planner.write_text(json.dumps({"methods": {}, "ground_truth": {"split": "part", "subset": "test"}}))
+    kept = planner.read_bytes()
+    r = runner.invoke(cli, ["leaderboard", "add-planner", str(planner), "--method", "M",
+                            "--root", str(board)])
+    assert r.exit_code == 2 and "its own input" in r.output and planner.read_bytes() == kept, r.output
     after = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in [*data.rglob("*"), preds] if p.is_file()}
     assert after == before
