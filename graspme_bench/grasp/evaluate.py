@@ -369,7 +369,7 @@ def _inputs(path: Path, gt, chosen: set, seed: int, class_agnostic: bool, log):
                 ">= 0.5): the predictions grasp nothing")
         return "manifolds", None, digest, tg, out_of_view
     kind, grasps = read_grasps(value, gt.images, gt.subset_dir, DEFAULT.opening)
-    _check_openings(grasps, gt)
+    _check_openings([g for g in grasps if g.image_id in chosen], gt)  # the images tried: their depth
     planned: dict[int, list] = {}
     for g in grasps:
         if g.image_id in chosen:
