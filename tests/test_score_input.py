@@ -293,7 +293,8 @@ def test_predictions_of_another_subset_are_refused_not_scored_zero(tmp_path, par
 def test_scoring_runs_without_the_cycle_collector_and_restores_it(tmp_path, part_ds, monkeypatch,
                                                                  was_on, fails):
     """The cycle collector is off while a file is parsed and scored (half of parsing time,
-    CHANGELOG.md, "Earlier measurements": metric 1.2, where the rest went), and the caller's setting is back afterwards, an error or not."""
+    CHANGELOG.md, "Earlier measurements": metric 1.2, where the rest went), and the caller's
+    setting is back afterwards, an error or not."""
     import gc
 
     from graspme_bench.errors import GraspmeError
