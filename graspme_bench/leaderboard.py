@@ -342,16 +342,9 @@ def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m:
 
 def _grasps_bytes(data: bytes, subset_dir: Path, workers: int = 1, log=lambda m: None) -> dict:
     """The grasp track's field for predictions `data`: grasp-eval --official run on them."""
-    import tempfile
+    from graspme_bench.grasp.official import entry_grasps, official_report_of
 
-    from graspme_bench.grasp.evaluate import write_report
-    from graspme_bench.grasp.official import entry_grasps, official_grasp_eval, read_grasp_report
-
-    with tempfile.TemporaryDirectory() as tmp:
-        p, out = Path(tmp) / "predictions.json", Path(tmp) / "grasps.json"
-        p.write_bytes(data)
-        write_report(official_grasp_eval(p, subset_dir, workers, log=log), out)
-        return entry_grasps(*read_grasp_report(out))
+    return entry_grasps(*official_report_of(data, subset_dir, workers, log))
 
 
 def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info, grasps: bool = True,

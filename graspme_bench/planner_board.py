@@ -152,20 +152,13 @@ def planner_grasps(
 ) -> tuple[bytes, dict, str]:
     """A planner baseline's grasp file on `subset_dir`, and the official grasp report of it (and
     that report's SHA-256)."""
-    import tempfile
-
     from graspme_bench.baselines import registry
-    from graspme_bench.grasp.evaluate import write_report
-    from graspme_bench.grasp.official import official_grasp_eval, read_grasp_report
+    from graspme_bench.grasp.official import official_report_of
     from graspme_bench.io import dumps
 
     plugin = registry.get(baseline)
     data = dumps({"format": plugin.output, "grasps": registry.run(plugin, subset_dir, dict(options))})
-    with tempfile.TemporaryDirectory() as tmp:
-        p, out = Path(tmp) / "grasps-file.json", Path(tmp) / "grasps.json"
-        p.write_bytes(data)
-        write_report(official_grasp_eval(p, subset_dir, workers, log=log), out)
-        report, sha = read_grasp_report(out)
+    report, sha = official_report_of(data, subset_dir, workers, log, name="grasps-file.json")
     return data, report, sha
 
 

@@ -107,3 +107,19 @@ def official_grasp_eval(preds_path: Path, subset_dir: Path, workers: int = 1, pr
     return grasp_eval(preds_path, subset_dir, grasps_per_object=OFFICIAL["grasps_per_object"],
                       seed=OFFICIAL["seed"], approach=OFFICIAL["approach"], scenes=OFFICIAL["scenes"],
                       class_agnostic=OFFICIAL["class_agnostic"], workers=workers, progress=progress, log=log)
+
+
+def official_report_of(data: bytes, subset_dir: Path, workers: int = 1, log=lambda m: None,
+                       name: str = "predictions.json") -> tuple[dict, str]:
+    """The official grasp report of a predictions or grasp file given as bytes (written as `name`
+    in a temporary folder, as a user's file would be), read back as `leaderboard add --grasps`
+    reads one: the report and the SHA-256 of its bytes."""
+    import tempfile
+
+    from graspme_bench.grasp.evaluate import write_report
+
+    with tempfile.TemporaryDirectory() as tmp:
+        p, out = Path(tmp) / name, Path(tmp) / "grasps.json"
+        p.write_bytes(data)
+        write_report(official_grasp_eval(p, subset_dir, workers, log=log), out)
+        return read_grasp_report(out)
