@@ -404,9 +404,15 @@ def _cells(report_like: dict) -> list[str]:
     return [_fmt(rank, k) for k, _ in RANK_COLUMNS] + [_fmt(report_like["metrics"], k) for k, _ in COLUMNS]
 
 
-def _scored(e: dict) -> str:
+def scored_mode(e: dict) -> str:
     mode = "class-agnostic" if e["report"].get("class_agnostic") else "per class"
     return mode if e["metric_version"] == METRIC_VERSION else f"{mode}, metric {e['metric_version']}"
+
+
+def ranked_rows(rows: list[dict]) -> list[dict]:
+    """A split's entries in table order: this metric version's first, by the ranked figure."""
+    return sorted(rows, key=lambda e: (e["metric_version"] != METRIC_VERSION, -(ranked(e["report"]) or -1),
+                                       -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
 
 
 def render(root: Path | None = None) -> Path:
@@ -445,8 +451,7 @@ def render(root: Path | None = None) -> Path:
         if not rows:
             lines += ["No entries yet.", *planner_rows(planners, split), ""]
             continue
-        rows.sort(key=lambda e: (e["metric_version"] != METRIC_VERSION, -(ranked(e["report"]) or -1),
-                                 -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
+        rows = ranked_rows(rows)
         lines.append("| method | subset | " + " | ".join(c for _, c in RANK_COLUMNS + COLUMNS + GRASP_COLUMNS)
                      + " | scored | config | date |")
         lines.append("|" + " --- |" * (len(RANK_COLUMNS) + len(COLUMNS) + len(GRASP_COLUMNS) + 5))
@@ -454,22 +459,23 @@ def render(root: Path | None = None) -> Path:
             name = md_name(e["method"], e["url"])
             lines.append(f"| {name} | {md_text(str(e['subset']))} | "
                          + " | ".join(_cells(e["report"]) + grasp_cells(e))
-                         + f" | {_scored(e)} | {md_text(e['config']) or '-'} | {md_text(str(e['date']))} |")
+                         + f" | {scored_mode(e)} | {md_text(e['config']) or '-'} "
+                         f"| {md_text(str(e['date']))} |")
             if "floor" in e:  # the fair floor, just under the method it is the floor of
                 cells = _cells(e["floor"]) + ["–"] * len(GRASP_COLUMNS)
                 lines.append(f"| ↳ random keypoints in its boxes | {e['subset']} | " + " | ".join(cells)
-                             + f" | {_scored(e)} | `baseline run random --boxes` on its predictions | "
+                             + f" | {scored_mode(e)} | `baseline run random --boxes` on its predictions | "
                              f"{e['date']} |")
         lines += planner_rows(planners, split)
         chart = root / f"{split}.png"
-        write_bytes_atomic(chart, _bar_chart(rows))
+        write_bytes_atomic(chart, bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]
     out = root / "README.md"
     write_bytes_atomic(out, "\n".join(lines).encode() + b"\n")
     return out
 
 
-def _bar_chart(rows: list[dict]) -> bytes:
+def bar_chart(rows: list[dict]) -> bytes:
     """Grouped bars of AP_manifold (ranked: class-agnostic; 0 for an entry of an earlier metric
     version), AP_kp, AP_kp_sym, IoU_clip, AP_segm and the grasps held over all objects (no bar
     where no grasp run is recorded) per method (0-100)."""

@@ -72,7 +72,7 @@ def test_from_a_wheel_a_writing_command_needs_a_folder_to_write_to(installed, tm
 
 
 def test_the_readme_tour_runs_from_the_wheel(installed, tmp_path):
-    """generate, verify, baseline run, score and leaderboard add/check/render, from the installed
+    """generate, verify, baseline run, score and leaderboard add/check/render/site, from the installed
     wheel in a folder outside the checkout, with the board in ./leaderboard (a submitter's fork)."""
     site, _ = installed
     work = tmp_path / "fork"
@@ -95,3 +95,6 @@ def test_the_readme_tour_runs_from_the_wheel(installed, tmp_path):
     assert list((work / "leaderboard" / "entries").iterdir()) == []
     r = _run(site, work, "leaderboard", "render")
     assert r.returncode == 0 and (work / "leaderboard" / "README.md").is_file()
+    r = _run(site, work, "leaderboard", "site", "site", "--data", "data", "--images", "1")
+    assert r.returncode == 0 and (work / "site" / "index.html").is_file(), r.stderr[-1000:]
+    assert (work / "site" / "site.js").is_file() and (work / "site" / "submit.html").is_file()

@@ -62,6 +62,8 @@ EXAMPLES = [
                                 "--json grasps.json"),
     ("leaderboard add-planner", "graspme-bench leaderboard add-planner grasps.json --method \"My planner\""),
     ("leaderboard render", "graspme-bench leaderboard render"),
+    ("leaderboard site", "graspme-bench leaderboard site site/"),
+    ("leaderboard site", "graspme-bench leaderboard site site/ --data data --predictions my-predictions/"),
     ("leaderboard check", "graspme-bench leaderboard check"),
     ("leaderboard check", "graspme-bench leaderboard check --rescore data"),
     ("leaderboard remake-baselines", "graspme-bench leaderboard remake-baselines data"),
@@ -78,9 +80,6 @@ def _add_examples() -> None:
         for name in path.split():
             cmd = cmd.commands[name]
         cmd.epilog = "\b\nExamples:\n" + "\n".join(f"  {line}" for line in lines)
-
-
-_add_examples()
 
 
 _add_examples()

@@ -75,6 +75,28 @@ def leaderboard_render(root) -> None:
     click.echo(f"wrote {lb.render(root)}")
 
 
+@leaderboard.command("site")
+@click.argument("out", type=click.Path(path_type=Path))
+@_root_option
+@click.option("--data", type=click.Path(file_okay=False, exists=True, path_type=Path), default=None,
+              help="A folder with the official test subsets (<split>/test, as generate writes them): "
+                   "each entry's page then shows its first test images, the truth beside its predictions.")
+@click.option("--predictions", type=click.Path(file_okay=False, exists=True, path_type=Path), default=None,
+              help="A folder of predictions files: one whose SHA-256 is an entry's predictions_sha256 is "
+                   "drawn on its page (the oracle, random and axis entries are made again without it).")
+@click.option("--images", type=click.IntRange(0, 20), default=3, show_default=True,
+              help="Test images on each entry's page (with --data).")
+def leaderboard_site(out, root, data, predictions, images) -> None:
+    """Write the leaderboard as a static site to OUT (index.html; a page per split with its tables
+    sortable by any column and its chart, a page per entry, a page on how to submit). It asks no
+    other host for anything: open OUT/index.html from disk or put OUT on any static host. OUT is
+    replaced whole, so it must be new, empty or an earlier site."""
+    from graspme_bench.board_site import build_site
+
+    log = lambda m: click.echo(m, err=True)  # noqa: E731
+    click.echo(f"wrote {build_site(out, root, data, predictions, images, log=log)}")
+
+
 @leaderboard.command("check")
 @_root_option
 @click.option("--rescore", "rescore_data", type=click.Path(file_okay=False, exists=True, path_type=Path),
