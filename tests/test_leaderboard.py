@@ -5,6 +5,7 @@ import json
 
 import pytest
 from click.testing import CliRunner
+from hostile_strings import ACCEPTED, REFUSED
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from PIL import Image
@@ -271,14 +272,6 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle 2",
                             "--root", str(root), "--floor", str(tmp_path / "unlike.json")])
     assert r.exit_code == 2 and "floor" in r.output
-
-
-ACCEPTED = ["<script>alert(1)</script>", "<img src=x onerror=alert(1)>", "a | b | c", "| --- | --- |",
-            "[click](javascript:alert(1))", "**bold** _it_ `code` ~~s~~", "&lt;b&gt; &amp;", "#1 > all \\ |"]
-REFUSED = [("method", "two\nlines"), ("method", "nul\x00"), ("method", "rtl \u202egnp.exe"),
-           ("method", "x" * 1_000_000), ("config", "tab\there"), ("url", "javascript:alert(1)"),
-           ("url", "data:text/html,<script>alert(1)</script>"), ("url", 'https://x.org/" onmouseover="a'),
-           ("url", "https://x.org/a b"), ("url", "ftp://x.org/")]
 
 
 def _cells_of(row: str) -> list[str]:

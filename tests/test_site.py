@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from hostile_strings import ACCEPTED, REFUSED
 
 from graspme_bench import leaderboard as lb
 from graspme_bench.baselines import registry
@@ -179,6 +180,86 @@ def test_the_shipped_leaderboard_builds_without_data():
         build_site(Path(tmp) / "s", images=0)
         n = len(lb.load_entries()) + len(list((lb.board_dir() / "planners").glob("*.json")))
         assert len(list((Path(tmp) / "s" / "entries").glob("*.html"))) == n
+
+
+class _Texts(HTMLParser):
+    """The text of each element with an id or of each table cell, and every tag seen."""
+
+    def __init__(self):
+        super().__init__()
+        self.tags, self.cells, self.pre, self._cell, self._in_pre = [], [], [], None, False
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append((tag, dict(attrs)))
+        if tag == "td":
+            self._cell = []
+        self._in_pre = self._in_pre or tag == "pre"
+
+    def handle_endtag(self, tag):
+        if tag == "td" and self._cell is not None:
+            self.cells.append("".join(self._cell))
+            self._cell = None
+        if tag == "pre":
+            self._in_pre = False
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+        if self._in_pre:
+            self.pre.append(data)
+
+
+@pytest.fixture(scope="module")
+def plain_board(tmp_path_factory, part_ds):
+    tmp = tmp_path_factory.mktemp("hostile")
+    (tmp / "entries").mkdir()
+    digest = hashlib.sha256((part_ds / "annotations.json").read_bytes()).hexdigest()
+    (tmp / "official.json").write_text(json.dumps({"part/test": digest}))
+    p = tmp / "oracle.json"
+    p.write_text(json.dumps(registry.run(oracle, part_ds)))
+    r = tmp / "report.json"
+    r.write_text(json.dumps(score_file(p, data=part_ds, log=lambda m: None)))
+    return tmp, r
+
+
+@pytest.mark.parametrize("text", ACCEPTED)
+def test_a_hostile_string_is_text_on_every_page_of_the_site(plain_board, tmp_path, text):
+    """Parsed as a browser parses it: the name and config come out as the same characters, and no
+    tag, attribute or link of theirs reaches the page."""
+    tmp, report = plain_board
+    root = tmp_path / "board"
+    shutil.copytree(tmp, root)
+    path = lb.add(report, text, url="https://example.org/a_(b)", config=text, root=root)
+    out = build_site(tmp_path / "site", root, images=0)
+    own = out.parent / "entries" / f"method-{path.stem}.html"
+    for page, stem in ((out.parent / "part.html", None), (own, 1)):
+        t = _Texts()
+        t.feed(page.read_text())
+        assert [tag for tag, a in t.tags if tag == "script"] == ["script"]
+        assert all(not k.startswith("on") for _, a in t.tags for k in a)  # no event handler attribute
+        assert not any(tag == "img" and a.get("src") == "x" for tag, a in t.tags)
+        hrefs = [a["href"] for tag, a in t.tags if tag == "a"]
+        assert all(h == "https://example.org/a_(b)" or "://" not in h and ":" not in h.split("/")[0]
+                   for h in hrefs), hrefs
+        if stem is None:
+            assert text in t.cells  # the method's cell reads as the name
+        else:
+            assert text in t.pre  # the config, verbatim
+
+
+@pytest.mark.parametrize("field, text", REFUSED)
+def test_a_committed_entry_that_breaks_the_rules_is_left_out_and_named(plain_board, tmp_path, field, text):
+    tmp, report = plain_board
+    root = tmp_path / "board"
+    shutil.copytree(tmp, root)
+    path = lb.add(report, "Fine", root=root)
+    entry = json.loads(path.read_text())
+    entry[field] = text
+    path.write_text(json.dumps(entry))
+    out = build_site(tmp_path / "site", root, images=0)
+    index = out.read_text()
+    assert f"{path.name}: {field}" in index and len(index) < 20_000
+    assert list((out.parent / "entries").iterdir()) == []
 
 
 # -- in a real browser ------------------------------------------------------------------------
