@@ -52,3 +52,12 @@ def write_json_atomic(path: str | Path, obj, sort_keys: bool = False) -> None:
 def dumps(obj) -> bytes:
     """Canonical JSON: fixed key order as built, no spaces, no NaN."""
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+
+
+def same_json(a, b) -> bool:
+    """Whether two parsed JSON values are the same text: Python's == takes false for 0 and 2.0
+    for 2, which an untrusted file must not pass off as the official values."""
+    try:
+        return json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+    except (TypeError, ValueError):
+        return False

@@ -32,7 +32,7 @@ from graspme_bench.board_shared import (
 )
 from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
-from graspme_bench.io import write_bytes_atomic, write_json_atomic
+from graspme_bench.io import same_json, write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
 from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION, RANKED_MODE
 from graspme_bench.specs.registry import SPLITS, get_split
@@ -199,7 +199,7 @@ def check_entry(entry: dict, official: dict) -> list[str]:
     if entry["split_spec_sha256"] != get_split(entry["split"]).digest:
         out.append(f"scored against another splits/{entry['split']}.toml")
     key = f"{entry['split']}/{entry['subset']}"
-    if entry["seed"] != 0 or official.get(key) != entry["dataset_sha256"]:
+    if not same_json(entry["seed"], 0) or official.get(key) != entry["dataset_sha256"]:
         out.append(f"not scored on the official {key} (seed 0, 512 px) ground truth{_partial(entry)}")
     if not isinstance(rep, dict) or set(METRIC_KEYS) - set(rep.get("metrics", {})):
         out.append("the report lacks metrics")
@@ -327,14 +327,14 @@ def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m:
         return [f"baseline {r['baseline']} makes other predictions than the ones scored"]
     report = _score_bytes(data, subset_dir, bool(entry["report"].get("class_agnostic")))
     for part in ("metrics", "ranking", "per_category"):
-        if report[part] != entry["report"].get(part):
+        if not same_json(report[part], entry["report"].get(part)):
             mine, theirs = report[part], entry["report"].get(part) or {}
             key = next((k for k in mine if mine[k] != theirs.get(k)), part)
             return [f"re-scored, {part} differ ({key}: {mine.get(key)} here, {theirs.get(key)} in the entry)"]
     if "grasps" in entry:
         mine = _grasps_bytes(data, subset_dir, workers, log)
         for k in ("objects", "matched", "figures"):
-            if mine[k] != entry["grasps"].get(k):
+            if not same_json(mine[k], entry["grasps"].get(k)):
                 theirs = entry["grasps"].get(k)
                 return [f"grasp protocol re-run, {k} differ ({mine[k]} here, {theirs} in the entry)"]
     return []

@@ -23,7 +23,7 @@ from graspme_bench.board_shared import (
     text_problems,
 )
 from graspme_bench.errors import GraspmeError
-from graspme_bench.io import write_json_atomic
+from graspme_bench.io import same_json, write_json_atomic
 
 PLANNER_KEYS = (
     "method",
@@ -175,7 +175,7 @@ def rescore_planner(entry: dict, subset_dir: Path, workers: int = 1, log=lambda 
         return [f"baseline {r['baseline']} makes other grasps than the ones tried"]
     mine = make_planner_entry(report, sha, entry["method"])["grasps"]
     for k in ("objects", "matched", "figures"):
-        if mine[k] != entry["grasps"].get(k):
+        if not same_json(mine[k], entry["grasps"].get(k)):
             return [
                 f"grasp protocol re-run, {k} differ ({mine[k]} here, {entry['grasps'].get(k)} in the entry)"
             ]

@@ -317,3 +317,34 @@ def test_check_refuses_a_committed_entry_with_a_hostile_url(board):
     path.write_text(json.dumps(entry))
     problems = lb.check(root)
     assert len(problems) == 1 and "url must be an https:// or http://" in problems[0]
+
+
+def test_check_refuses_a_boolean_passed_off_as_seed_0(board):
+    """false == 0 in Python: an entry (a stranger's JSON) whose seed is false is not seed 0."""
+    root, reports = board
+    path = lb.add(reports["oracle"], "M", root=root)
+    entry = json.loads(path.read_text())
+    entry["seed"] = False
+    entry["entry_sha256"] = lb._digest(entry)  # consistent on its face
+    path.write_text(json.dumps(entry))
+    problems = lb.check(root)
+    assert len(problems) == 1 and "not scored on the official part/test" in problems[0]
+
+
+def test_grasp_figures_with_a_number_of_another_type_are_not_the_official_protocol():
+    from graspme_bench.grasp.evaluate import OFFICIAL, REPORT_VERSION
+    from graspme_bench.grasp.official import FIGURES, grasps_problems, official_settings
+
+    s = official_settings()
+
+    def entry(settings, scenes=OFFICIAL["scenes"]):
+        return {"predictions_sha256": "p", "dataset_sha256": "d",
+                "grasps": {"grasp_eval_version": REPORT_VERSION, "settings": settings, "scenes": scenes,
+                           "predictions_sha256": "p", "annotations_sha256": "d",
+                           "figures": dict.fromkeys(FIGURES)}}
+    assert grasps_problems(entry(s)) == []
+    for bad in ({**s, "seed": False}, {**s, "grasps_per_object": 2.0},
+                {**s, "class_agnostic": 1}):
+        assert bad == s  # what Python's == lets through
+        assert grasps_problems(entry(bad)) == ["its grasp figures were not made with the official protocol"]
+    assert grasps_problems(entry(s, scenes=100.0)) == ["its grasp figures were not made with the official protocol"]

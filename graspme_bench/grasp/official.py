@@ -10,6 +10,7 @@ from pathlib import Path
 
 from graspme_bench.errors import GraspmeError
 from graspme_bench.grasp.evaluate import OFFICIAL, REPORT_VERSION, settings
+from graspme_bench.io import same_json
 
 # figure name -> (method, which objects): held % over all objects tried (an unmatched object's
 # grasps failed) and over the matched ones, for the predictions and the ceiling and floor
@@ -53,9 +54,9 @@ def report_problem(report: dict) -> str | None:
     if version != REPORT_VERSION:
         return (f"the grasp report is of protocol {version}, not {REPORT_VERSION}: run "
                 f"`graspme-bench grasp-eval PREDS --official` again")
-    if report.get("settings") != official_settings():
+    if not same_json(report.get("settings"), official_settings()):
         return "the grasp report was not made with the official protocol: run `grasp-eval PREDS --official`"
-    if report["ground_truth"].get("images") != OFFICIAL["scenes"]:
+    if not same_json(report["ground_truth"].get("images"), OFFICIAL["scenes"]):
         return (f"the grasp report covers {report['ground_truth'].get('images')} scenes, not the official "
                 f"first {OFFICIAL['scenes']}")
     if any(not isinstance(report["methods"].get(m), dict) for m, _ in FIGURES.values()):
@@ -88,7 +89,7 @@ def grasps_problems(entry: dict) -> list[str]:
         return [f"its grasp figures are of protocol {g.get('grasp_eval_version')}, not {REPORT_VERSION}: "
                 f"run grasp-eval --official again"]
     out = []
-    if g.get("settings") != official_settings() or g.get("scenes") != OFFICIAL["scenes"]:
+    if not same_json([g.get("settings"), g.get("scenes")], [official_settings(), OFFICIAL["scenes"]]):
         out.append("its grasp figures were not made with the official protocol")
     if g.get("predictions_sha256") != entry.get("predictions_sha256"):
         out.append("its grasp report was made from other predictions than the ones scored")
