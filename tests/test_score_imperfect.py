@@ -820,6 +820,18 @@ def test_mask_matching_breaks_a_tie_for_the_first_ground_truth(tmp_path):
         assert r["metrics"]["matched"] == 50.0 and r["metrics"]["mDist"] == 0.0, (first, second)
 
 
+@pytest.mark.parametrize("agnostic", [True, False])
+def test_a_cross_category_tie_goes_to_the_first_in_the_file(tmp_path, agnostic):
+    """Class-agnostic, COCO holds an image's objects by category (its useCats=0 lists category 1's
+    before category 2's): a detection on two objects of the same mask still takes the first in
+    the file, here of category 2. Per class it takes its own category's."""
+    m = _rect(20, 20, 60, 100)
+    ds = _subset(tmp_path, [_ann(1, 2, m, LINE), _ann(2, 1, m, [(x + 3, y) for x, y in LINE])],
+                 [_category(1, "a"), _category(2, "b")])
+    r = _score(tmp_path, [_pred(2, 0.9, m, LINE)], ds, class_agnostic=agnostic)
+    assert r["metrics"]["matched"] == 50.0 and r["metrics"]["mDist"] == 0.0
+
+
 def test_a_bool_is_not_an_image_or_category_id_even_where_it_equals_one(tmp_path):
     """false == 0 and true == 1 in Python: on a subset whose image is 0 and category 1, a
     record naming them with booleans is still refused, naming the field."""
