@@ -846,6 +846,24 @@ def test_a_bool_is_not_an_image_or_category_id_even_where_it_equals_one(tmp_path
             _score(tmp_path, [{**good, field: value}], ds)
 
 
+def test_iou_full_goes_through_the_flagged_keypoints_even_when_as_many_as_clip(tmp_path):
+    """A padded type (k = 4 of K = 10): a prediction that flags its first keypoint absent and a
+    padding slot present has as many flagged points as IoU_clip takes, but other ones; IoU_full is
+    the IoU of the manifold through those (here a kink far off), not IoU_clip's."""
+    m = _rect(20, 20, 60, 100)
+    ds = _subset(tmp_path, [_ann(1, 1, m, LINE)], [_category(1, "a")])
+    p = _pred(1, 0.9, m, LINE)
+    kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+    kp[0, 2] = 0
+    kp[4] = [150.0, 150.0, 2]
+    p["keypoints"] = kp.reshape(-1).tolist()
+    r = _score(tmp_path, [p], ds)["metrics"]
+    width = line_width(_ann(1, 1, m, LINE)["bbox"])
+    want = manifold_iou(np.asarray(LINE, float), kp[[1, 2, 3, 4], :2], "line", width, 200.0)
+    assert r["IoU_clip"] == pytest.approx(100.0)
+    assert r["IoU_full"] == pytest.approx(100 * want) and want < 0.7
+
+
 @pytest.mark.parametrize("which", ["simple_ds", "part_ds"])
 def test_iou_full_is_never_drawn_through_absent_keypoints(tmp_path, request, which):
     """IoU_full as METRICS.md says: the predicted keypoints flagged v = 0 are never drawn; with

@@ -1,0 +1,46 @@
+"""Which object a planner's grasp is of (grasp/evaluate.py `_object_at`): the object under its
+centre pixel, else the one whose nearest pixel centre lies within the radius (ties: the lower
+instance id). Its search window is a fast path; here it must agree with a brute-force search
+over the whole image, at distances exactly on the radius and at the image's edges."""
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from graspme_bench.grasp.evaluate import _object_at
+
+
+def _brute(seg, u, v, radius, by_instance):
+    h, w = seg.shape
+    c, r = math.floor(u), math.floor(v)
+    if 0 <= c < w and 0 <= r < h and int(seg[r, c]) in by_instance:
+        return by_instance[int(seg[r, c])]
+    best = None
+    for y in range(h):
+        for x in range(w):
+            i = int(seg[y, x])
+            if i in by_instance:
+                d2 = (x + 0.5 - u) ** 2 + (y + 0.5 - v) ** 2
+                if d2 <= radius ** 2 and (best is None or (d2, i) < best[:2]):
+                    best = (d2, i)
+    return None if best is None else by_instance[best[1]]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.floats(-3, 15, allow_nan=False), st.floats(-3, 15, allow_nan=False),
+       st.sampled_from([0.0, 0.5, 1.0, 2.0, 2.5, 3.0, 4.2]))
+def test_the_window_finds_what_the_whole_image_finds(seed, u, v, radius):
+    rng = np.random.default_rng(seed)
+    seg = np.where(rng.random((12, 12)) < 0.06, rng.integers(1, 4, (12, 12)), 0)
+    by_instance = {1: "a", 2: "b", 3: "c"}
+    assert _object_at(seg, u, v, radius, by_instance) == _brute(seg, u, v, radius, by_instance)
+
+
+def test_a_pixel_exactly_on_the_radius_is_found_in_each_direction():
+    for dy, dx in ((3, 0), (-3, 0), (0, 3), (0, -3)):
+        seg = np.zeros((21, 21), int)
+        seg[10 + dy, 10 + dx] = 7
+        assert _object_at(seg, 10.5, 10.5, 3.0, {7: "obj"}) == "obj", (dy, dx)
+        assert _object_at(seg, 10.5, 10.5, 2.999, {7: "obj"}) is None
