@@ -1,4 +1,6 @@
-"""Which object a planner's grasp is of (grasp/evaluate.py `_object_at`): the object under its
+"""Pure pieces of the grasp track, against computations of their own.
+
+Which object a planner's grasp is of (grasp/evaluate.py `_object_at`): the object under its
 centre pixel, else the one whose nearest pixel centre lies within the radius (ties: the lower
 instance id). Its search window is a fast path; here it must agree with a brute-force search
 over the whole image, at distances exactly on the radius and at the image's edges."""
@@ -10,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from graspme_bench.grasp.evaluate import _object_at
+from graspme_bench.grasp.geometry import depth_at
 
 
 def _brute(seg, u, v, radius, by_instance):
@@ -44,3 +47,15 @@ def test_a_pixel_exactly_on_the_radius_is_found_in_each_direction():
         seg[10 + dy, 10 + dx] = 7
         assert _object_at(seg, 10.5, 10.5, 3.0, {7: "obj"}) == "obj", (dy, dx)
         assert _object_at(seg, 10.5, 10.5, 2.999, {7: "obj"}) is None
+
+
+def test_depth_at_reads_the_pixel_that_contains_the_point():
+    """COCO's continuous coordinates: pixel (c, r) covers [c, c + 1) x [r, r + 1); outside the
+    image the nearest border pixel."""
+    h, w = 6, 8
+    depth = np.arange(h * w, dtype=float).reshape(h, w)  # each pixel's value names it
+    uv = np.array([[2.7, 3.6], [0.0, 0.0], [7.999, 5.999], [3.5, 1.5], [-4.0, 2.2], [9.5, 7.0], [4.49, 0.51]])
+    want = [depth[int(math.floor(v)), int(math.floor(u))] if 0 <= u < w and 0 <= v < h
+            else depth[min(max(int(math.floor(v)), 0), h - 1), min(max(int(math.floor(u)), 0), w - 1)]
+            for u, v in uv]
+    assert depth_at(depth, uv).tolist() == want == [26.0, 0.0, 47.0, 11.0, 16.0, 47.0, 4.0]
