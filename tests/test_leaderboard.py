@@ -347,4 +347,5 @@ def test_grasp_figures_with_a_number_of_another_type_are_not_the_official_protoc
                 {**s, "class_agnostic": 1}):
         assert bad == s  # what Python's == lets through
         assert grasps_problems(entry(bad)) == ["its grasp figures were not made with the official protocol"]
-    assert grasps_problems(entry(s, scenes=100.0)) == ["its grasp figures were not made with the official protocol"]
+    not_official = ["its grasp figures were not made with the official protocol"]
+    assert grasps_problems(entry(s, scenes=100.0)) == not_official

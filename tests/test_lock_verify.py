@@ -60,6 +60,24 @@ def test_verify_passes_a_fresh_dataset(part_root):
     assert any("2 sampled scenes regenerated, identical" in line for line in rep.lines)
 
 
+def test_verify_seed_chooses_the_scenes_it_regenerates(part_root):
+    """--seed travels from the command line to the sample it draws: other seeds, other scenes, and
+    the line names them."""
+    from click.testing import CliRunner
+
+    from graspme_bench.cli import cli
+
+    drawn = {}
+    for seed in (0, 1, 2, 3):
+        lines = verify(part_root, sample=2, seed=seed).lines
+        line = next(x for x in lines if x.startswith("reproducibility:"))
+        assert f"(seed {seed}: test " in line
+        drawn[seed] = line.split(f"(seed {seed}: ")[1]
+    assert len(set(drawn.values())) > 1
+    r = CliRunner().invoke(cli, ["verify", str(part_root), "--sample", "2", "--seed", "3"])
+    assert r.exit_code == 0 and f"(seed 3: {drawn[3]}" in r.output, r.output
+
+
 def test_verify_catches_a_changed_byte(copy_of):
     f = copy_of / "test" / "depth" / "000003.png"
     data = bytearray(f.read_bytes())
@@ -174,3 +192,13 @@ def test_verify_says_a_run_is_in_progress_when_the_lock_is_held(tmp_path):
     r = CliRunner().invoke(cli, ["verify", str(out)])  # the lock file left, no longer held
     assert r.exit_code == 1 and "left by a generate that was stopped" in r.output
     assert "extra file" not in r.output
+
+
+@pytest.mark.parametrize("size", [1, 2, 3, 7, 8, 9, 50, 1000, 4000])
+def test_a_lock_covers_scenes_of_the_subset_its_first_middle_and_last(size):
+    from graspme_bench.generate.lock import LOCK_SCENES, lock_indices
+
+    got = lock_indices(size)
+    assert got == sorted(set(got)) and set(got) <= set(range(size))
+    assert {0, size // 2, size - 1} <= set(got)
+    assert set(range(min(LOCK_SCENES, size))) <= set(got) and len(got) <= LOCK_SCENES + 2

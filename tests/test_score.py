@@ -453,6 +453,39 @@ def test_predictions_of_another_subset_are_refused_before_anything_is_generated(
     assert calls == []
 
 
+def test_the_image_ids_of_an_official_subset_end_at_its_last_scene(tmp_path, monkeypatch):
+    """Before generating: image ids 2,000,000 to 2,003,999 are Part's test subset (4,000 scenes);
+    one past its last is refused in one line, nothing generated; its last is not refused."""
+    import graspme_bench.generate.run as gen
+    from graspme_bench.dataset.layout import image_id
+    from graspme_bench.errors import GraspmeError
+
+    monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    calls = []
+
+    class Generated(Exception):
+        pass
+
+    def fake_generate(req, **kw):
+        calls.append(req)
+        raise Generated
+    monkeypatch.setattr(gen, "generate", fake_generate)
+    rec = {"category_id": 1, "score": 0.5, "bbox": [0, 0, 5, 5]}
+    p = tmp_path / "preds.json"
+    last = image_id("test", 3999)
+    assert last == 2_003_999
+    p.write_text(json.dumps([{**rec, "image_id": last + 1}]))
+    with pytest.raises(GraspmeError, match=f"image_id {last + 1} is not an image of part/test "
+                                           f"\\(2000000..{last}\\); nothing was generated"):
+        score_file(p, split="part", subset="test", seed=0, log=lambda m: None)
+    assert calls == []
+    p.write_text(json.dumps([{**rec, "image_id": last}]))
+    with pytest.raises(Generated):  # accepted: the ground truth is then made
+        score_file(p, split="part", subset="test", seed=0, log=lambda m: None)
+    assert len(calls) == 1 and calls[0].scenes == 4000
+
+
 def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_root, monkeypatch):
     """score --split finds data/<split>/<subset> when it is the complete official subset; a
     folder of another size or seed is not taken for it."""

@@ -73,3 +73,15 @@ def test_show_takes_an_image_id_as_well_as_a_scene_index(tmp_path, part_ds):
     assert a.read_bytes() == b.read_bytes()
     r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("val", 1)), "-o", str(b)])
     assert r.exit_code == 2 and "image ids 2000000 to 2000006" in r.output
+
+
+def test_image_ranges_are_inclusive_and_bad_ones_refused():
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.viz.show import parse_images
+
+    assert parse_images("0-3") == [0, 1, 2, 3]
+    assert parse_images("5") == [5] and parse_images("2-2") == [2]
+    assert parse_images("1,4,9") == [1, 4, 9] and parse_images("0-1,7") == [0, 1, 7]
+    for bad in ("3-1", "a", "1-", ""):
+        with pytest.raises(GraspmeError, match="expected e.g. 17, 0-15 or 1,4,9"):
+            parse_images(bad)

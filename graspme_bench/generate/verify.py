@@ -220,7 +220,7 @@ def _check_reproducible(root: Path, meta: dict, digests: dict, sample: int, seed
         return
     rng = np.random.default_rng(seed)
     roots = {subset: root / subset for subset in digests}
-    done = 0
+    done, which = 0, []
     compare = ("rgb", "depth", "segmentation", "annotations")
     if meta.get("renderer") == "egl":  # OpenGL's colour output is not bit-stable between renders
         compare = ("depth", "segmentation", "annotations")
@@ -246,5 +246,7 @@ def _check_reproducible(root: Path, meta: dict, digests: dict, sample: int, seed
                     rep.problems.append(f"not reproducible here: {what}")
             done += 1
         log(f"regenerated {len(picks)} scenes of {subset}")
+        which += [f"{subset} {i}" for i in picks]
     rep.lines.append(f"reproducibility: {done} sampled scenes regenerated, "
-                     f"{'identical' if not any('reproducible' in p for p in rep.problems) else 'DIFFERENT'}")
+                     f"{'identical' if not any('reproducible' in p for p in rep.problems) else 'DIFFERENT'} "
+                     f"(seed {seed}: {', '.join(which)})")
