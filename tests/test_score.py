@@ -486,6 +486,32 @@ def test_the_image_ids_of_an_official_subset_end_at_its_last_scene(tmp_path, mon
     assert len(calls) == 1 and calls[0].scenes == 4000
 
 
+def test_an_explicit_seed_0_is_the_seed_scored_whatever_the_file_says(tmp_path, part_ds, monkeypatch):
+    """seed=0 given is not 'no seed': the official ground truth asked for is seed 0's, not that
+    of the predictions' wrapper; and predictions for another seed than their ground truth's are
+    refused in one line (as for another split or subset)."""
+    import graspme_bench.generate.run as gen
+    from graspme_bench.errors import GraspmeError
+
+    monkeypatch.setenv("GRASPME_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)
+    calls = []
+
+    def fake_generate(req, **kw):
+        calls.append(req)
+        raise GraspmeError("stop")
+    monkeypatch.setattr(gen, "generate", fake_generate)
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps({"seed": 3, "predictions": [{"image_id": 2000000, "category_id": 1, "score": 0.5,
+                                                          "bbox": [0, 0, 5, 5]}]}))
+    with pytest.raises(GraspmeError, match="stop"):
+        score_file(p, split="part", subset="test", seed=0, log=lambda m: None)
+    assert [c.seed for c in calls] == [0]
+    p.write_text(json.dumps({"seed": 3, "predictions": oracle.predict(part_ds, {})}))
+    with pytest.raises(GraspmeError, match="the predictions are for seed 3, the ground truth is 0"):
+        score_file(p, data=part_ds, log=lambda m: None)
+
+
 def test_official_data_already_generated_is_used_not_the_cache(tmp_path, part_root, monkeypatch):
     """score --split finds data/<split>/<subset> when it is the complete official subset; a
     folder of another size or seed is not taken for it."""

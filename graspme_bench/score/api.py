@@ -177,14 +177,14 @@ def _score_parsed(value, digest: str, data, subset, split, seed, class_agnostic:
     official = split or meta.get("split")
     gt = resolve_ground_truth(data, named, official, seed if seed is not None else meta.get("seed"), log,
                               progress, lambda scenes, _size: _ids_first(raw, named, official, scenes))
+    have_seed = gt.coco.get("info", {}).get("seed")
     if data is not None:  # a data folder and an official split named as well: they must agree
-        have_seed = gt.coco.get("info", {}).get("seed")
         for key, given, have in (("split", split, gt.split), ("seed", seed, have_seed)):
             if given is not None and have is not None and given != have:
                 raise OptionError(f"--{key} {given} conflicts with --data {data}, which holds {key} "
                                   f"{have}: give the data folder or the official --split, not both")
-    for key, have in (("split", gt.split), ("subset", gt.subset)):
-        if meta.get(key) and have and meta[key] != have:
+    for key, have in (("split", gt.split), ("subset", gt.subset), ("seed", have_seed)):
+        if meta.get(key) is not None and have is not None and meta[key] != have:
             raise PredictionsError(f"top level: the predictions are for {key} {meta[key]!r}, the "
                                    f"ground truth is {have!r}")
     records, warnings = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
