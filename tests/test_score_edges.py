@@ -187,3 +187,88 @@ def test_an_object_without_keypoints_is_ignored_by_ap_manifold_as_coco_ignores_i
     assert r["metrics"]["AP_kp"] == pytest.approx(100.0)  # pycocotools: the object is ignored
     assert r["metrics"]["AP_manifold"] == pytest.approx(100.0)
     assert r["ranking"]["AP_manifold_class_agnostic"] == pytest.approx(100.0)
+
+
+def test_a_subset_without_its_dataset_file_is_scored_with_the_benchmarks_sigma(tmp_path, part_ds):
+    """A subset folder copied on its own (no dataset.json beside it) is scored with sigma 0.05
+    all the same: the same AP_kp as with the file, which is pycocotools' at sigma 0.05."""
+    import shutil
+
+    from graspme_bench.score.api import score_file
+    from tests.test_score import _noisy
+    from tests.test_score_imperfect import _cocoeval
+
+    alone = tmp_path / "alone" / "test"
+    shutil.copytree(part_ds, alone)
+    assert not (alone.parent / "dataset.json").exists() and (part_ds.parent / "dataset.json").exists()
+    preds = _noisy(part_ds, seed=2)
+    p = tmp_path / "preds.json"
+    p.write_text(json.dumps(preds))
+    with_file = score_file(p, data=part_ds, log=lambda m: None)
+    without = score_file(p, data=alone, log=lambda m: None)
+    assert without["oks_sigma"] == with_file["oks_sigma"] == 0.05
+    gt = json.loads((part_ds / "annotations.json").read_text())
+    ref = _cocoeval(gt, preds, "keypoints", len(preds[0]["keypoints"]) // 3)
+    assert 3 < ref < 95  # reports keep 4 decimals
+    assert without["metrics"]["AP_kp"] == pytest.approx(ref, abs=1e-4) and \
+        without["metrics"]["AP_kp"] == with_file["metrics"]["AP_kp"]
+
+
+def _perms(symmetry: str, k: int) -> list[list[int]]:
+    """The orders of a type's k keypoints that draw the same manifold, written out by hand."""
+    ident = list(range(k))
+    if symmetry == "reversible":
+        return [ident, ident[::-1]]
+    if symmetry == "cyclic":
+        return [ident[s:] + ident[:s] for s in range(k)] + [(ident[s:] + ident[:s])[::-1] for s in range(k)]
+    return [ident]
+
+
+def test_each_mean_and_spread_is_of_its_own_series(tmp_path, part_ds):
+    """mDist, mDist_sym, IoU_clip, IoU_full and their standard deviations, from pairs matched
+    independently (a greedy matching on decoded masks) and measured here: some predictions flag
+    their last keypoint absent (IoU_full differs from IoU_clip), some list theirs backwards
+    (mDist_sym differs from mDist)."""
+    from graspme_bench.score.api import score_file
+    from graspme_bench.score.validate import validate_records
+    from tests.test_score import _noisy
+    from tests.test_score_imperfect import _greedy_mask_pairs
+
+    preds = _noisy(part_ds, seed=4)
+    for n, p in enumerate(preds):
+        kp = np.asarray(p["keypoints"], float).reshape(-1, 3)
+        k = int((kp[:, 2] > 0).sum())
+        if n % 3 == 0 and k >= 3:
+            kp[k - 1, 2] = 0
+        if n % 4 == 1:
+            kp[:k, :2] = kp[:k, :2][::-1]
+        p["keypoints"] = kp.reshape(-1).tolist()
+    preds = json.loads(json.dumps(preds))
+    path = tmp_path / "preds.json"
+    path.write_text(json.dumps(preds))
+    m = score_file(path, data=part_ds, log=lambda m: None)["metrics"]
+    gt = load_ground_truth(part_ds)
+    recs, _ = validate_records(preds, gt.images, set(gt.categories), gt.num_keypoints)
+    ann = {a["id"]: a for a in gt.coco["annotations"]}
+    d, ds, clip, full = [], [], [], []
+    for i, gid in _greedy_mask_pairs(gt.coco["annotations"], recs, class_agnostic=False):
+        a, kp = ann[gid], np.asarray(recs[i]["keypoints"], float).reshape(-1, 3)
+        g = np.asarray(a["keypoints"], float).reshape(-1, 3)
+        k = int((g[:, 2] > 0).sum())
+        cat = gt.categories[a["category_id"]]
+        d.append(np.linalg.norm(kp[:k, :2] - g[:k, :2], axis=1).mean())
+        ds.append(min(np.linalg.norm(kp[perm, :2] - g[:k, :2], axis=1).mean()
+                      for perm in _perms(cat.get("symmetry", "none"), k)))
+        im = gt.images[a["image_id"]]
+        limit = float(max(im["width"], im["height"]))
+        args = (cat.get("manifold", "line"), manifold.line_width(a["bbox"]), limit)
+        clip.append(manifold.manifold_iou(g[:k, :2], kp[:k, :2], *args))
+        flagged = kp[kp[:, 2] != 0, :2]
+        full.append(manifold.manifold_iou(g[:k, :2], flagged, *args) if len(flagged) >= 2 else 0.0)
+    assert len(d) > 20 and np.std(d) > 0.5 and abs(np.std(clip) - np.std(full)) > 0.005
+    assert np.mean(ds) < np.mean(d) - 0.2 and abs(np.std(ds) - np.std(d)) > 0.1
+    for key, series, scale in (("mDist", d, 1), ("mDist_sym", ds, 1), ("IoU_clip", clip, 100),
+                               ("IoU_full", full, 100)):
+        assert m[key] == pytest.approx(scale * np.mean(series), abs=2e-4), key
+        if f"{key}_std" in m:
+            assert m[f"{key}_std"] == pytest.approx(scale * np.std(series), abs=2e-4), key
