@@ -112,6 +112,20 @@ def test_rescore_remakes_and_rescores_reproducible_entries(board, part_root):
     problems = lb.check(root, data)
     assert len(problems) == 1 and "mDist" in problems[0] and paths[1].name in problems[0]
 
+    entry["report"]["metrics"]["mDist"] += 1.0  # back as scored; now one category's figure
+    cat = sorted(entry["report"]["per_category"])[0]
+    entry["report"]["per_category"][cat]["IoU_clip"] += 5.0
+    entry["entry_sha256"] = lb._digest(entry)
+    paths[1].write_text(json.dumps(entry))
+    problems = lb.check(root, data)
+    assert len(problems) == 1 and "per_category differ" in problems[0] and cat in problems[0]
+    entry["report"]["per_category"][cat]["IoU_clip"] -= 5.0
+    zero = next(k for k, v in entry["report"]["metrics"].items() if v == 0)  # random's AP_kp, ...
+    entry["report"]["metrics"][zero] = False  # == 0 in Python; not the same number in JSON
+    entry["entry_sha256"] = lb._digest(entry)
+    paths[1].write_text(json.dumps(entry))
+    assert "metrics differ" in lb.check(root, data)[0]
+
     entry["reproduce"]["options"]["seed"] = 1  # other predictions than the ones scored
     entry["entry_sha256"] = lb._digest(entry)
     paths[1].write_text(json.dumps(entry))
