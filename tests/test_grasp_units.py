@@ -6,6 +6,8 @@ instance id). Its search window is a fast path; here it must agree with a brute-
 over the whole image, at distances exactly on the radius and at the image's edges."""
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 from hypothesis import given, settings
@@ -59,3 +61,32 @@ def test_depth_at_reads_the_pixel_that_contains_the_point():
             else depth[min(max(int(math.floor(v)), 0), h - 1), min(max(int(math.floor(u)), 0), w - 1)]
             for u, v in uv]
     assert depth_at(depth, uv).tolist() == want == [26.0, 0.0, 47.0, 11.0, 16.0, 47.0, 4.0]
+
+
+def _rect(**kw):
+    return {"image_id": 2000000, "center": [10.0, 12.0], "angle": 30.0, "opening": 20.0, "jaw": 8.0,
+            "score": 0.9, **kw}
+
+
+def test_a_planners_booleans_are_not_numbers_even_where_they_equal_one():
+    """true == 1 and false == 0 in Python: a grasp whose numbers or image id are booleans is
+    refused, naming the field, in one line; the same grasp with the numbers is taken."""
+    import pytest
+
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.grasp.planner_grasps import read_grasps
+
+    images = {2000000: {"id": 2000000, "width": 64, "height": 64}, 0: {"id": 0, "width": 64, "height": 64},
+              1: {"id": 1, "width": 64, "height": 64}}
+    kind, ok = read_grasps({"format": "rectangles", "grasps": [_rect(opening=1, score=1, angle=0)]}, images,
+                           Path("x"), 0.085)
+    assert kind == "rectangles" and len(ok) == 1
+    for field, value, says in (("opening", True, "opening must be a finite number"),
+                               ("score", True, "score must be a finite number"),
+                               ("angle", False, "angle must be a finite number"),
+                               ("center", [True, 3.0], "center must be [x, y]"),
+                               ("image_id", True, "image_id True is not an image"),
+                               ("image_id", False, "image_id False is not an image")):
+        with pytest.raises(GraspmeError, match=f"grasp 0: {re.escape(says)}"):
+            read_grasps({"format": "rectangles", "grasps": [_rect(**{field: value})]}, images, Path("x"),
+                        0.085)

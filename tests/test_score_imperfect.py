@@ -844,6 +844,14 @@ def test_a_bool_is_not_an_image_or_category_id_even_where_it_equals_one(tmp_path
     for field, value in (("image_id", False), ("category_id", True)):
         with pytest.raises(GraspmeError, match=f"prediction 0: {field} must be an integer"):
             _score(tmp_path, [{**good, field: value}], ds)
+    with pytest.raises(GraspmeError, match="prediction 0: score must be a finite number"):
+        _score(tmp_path, [{**good, "score": True}], ds)
+    kp = list(good["keypoints"])
+    kp[2] = True  # a flag of 1, written as true
+    with pytest.raises(GraspmeError, match="prediction 0: keypoints"):
+        _score(tmp_path, [{**good, "keypoints": kp}], ds)
+    with pytest.raises(GraspmeError, match="top level: seed must be an integer >= 0"):
+        _score(tmp_path, {"seed": False, "predictions": [good]}, ds)
 
 
 def test_iou_full_goes_through_the_flagged_keypoints_even_when_as_many_as_clip(tmp_path):
