@@ -165,3 +165,19 @@ def test_own_view_another_part_in_front_hides_the_keypoint():
     # and beside the handle, the face keypoint is in plain view
     blocked, _ = own_view(EYE, np.array([[0.05, 0.0, 0.98]]), np.array([0.0]), v, f)
     assert not blocked[0]
+
+
+@pytest.mark.parametrize("u, v, flag", [(1.6, 1.6, 2), (1.0, 1.0, 2), (1.999, 1.999, 2), (2.0, 2.0, 1),
+                                        (2.4, 2.4, 1)])
+def test_a_keypoint_is_judged_at_the_pixel_that_contains_it(u, v, flag):
+    """COCO's continuous coordinates: (1.6, 1.6) lies in pixel (1, 1), which shows its object at
+    its depth (visible), not in (2, 2), the nearest pixel centre, where an occluder stands in
+    front of it (hidden)."""
+    from graspme_bench.annotate import keypoint_visibility
+
+    instances = np.zeros((4, 4), int)
+    depth = np.full((4, 4), 2.0)  # the table, behind
+    instances[1, 1], depth[1, 1] = 1, 1.0  # the object's one pixel
+    instances[2, 2], depth[2, 2] = 2, 0.5  # something in front
+    got = keypoint_visibility(np.array([[u, v]]), np.array([1.0]), 1, instances, depth)
+    assert got.tolist() == [flag]
