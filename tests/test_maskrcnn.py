@@ -156,7 +156,8 @@ def test_init_from_a_run_on_the_command_line(tmp_path, part_root, two_iterations
 def test_resume_gives_the_weights_of_an_uninterrupted_run(tmp_path, part_root, optimizer):
     from graspme_bench.baselines.maskrcnn.train import train
 
-    cfg = _tiny(4, optimizer=optimizer, **({"lr": 3e-4} if optimizer == "adamw" else {}))
+    # 64 px: resuming is about the state saved, not the image size (a quarter of 128 px's work)
+    cfg = _tiny(4, optimizer=optimizer, image_size=64, **({"lr": 3e-4} if optimizer == "adamw" else {}))
     whole = train(cfg, part_root / "test", tmp_path / "a", log=lambda m: None)
     train(cfg, part_root / "test", tmp_path / "b", log=lambda m: None, stop_after=2)  # killed at 2
     assert not (tmp_path / "b" / "model_final.pt").exists()

@@ -513,7 +513,7 @@ MUTATIONS = [
      "    cols = np.clip(np.round(uv[:, 0]).astype(int), 0, w - 1)", "tests/test_grasp_units.py -k depth_at"),
     ("generate accepts one scene past a subset's end", "graspme_bench/generate/request.py",
      "if n is not None and n > spec.subset_size(s):", "if n is not None and n > spec.subset_size(s) + 1:",
-     "tests/test_generate_determinism.py -k bad_arguments"),
+     "tests/test_request.py"),
     ("score accepts an image id one past the subset before generating", "graspme_bench/score/api.py",
      "lo, hi = image_id(subset, 0), image_id(subset, scenes - 1)",
      "lo, hi = image_id(subset, 0), image_id(subset, scenes)",
