@@ -14,10 +14,21 @@ SLOW_MODULES = {"test_maskrcnn", "test_gpu_reference", "test_grasp", "test_check
                 "test_torch_data", "test_collision_geometry"}
 
 
+# The longest modules first (measured: pyproject's addopts runs each module whole in one worker):
+# started last, one of them would keep a worker busy after the others have finished.
+LONGEST_FIRST = ("test_maskrcnn", "test_grasp", "test_grasp_track", "test_cpu_independence",
+                 "test_reliability", "test_objects", "test_gpu_reference", "test_readme_tour",
+                 "test_ultralytics_plugin", "test_score", "test_cli_mistakes", "test_fuzz",
+                 "test_planner_grasps")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.module.__name__.rsplit(".", 1)[-1] in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)
+    rank = {m: n for n, m in enumerate(LONGEST_FIRST)}
+    order = {id(item): n for n, item in enumerate(items)}
+    items.sort(key=lambda it: (rank.get(it.module.__name__.rsplit(".", 1)[-1], len(rank)), order[id(it)]))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -178,7 +178,7 @@ def test_thirty_iterations_lower_the_loss(tmp_path, part_root):
     from graspme_bench.baselines.maskrcnn.train import train
 
     losses = []
-    train(_tiny(30, checkpoint_every=100, lr=0.01, warmup_iterations=5), part_root / "test",
+    train(_tiny(30, checkpoint_every=100, lr=0.01, warmup_iterations=5, image_size=96), part_root / "test",
           tmp_path / "run", log=lambda m: None, history=losses)
     assert len(losses) == 30
     # each loss is of another random batch and augmentation: compare means of five
