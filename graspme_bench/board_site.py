@@ -309,7 +309,8 @@ def _planner_table(rows: list[tuple[str, dict]]) -> list[str]:
 
 def _entry_page(e: dict, kind: str, stem: str, images: list[str]) -> bytes:
     body = [f"<h1>{esc(e.get('method'))}</h1>",
-            f'<p><a href="{esc(stem)}.json">the entry file</a> (what `leaderboard check` validates)</p>',
+            f'<p><a href="{esc(stem)}.json">the entry file</a> (what <code>leaderboard check</code> '
+            "validates)</p>",
             *_facts(e, kind)]
     if kind == "method":
         body += ["<h2>Metrics</h2>", "<table><tbody>", *_metrics_rows(e["report"]), "</tbody></table>"]
@@ -338,8 +339,8 @@ def _index_page(counts: dict[str, tuple[int, int]], skipped: list[str]) -> bytes
             "header).</p>",
             "<ul>", *items, "</ul>", '<p><a href="submit.html">How to submit an entry</a></p>']
     if skipped:
-        body += ["<p class=note>Left out (they break the entries' rules; `leaderboard check` names "
-                 "them):</p>",
+        body += ["<p class=note>Left out (they break the entries' rules; <code>leaderboard check</code> "
+                 "names them):</p>",
                  "<ul>", *[f"<li>{esc(s)}</li>" for s in skipped], "</ul>"]
     return _page("graspme-bench leaderboard", body)
 
