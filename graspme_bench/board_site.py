@@ -196,16 +196,27 @@ def _facts(e: dict, kind: str) -> list[str]:
 
 # -- images: the truth beside the entry's predictions ----------------------------------------
 
-class _Predictions:
-    """Where an entry's predictions come from: a file in --predictions whose SHA-256 is the one the
-    entry scored, or, for a reproducible entry, the baseline run again on the data (kept only
-    when it gives the same bytes)."""
+class _Sources:
+    """What the images are drawn from. An entry's predictions: a file in --predictions whose SHA-256
+    is the one the entry scored, or, for a reproducible entry, the baseline run again on the data
+    (kept only when it gives the same bytes). Each subset's digest and image ids, read once a
+    build (its entries share them)."""
 
     def __init__(self, folder: Path | None, log):
         self.by_digest: dict[str, Path] = {}
         self.log = log
+        self._subsets: dict[Path, tuple[str, dict[int, int]]] = {}
         for p in sorted(Path(folder).glob("*.json")) if folder else []:
             self.by_digest.setdefault(hashlib.sha256(p.read_bytes()).hexdigest(), p)
+
+    def subset(self, subset_dir: Path) -> tuple[str, dict[int, int]]:
+        """The SHA-256 of its annotations and its image ids by scene index."""
+        if subset_dir not in self._subsets:
+            from graspme_bench.dataset.layout import annotations_sha256, read_annotations, scene_index
+
+            ids = {scene_index(im["id"]): im["id"] for im in read_annotations(subset_dir)["images"]}
+            self._subsets[subset_dir] = (annotations_sha256(subset_dir), ids)
+        return self._subsets[subset_dir]
 
     def of(self, e: dict, subset_dir: Path) -> tuple[bytes | None, str]:
         digest = e.get("predictions_sha256")
@@ -223,11 +234,11 @@ class _Predictions:
         return None, "its predictions are not kept (no file in --predictions has their SHA-256)"
 
 
-def _draw(subset_dir: Path, scenes: list[int], preds: bytes | None, folder: Path, stem: str) -> list[str]:
-    """PNG files of the truth (and the predictions) on each scene; their names."""
+def _draw(subset_dir: Path, scenes: list[int], ids: dict[int, int], preds: bytes | None, folder: Path,
+          stem: str) -> list[str]:
+    """PNG files of the truth (and the predictions) on each scene (image `ids` by scene); their names."""
     import io
 
-    from graspme_bench.dataset.layout import read_annotations, scene_index
     from graspme_bench.viz.show import show
 
     names = []
@@ -236,8 +247,7 @@ def _draw(subset_dir: Path, scenes: list[int], preds: bytes | None, folder: Path
         if preds is not None:  # only the records of these scenes: show reads and checks the file whole
             records = json.loads(preds)
             if isinstance(records, list):
-                images = read_annotations(subset_dir)["images"]
-                keep = {im["id"] for im in images if scene_index(im["id"]) in scenes}
+                keep = {ids[n] for n in scenes}
                 records = [r for r in records if isinstance(r, dict) and r.get("image_id") in keep]
             preds_path = Path(tmp) / "predictions.json"
             preds_path.write_text(json.dumps(records))
@@ -251,22 +261,20 @@ def _draw(subset_dir: Path, scenes: list[int], preds: bytes | None, folder: Path
     return names
 
 
-def _images_section(e: dict, data: Path | None, preds: _Predictions, folder: Path, stem: str,
+def _images_section(e: dict, data: Path | None, sources: _Sources, folder: Path, stem: str,
                     count: int) -> list[str]:
     out = ["<h2>Test images</h2>"]
     if data is None or count == 0:
         return out + ['<p class="note">No images: the site was built without --data.</p>']
-    from graspme_bench.dataset.layout import annotations_sha256
-
     subset_dir = find_subset(data, e.get("split", ""), e.get("subset", ""))
-    if subset_dir is None or annotations_sha256(subset_dir) != e.get("dataset_sha256"):
+    digest, ids = sources.subset(subset_dir) if subset_dir is not None else (None, {})
+    if digest is None or digest != e.get("dataset_sha256"):
         return out + [f'<p class="note">No images: {esc(data)} holds no {esc(e.get("split"))}/'
                       f'{esc(e.get("subset"))} with the ground truth this entry was scored on.</p>']
-    from graspme_bench.dataset.layout import read_annotations
-
-    scenes = list(range(min(count, len(read_annotations(subset_dir)["images"]))))
-    data_bytes, source = preds.of(e, subset_dir) if "report" in e else (None, "a grasp planner: no manifolds")
-    names = _draw(subset_dir, scenes, data_bytes, folder, stem)
+    scenes = sorted(ids)[:count]
+    no_manifolds = (None, "a grasp planner: no manifolds")
+    data_bytes, source = sources.of(e, subset_dir) if "report" in e else no_manifolds
+    names = _draw(subset_dir, scenes, ids, data_bytes, folder, stem)
     what = "the ground truth (left) and the predictions (right)" if data_bytes else "the ground truth"
     out.append(f'<p class="note">Scenes {scenes[0]} to {scenes[-1]}: {what}; {esc(source)}.</p>')
     return out + [f'<p><img src="{esc(n)}" alt="scene {i}: {what}"></p>'
@@ -415,7 +423,7 @@ def build_site(out: Path, root: Path | None = None, data: Path | None = None,
     root = Path(root) if root is not None else board_dir()
     out = Path(out)
     _check_out(out, root, data)
-    preds = _Predictions(predictions, log)
+    sources = _Sources(predictions, log)
     skipped = []
 
     def usable(pairs):
@@ -452,7 +460,7 @@ def build_site(out: Path, root: Path | None = None, data: Path | None = None,
                     stem = f"{kind}-{p.stem}"
                     log(f"{split}: {e.get('method')}")
                     shutil.copyfile(p, tmp / "entries" / f"{stem}.json")
-                    imgs = _images_section(e, data, preds, tmp / "entries", stem, images)
+                    imgs = _images_section(e, data, sources, tmp / "entries", stem, images)
                     (tmp / "entries" / f"{stem}.html").write_bytes(_entry_page(e, kind, stem, imgs))
                     into.append((f"entries/{stem}.html", e))
             body = [f"<h1>{split}</h1>"]

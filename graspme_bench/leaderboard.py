@@ -329,7 +329,7 @@ def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m:
     for part in ("metrics", "ranking", "per_category"):
         if not same_json(report[part], entry["report"].get(part)):
             mine, theirs = report[part], entry["report"].get(part) or {}
-            key = next((k for k in mine if mine[k] != theirs.get(k)), part)
+            key = next((k for k in mine if not same_json(mine[k], theirs.get(k))), part)
             return [f"re-scored, {part} differ ({key}: {mine.get(key)} here, {theirs.get(key)} in the entry)"]
     if "grasps" in entry:
         mine = _grasps_bytes(data, subset_dir, workers, log)
