@@ -6,10 +6,12 @@ installs it where it can)."""
 import functools
 import hashlib
 import http.server
+import io
 import json
 import shutil
 import threading
 import urllib.request
+import warnings
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -86,6 +88,8 @@ def _parse(path: Path) -> _Links:
 
 
 def test_every_link_resolves_inside_the_site_and_nothing_is_fetched_from_elsewhere(board):
+    from PIL import Image
+
     _, _, _, out = board
     pages = sorted(out.rglob("*.html"))
     assert {p.name for p in pages} >= {"index.html", "simple.html", "complex.html", "part.html",
@@ -102,6 +106,9 @@ def test_every_link_resolves_inside_the_site_and_nothing_is_fetched_from_elsewhe
             assert ":" not in ref.split("/")[0], (page.name, ref)  # no javascript:, data:, file:
             assert (page.parent / ref).resolve().is_file(), (page.name, ref)
             assert (page.parent / ref).resolve().is_relative_to(out.resolve())
+            if tag == "img":
+                with Image.open(page.parent / ref) as img:
+                    img.load()  # the whole image: a truncated PNG still shows in a browser
 
 
 def test_each_entry_page_draws_its_predictions_beside_the_truth(board):
@@ -317,15 +324,50 @@ return {imgs: imgs, foreign: foreign, scripts: document.scripts.length, pwned: w
 """
 
 
+# Each image's decode() promise: it settles when the image has arrived and decoded, or rejects
+# with the browser's reason (a broken image logs nothing to the console).
+DECODE_CHECK = """
+const done = arguments[arguments.length - 1];
+Promise.all(Array.from(document.images).map(i => i.decode().then(
+    () => [i.getAttribute('src'), 'ok', i.naturalWidth],
+    e => [i.getAttribute('src'), String(e), i.complete]))).then(done);
+"""
+
+
+def _undecoded(browser, served: str, out: Path, rel: str) -> list:
+    """The page's images the browser could not decode, each with the browser's reason and what the
+    server sent for it (so that a failure says whether the site or the browser is at fault)."""
+    from PIL import Image
+
+    bad = [r for r in browser.execute_async_script(DECODE_CHECK) if r[1] != "ok"]
+    for r in bad:
+        ref = (out / rel).parent / r[0]
+        with urllib.request.urlopen(f"{served}/{ref.relative_to(out).as_posix()}") as resp:
+            body = resp.read()
+        r.append("served bytes are the file's" if body == ref.read_bytes() else "served bytes differ")
+        img = Image.open(io.BytesIO(body))
+        img.load()  # raises if the site's file is not a whole image
+        r.append(img.size)
+    return bad
+
+
 def test_every_page_loads_cleanly_its_images_decode_and_its_links_resolve(board, browser, served):
     _, _, _, out = board
+    browser.set_script_timeout(60)
     for page in sorted(out.rglob("*.html")):
         rel = page.relative_to(out).as_posix()
         browser.get(f"{served}/{rel}")
         state = browser.execute_script(PAGE_CHECK)
         assert _errors(browser) == [], rel
         assert state["foreign"] == [] and state["scripts"] == 1 and state["pwned"] is None, (rel, state)
-        assert all(ok for _, ok in state["imgs"]), (rel, state["imgs"])
+        bad = _undecoded(browser, served, out, rel)
+        if bad:
+            # One CI run saw an entry page's second image undecoded, with no console message, and
+            # its bytes could not be asked for then; the served bytes are checked above, and the
+            # page is loaded once more so that a browser's passing failure is told from the site's.
+            warnings.warn(f"{rel}: the browser did not decode {bad}; loading the page again", stacklevel=1)
+            browser.get(f"{served}/{rel}")
+            assert _undecoded(browser, served, out, rel) == [], rel
         for href in state["links"]:
             if not href.startswith(served):
                 assert href == "https://example.org/x?a=1&b=2", (rel, href)
@@ -387,11 +429,13 @@ def test_the_site_works_from_file_urls(board, browser):
 
     _, _, _, out = board
     browser.get((out / "part.html").resolve().as_uri())
+    browser.set_script_timeout(60)
     state = browser.execute_script(PAGE_CHECK)
-    assert _errors(browser) == [] and all(ok for _, ok in state["imgs"]) and state["foreign"] == []
+    assert _errors(browser) == [] and state["foreign"] == []
+    assert all(r[1] == "ok" for r in browser.execute_async_script(DECODE_CHECK))
     head = browser.find_elements(By.CSS_SELECTOR, "#methods thead th")[2]
     head.click()
     assert head.get_attribute("aria-sort") == "descending"  # the script ran from file://
     browser.get(next((out / "entries").glob("*oracle.html")).resolve().as_uri())
-    state = browser.execute_script(PAGE_CHECK)
-    assert _errors(browser) == [] and state["imgs"] and all(ok for _, ok in state["imgs"])
+    decoded = browser.execute_async_script(DECODE_CHECK)
+    assert _errors(browser) == [] and decoded and all(r[1] == "ok" for r in decoded), decoded
