@@ -78,30 +78,44 @@ class AxisKeypoints:
                 raise GraspmeError(f"{boxes_file} has no predictions")
         else:
             dets = [{**a, "score": 1.0} for a in gt.coco["annotations"]]
-        out = []
-        K = gt.num_keypoints
-        for d in dets:
-            im = gt.images[d["image_id"]]
-            cat = gt.categories[d["category_id"]]
-            k = int(cat.get("num_object_keypoints", K))
-            if d.get("segmentation") is not None:
-                ys, xs = np.nonzero(_mask(d["segmentation"], im["height"], im["width"]))
-                pixels = np.stack([xs, ys], axis=1) + 0.5
-            else:
-                pixels = np.zeros((0, 2))
-            if len(pixels) == 0:  # no mask (or an empty one): its box's corners stand for it
-                x, y, w, h = d["bbox"]
-                pixels = np.array([[x, y], [x + w, y], [x, y + h], [x + w, y + h]], float)
-            pts = axis_points(pixels, k, cat.get("manifold", "line"))
-            kps = np.zeros((K, 3))
-            kps[:k, :2], kps[:k, 2] = pts, 2
-            rec = {"image_id": d["image_id"], "category_id": d["category_id"], "score": float(d["score"]),
-                   "bbox": [float(v) for v in d["bbox"]],
-                   "keypoints": [round(float(v), 3) for v in kps.reshape(-1)]}
-            if d.get("segmentation") is not None:
-                rec["segmentation"] = d["segmentation"]
-            out.append(rec)
-        return out
+        return [_along_axis(d, gt.images[d["image_id"]], gt.categories[d["category_id"]], gt.num_keypoints)
+                for d in dets]
+
+    def image_predictor(self, subset_dir: Path, options: dict):
+        """clutter's hook: the axis of each mask of the image's ground truth."""
+        if options["masks"] != "ground_truth" or options["boxes"] is not None:
+            raise GraspmeError("axis in clutter reads the masks of each image's ground truth: leave out "
+                               "--masks and --boxes (a predictions file holds none for the images "
+                               "clutter renders)")
+
+        def predict(obs):
+            cats = {c["id"]: c for c in obs.categories}
+            K = len(obs.categories[0]["keypoints"])
+            return [{**_along_axis({**a, "score": 1.0}, obs.image, cats[a["category_id"]], K),
+                     "instance_id": a["segmentation_id"]} for a in obs.truth]
+        return predict
+
+
+def _along_axis(d: dict, im: dict, cat: dict, K: int) -> dict:
+    """One detection's record: k keypoints on the axis of its mask (or its box)."""
+    k = int(cat.get("num_object_keypoints", K))
+    if d.get("segmentation") is not None:
+        ys, xs = np.nonzero(_mask(d["segmentation"], im["height"], im["width"]))
+        pixels = np.stack([xs, ys], axis=1) + 0.5
+    else:
+        pixels = np.zeros((0, 2))
+    if len(pixels) == 0:  # no mask (or an empty one): its box's corners stand for it
+        x, y, w, h = d["bbox"]
+        pixels = np.array([[x, y], [x + w, y], [x, y + h], [x + w, y + h]], float)
+    pts = axis_points(pixels, k, cat.get("manifold", "line"))
+    kps = np.zeros((K, 3))
+    kps[:k, :2], kps[:k, 2] = pts, 2
+    rec = {"image_id": d["image_id"], "category_id": d["category_id"], "score": float(d["score"]),
+           "bbox": [float(v) for v in d["bbox"]],
+           "keypoints": [round(float(v), 3) for v in kps.reshape(-1)]}
+    if d.get("segmentation") is not None:
+        rec["segmentation"] = d["segmentation"]
+    return rec
 
 
 plugin = AxisKeypoints()

@@ -15,9 +15,16 @@ class Oracle:
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:
         gt = load_ground_truth(Path(subset_dir))
-        return [{"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0,
-                 "bbox": a["bbox"], "segmentation": a["segmentation"], "keypoints": a["keypoints"]}
-                for a in gt.coco["annotations"]]
+        return [_record(a) for a in gt.coco["annotations"]]
+
+    def image_predictor(self, subset_dir: Path, options: dict):
+        """clutter's hook: the image's own ground truth, each record naming its object."""
+        return lambda obs: [{**_record(a), "instance_id": a["segmentation_id"]} for a in obs.truth]
+
+
+def _record(a: dict) -> dict:
+    return {"image_id": a["image_id"], "category_id": a["category_id"], "score": 1.0,
+            "bbox": a["bbox"], "segmentation": a["segmentation"], "keypoints": a["keypoints"]}
 
 
 plugin = Oracle()

@@ -43,16 +43,38 @@ class RandomKeypoints:
         for b in boxes:
             by_image.setdefault(b[0], []).append(b)
         out = []
-        k = gt.num_keypoints
         for image_id in sorted(by_image):
             rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, image_id])))
-            for _, cid, score, (x, y, w, h) in by_image[image_id]:
-                pts = points_in_box(rng, (x, y, w, h), k)
-                kps = np.concatenate([pts, np.ones((k, 1))], axis=1).reshape(-1)
-                out.append({"image_id": image_id, "category_id": cid, "score": float(score),
-                            "bbox": [float(v) for v in (x, y, w, h)],
-                            "keypoints": [round(float(v), 3) for v in kps]})
+            out += _in_boxes(rng, image_id, by_image[image_id], gt.num_keypoints)
         return out
+
+    def image_predictor(self, subset_dir: Path, options: dict):
+        """clutter's hook: K keypoints in each box of the image's ground truth; attempt a of an
+        image draws from SeedSequence([seed, image id, a])."""
+        if options["boxes"] is not None:
+            raise GraspmeError("random in clutter takes the boxes of each image's ground truth: leave out "
+                               "--boxes (a predictions file holds no boxes for the images clutter renders)")
+        seed = options["seed"]
+
+        def predict(obs):
+            key = [seed, obs.image_id, obs.attempt]
+            rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(key)))
+            boxes = [(obs.image_id, a["category_id"], 1.0, a["bbox"]) for a in obs.truth]
+            k = len(obs.categories[0]["keypoints"])
+            return [{**r, "instance_id": a["segmentation_id"]}
+                    for r, a in zip(_in_boxes(rng, obs.image_id, boxes, k), obs.truth, strict=True)]
+        return predict
+
+
+def _in_boxes(rng: np.random.Generator, image_id: int, boxes: list, k: int) -> list[dict]:
+    out = []
+    for _, cid, score, (x, y, w, h) in boxes:
+        pts = points_in_box(rng, (x, y, w, h), k)
+        kps = np.concatenate([pts, np.ones((k, 1))], axis=1).reshape(-1)
+        out.append({"image_id": image_id, "category_id": cid, "score": float(score),
+                    "bbox": [float(v) for v in (x, y, w, h)],
+                    "keypoints": [round(float(v), 3) for v in kps]})
+    return out
 
 
 plugin = RandomKeypoints()

@@ -3,7 +3,9 @@
 A plugin is an object with `name`, `description`, `options` (a tuple of options.Option, may be
 empty) and ``predict(subset_dir: Path, options: dict) -> list[dict]`` (COCO results records). It
 may also offer training: `train_options` and ``train(data: Path, options: dict, log) -> Path``
-(the trained model). Plugins are loaded only when named; their errors are raised, not hidden.
+(the trained model), and a per-image hook for `clutter`: ``image_predictor(subset_dir, options)``
+returning a function of one Observation (baselines/observation.py) to its records.
+Plugins are loaded only when named; their errors are raised, not hidden.
 A name may also be ``module:attribute``. docs/PLUGINS.md shows how to write one.
 
 `run` and `train` are how every caller (the CLI, the leaderboard, the Python API) calls a plugin:
@@ -76,6 +78,24 @@ def train_options(plugin: Baseline) -> tuple[Option, ...]:
 
 def trains(plugin: Baseline) -> bool:
     return callable(getattr(plugin, "train", None))
+
+
+def has_image_hook(plugin: Baseline) -> bool:
+    return callable(getattr(plugin, "image_predictor", None))
+
+
+def require_image_hook(plugin: Baseline) -> None:
+    if not has_image_hook(plugin):
+        able = [n for n in known() if has_image_hook(get(n))]
+        raise GraspmeError(f"baseline {plugin.name} has no per-image hook (image_predictor), which clutter "
+                           f"needs (docs/PLUGINS.md); these have one: {', '.join(able) or 'none'}")
+
+
+def image_predictor(plugin: str | Baseline, subset_dir: str | Path, options: dict | None = None):
+    """The plugin's per-image predictor (baselines/observation.py), with `options` checked."""
+    p = _plugin(plugin)
+    require_image_hook(p)
+    return p.image_predictor(Path(subset_dir), resolve(run_options(p), options, f"baseline {p.name}"))
 
 
 def run(plugin: str | Baseline, subset_dir: str | Path, options: dict | None = None) -> list[dict]:

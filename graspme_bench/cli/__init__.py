@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from graspme_bench.cli import (  # noqa: F401 - each registers its commands with `cli`
     baseline_cmd,
+    clutter_cmd,
     export_cmd,
     generate_cmd,
     grasp_cmd,
@@ -36,6 +37,9 @@ EXAMPLES = [
     ("grasp-eval", "graspme-bench grasp-eval preds.json --data data/part/test --scenes 100 --json g.json"),
     ("grasp-eval", "graspme-bench grasp-eval preds.json --data data/part/test --official --json grasps.json"),
     ("grasp-eval", "graspme-bench grasp-eval rects.json --data data/part/test --official  # a planner's"),
+    ("clutter", "graspme-bench clutter oracle --data data/complex --subset test --scenes 50 --json c.json"),
+    ("clutter", "graspme-bench clutter maskrcnn --checkpoint runs/R50-P-M-40/model_final.pt "
+                "--data data/part/test --scenes 50"),
     ("show", "graspme-bench show data/part/test --images 0-3 --preds preds.json -o fig.png"),
     ("show", "graspme-bench show data/part --subset test --image 17 --view depth -o depth.png"),
     ("export yolo-pose", "graspme-bench export yolo-pose data/part data/part-yolo"),

@@ -47,8 +47,10 @@ def _click_option(o) -> click.Option:
         return click.Option([o.flag, o.name], is_flag=True, default=bool(o.default), help=o.help)
     if o.choices:
         typ = click.Choice(o.choices)
-    elif o.type is int:
+    elif o.type is int and (o.min is not None or o.max is not None):
         typ = click.IntRange(None if o.min is None else int(o.min), None if o.max is None else int(o.max))
+    elif o.type is int:
+        typ = click.INT
     elif o.type is float:
         typ = click.FloatRange(o.min, o.max)
     elif o.type is Path:
@@ -64,15 +66,20 @@ class PluginCommands(click.Group):
     the options the plugin declares (so a third party's plugin gets its own), beside the
     command's common ones. An unknown NAME gets the registry's "did you mean"."""
 
-    def __init__(self, *args, action: str, common: list, example: str, **kwargs):
+    def __init__(self, *args, action: str, common: list, example: str, act=None, **kwargs):
         super().__init__(*args, **kwargs)
         self.action, self.common, self.example = action, common, example
+        # what the command does with (plugin, its options, the common options)
+        self.act = act
 
     def list_commands(self, ctx) -> list[str]:
         from graspme_bench.baselines import registry
 
         names = registry.known()
-        return names if self.action == "run" else [n for n in names if registry.trains(registry.get(n))]
+        if self.action == "run":
+            return names
+        able = registry.trains if self.action == "train" else registry.has_image_hook
+        return [n for n in names if able(registry.get(n))]
 
     def get_command(self, ctx, name: str):
         from graspme_bench.baselines import registry
@@ -81,19 +88,22 @@ class PluginCommands(click.Group):
         if self.action == "train" and not registry.trains(plugin):
             raise GraspmeError(f"baseline {name} does not train; these do: "
                                f"{', '.join(self.list_commands(ctx)) or 'none'}")
-        opts = registry.run_options(plugin) if self.action == "run" else registry.train_options(plugin)
+        if self.action == "clutter":
+            registry.require_image_hook(plugin)
+        opts = registry.train_options(plugin) if self.action == "train" else registry.run_options(plugin)
         taken = {p.name for p in self.common}
         clash = [o.name for o in opts if o.name in taken]
         if clash:
             raise GraspmeError(f"baseline {name} declares the option {clash[0]!r}, which "
-                               f"`baseline {self.action}` has already")
+                               f"`{ctx.command_path}` has already")
         needed = " ".join(f"{o.flag} {o.name.upper()}" for o in opts if o.required)
         example = self.example.format(name=name, needed=f" {needed}" if needed else "")
 
         def callback(**kwargs):
             common = {p.name: kwargs.pop(p.name) for p in self.common}
             given = {k: v for k, v in kwargs.items() if v is not None}
-            (_run_baseline if self.action == "run" else _train_baseline)(plugin, given, **common)
+            act = self.act or (_run_baseline if self.action == "run" else _train_baseline)
+            act(plugin, given, **common)
 
         return click.Command(name, params=[*self.common, *(_click_option(o) for o in opts)],
                              callback=callback, help=plugin.description, short_help=plugin.description,

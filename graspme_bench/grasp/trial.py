@@ -102,26 +102,36 @@ class GraspScene:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def _height(self, body: int) -> float:
-        return float(pb.getBasePositionAndOrientation(body, physicsClientId=self.sim.client)[0][2])
-
     def trial(self, instance_id: int, grasp: GraspPose) -> Outcome:
         self._build()
         target = self.bodies[instance_id]
-        others = [self.table, *self.bodies.values()]
-        q = grasp.quaternion
-        g = self.gripper
-        for s in np.linspace(1.0, 0.0, APPROACH_POSES):
-            g.place(grasp.position - grasp.approach * PRE_GRASP * s, q)
-            if any(g.penetrates(b) for b in others):
-                return Outcome(False, True, 0.0)
-        z0 = self._height(target)
-        g.close()
-        self.sim.step(round(CLOSE_S / TIME_STEP))
-        n = round(LIFT_S / TIME_STEP)
-        for i in range(1, n + 1):
-            g.hold(grasp.position + np.array([0.0, 0.0, LIFT * i / n]), q)
-            self.sim.step()
-        self.sim.step(round(HOLD_S / TIME_STEP))
-        rise = self._height(target) - z0
-        return Outcome(bool(rise >= HELD_RISE and g.touches(target)), False, float(rise))
+        rises = execute(self.sim, self.gripper, grasp, [self.table, *self.bodies.values()], [target])
+        if rises is None:
+            return Outcome(False, True, 0.0)
+        rise = rises[0]
+        return Outcome(bool(rise >= HELD_RISE and self.gripper.touches(target)), False, float(rise))
+
+
+def execute(sim: Simulator, g: Gripper, grasp: GraspPose, obstacles: list[int],
+            watched: list[int]) -> list[float] | None:
+    """One grasp in the world as it stands: the approach swept (None if the gripper meets any of
+    `obstacles` on it), then close, lift and hold; how far each of `watched` rose meanwhile (m).
+    The grasp track's trial and the clutter loop's attempt are this, so they grasp alike."""
+    q = grasp.quaternion
+    for s in np.linspace(1.0, 0.0, APPROACH_POSES):
+        g.place(grasp.position - grasp.approach * PRE_GRASP * s, q)
+        if any(g.penetrates(b) for b in obstacles):
+            return None
+    z0 = [_height(sim, b) for b in watched]
+    g.close()
+    sim.step(round(CLOSE_S / TIME_STEP))
+    n = round(LIFT_S / TIME_STEP)
+    for i in range(1, n + 1):
+        g.hold(grasp.position + np.array([0.0, 0.0, LIFT * i / n]), q)
+        sim.step()
+    sim.step(round(HOLD_S / TIME_STEP))
+    return [_height(sim, b) - z for b, z in zip(watched, z0, strict=True)]
+
+
+def _height(sim: Simulator, body: int) -> float:
+    return float(pb.getBasePositionAndOrientation(body, physicsClientId=sim.client)[0][2])

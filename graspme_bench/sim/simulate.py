@@ -42,7 +42,7 @@ class SimulatedScene:
     settle_steps: int
 
 
-def _on_table(inst: ObjectInstance, pose: Pose, half: float) -> bool:
+def on_table(inst: ObjectInstance, pose: Pose, half: float) -> bool:
     world = pose.apply(inst.vertices)
     centre = world.mean(axis=0)
     return bool(abs(centre[0]) < half and abs(centre[1]) < half and world[:, 2].min() > -0.01)
@@ -165,7 +165,7 @@ def simulate_scene(sim: Simulator, spec: SceneSpec, objects: list[ObjectDef], im
             settled, more, bodies, poses = _come_to_rest(sim, spec, plan, instances, bodies, False)
             steps += more
         half = plan.table_size / 2 - 0.005
-        if settled and all(_on_table(i, p, half) for i, p in zip(instances, poses, strict=True)):
+        if settled and all(on_table(i, p, half) for i, p in zip(instances, poses, strict=True)):
             return SimulatedScene(plan, instances, bodies, poses, attempt, steps)
     raise GraspmeError(f"scene did not settle on the table in {spec.max_redraws} draws")
 
