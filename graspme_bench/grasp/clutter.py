@@ -4,9 +4,9 @@ Each scene is rebuilt from the index and rendered with its own camera (clutter_w
 plugin's per-image hook predicts on that image; the best-scored prediction with keypoints (of
 equal best scores, one drawn) gives one grasp (a point drawn on its manifold, lifted with the
 image's depth and put down as the grasp track puts it down: geometry.py); the grasp is
-executed; what it lifted is taken away, the rest settle, and the scene is rendered again. A scene ends when the table is clear, after
-MAX_FAILURES failed attempts in a row, after ATTEMPTS_PER_OBJECT attempts per object it began
-with, or when the plugin predicts nothing to grasp.
+executed; what it lifted is taken away, the rest settle, and the scene is rendered again. A
+scene ends when the table is clear, after MAX_FAILURES failed attempts in a row, after
+ATTEMPTS_PER_OBJECT attempts per object it began with, or when the plugin predicts nothing.
 
 Figures: grasp success rate (GSR: attempts that lifted an object / attempts), declutter rate
 (DR: objects taken away by grasps / objects), and attempts per object (attempts / objects),
