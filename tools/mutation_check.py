@@ -23,6 +23,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 _MODEL = "graspme_bench/baselines/maskrcnn/model.py"
 _MANIFOLD = "graspme_bench/score/manifold.py"
+_CLUTTER = "graspme_bench/grasp/clutter.py"
+_CLUTTER_WORLD = "graspme_bench/grasp/clutter_world.py"
+_CLUTTER_TESTS = "tests/test_clutter.py"
 _MASK_TESTS = "tests/test_maskrcnn.py -k 'mask_encoded or aligned_mask'"
 
 # (what it breaks, file, old text, new text, tests to run)
@@ -583,6 +586,23 @@ MUTATIONS = [
     ("the site's sort starts ascending and never reverses", "graspme_bench/board_site.py",
      'var desc = th.getAttribute("aria-sort") !== "descending";',
      'var desc = th.getAttribute("aria-sort") === "descending";', "tests/test_site.py -k sorting"),
+    # clutter (grasp/clutter.py, clutter_world.py)
+    ("clutter shows every image the scene as it began", _CLUTTER,
+     "        obs, inst = world.observe(sim, stage, pieces, index, a)",
+     "        obs, inst = world.observe(sim, stage, job[2], index, a)", _CLUTTER_TESTS),
+    ("clutter lets a prediction name an object taken away", _CLUTTER,
+     "        if iid is not None and iid not in present:", "        if False:", _CLUTTER_TESTS),
+    ("clutter ends a scene after 4 failures in a row", _CLUTTER,
+     "        elif in_row >= MAX_FAILURES:", "        elif in_row > MAX_FAILURES:", _CLUTTER_TESTS),
+    ("clutter counts a success as a failure in a row", _CLUTTER,
+     '        in_row = 0 if rec["success"] else in_row + 1', "        in_row += 1", _CLUTTER_TESTS),
+    ("clutter's DR over the objects taken and fallen", _CLUTTER,
+     "        sum(1 for c in scene[\"removed\"].values() if c == category)",
+     "        sum(1 for c in [*scene[\"removed\"].values(), *scene[\"fell\"].values()] if c == category)",
+     _CLUTTER_TESTS),
+    ("clutter's rerender skips the depth's 0.1 mm steps", _CLUTTER_WORLD,
+     "    depth = units * DEPTH_SCALE_MM / 1000.0", "    depth = frame.depth", _CLUTTER_TESTS),
+
 ]
 
 
