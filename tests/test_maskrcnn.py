@@ -3,6 +3,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from graspme_bench.baselines.maskrcnn.config import get_config
@@ -461,3 +462,28 @@ def test_training_flushes_denormal_floats_and_restores_them(tmp_path, part_root)
           log=lambda m: during.append(denormal_product()))
     assert during and all(v == 0.0 for v in during)
     assert denormal_product() > 0
+
+
+def test_the_per_image_hook_predicts_what_predict_does_and_clears_a_scene(part_root, two_iterations):
+    """clutter's hook, shown the subset's first image, gives `predict`'s records for that image;
+    the clutter loop runs the model on the images it renders."""
+    from graspme_bench.baselines import registry
+    from graspme_bench.baselines.maskrcnn.predict import predict
+    from graspme_bench.baselines.observation import Observation
+    from graspme_bench.dataset.layout import read_annotations, read_image
+    from graspme_bench.grasp.clutter import clutter
+
+    ds = part_root / "test"
+    kw = {"score_min": 0.0, "max_detections": 5, "proposals": 50}
+    want = predict(two_iterations, ds, batch_size=1, norm_stats="image", limit=1, **kw)
+    coco = read_annotations(ds)
+    im = coco["images"][0]
+    rgb = np.asarray(read_image(ds, im["file_name"]).convert("RGB"))
+    obs = Observation(0, 0, im, rgb, np.zeros(rgb.shape[:2]), (), tuple(coco["categories"]))
+    opts = {"checkpoint": two_iterations, "norm_stats": "image", **kw}
+    hook = registry.image_predictor("maskrcnn", ds, opts)
+    assert hook(obs) == want and len(want) == 5
+    report = clutter("maskrcnn", ds, scenes=1, options={"checkpoint": two_iterations, **kw})
+    scene = report["scenes"][0]
+    assert scene["attempts"] and all(t["predictions"] == 5 for t in scene["attempts"])
+    assert report["plugin"]["options"]["checkpoint"] == str(two_iterations)

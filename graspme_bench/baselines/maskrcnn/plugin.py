@@ -79,6 +79,15 @@ class MaskRCNNBaseline:
                        max_detections=options["max_detections"], score_min=options["score_min"],
                        proposals=options["proposals"], norm_stats=options["norm_stats"], progress=True)
 
+    def image_predictor(self, subset_dir: Path, options: dict):
+        """clutter's hook: one forward pass an image (batch_size does not apply)."""
+        require_torch()
+        from graspme_bench.baselines.maskrcnn.predict import image_predictor
+
+        return image_predictor(options["checkpoint"], options["device"],
+                               max_detections=options["max_detections"], score_min=options["score_min"],
+                               proposals=options["proposals"], norm_stats=options["norm_stats"])
+
     def train(self, data: Path, options: dict, log: Callable[[str], None]) -> Path:
         from graspme_bench.baselines.maskrcnn.config import get_config
 

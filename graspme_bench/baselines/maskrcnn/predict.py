@@ -71,12 +71,7 @@ def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size:
     do not depend on the images batched with it."""
     from graspme_bench.progress import Progress
 
-    model, cfg, ck = load_model(checkpoint, device)
-    per_image = norm_stats_for(cfg, norm_stats) == "image" and use_image_statistics(model) > 0
-    model.roi_heads.detections_per_img = max_detections
-    model.roi_heads.score_thresh = score_min
-    model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps them in this dict
-    model.rpn._pre_nms_top_n["testing"] = max(proposals, model.rpn._pre_nms_top_n["testing"])
+    model, cfg, ck, per_image = _ready(checkpoint, device, max_detections, score_min, proposals, norm_stats)
     ds = GraspmeDataset(subset_dir)
     if ds.num_keypoints != ck["num_keypoints"]:
         raise GraspmeError(f"the model predicts {ck['num_keypoints']} keypoints, {subset_dir} has K = "
@@ -93,19 +88,54 @@ def predict(checkpoint: Path, subset_dir: Path, device: str = "cpu", batch_size:
         images_in = [x[0].to(device) for x in items]
         results = [model([x])[0] for x in images_in] if per_image else model(images_in)
         for (_, t), r in zip(items, results, strict=True):
-            masks = (r["masks"][:, 0] > 0.5).cpu().numpy().astype(np.uint8)
-            for j in range(len(r["scores"])):
-                x1, y1, x2, y2 = (float(v) for v in r["boxes"][j])
-                rle = mask_utils.encode(np.asfortranarray(masks[j]))
-                kp = r["keypoints"][j].cpu().numpy()
-                kp[:, 2] = 1.0
-                label = int(r["labels"][j])
-                out.append({"image_id": t["image_id"], "score": round(float(r["scores"][j]), 5),
-                            # a class-agnostic model's one class: any valid id, score with --class-agnostic
-                            "category_id": first_cat if cfg.class_agnostic else label,
-                            "bbox": [round(x1, 2), round(y1, 2), round(x2 - x1, 2), round(y2 - y1, 2)],
-                            "segmentation": {"size": [int(v) for v in rle["size"]],
-                                             "counts": rle["counts"].decode("ascii")},
-                            "keypoints": [round(float(v), 2) for v in kp.reshape(-1)]})
+            out += _records(r, t["image_id"], first_cat if cfg.class_agnostic else None)
         bar.update(len(items))
     return out
+
+
+def _ready(checkpoint: Path, device: str, max_detections: int, score_min: float, proposals: int,
+           norm_stats: str):
+    """The model loaded and set for inference; (model, config, checkpoint, one image a pass?)."""
+    model, cfg, ck = load_model(checkpoint, device)
+    per_image = norm_stats_for(cfg, norm_stats) == "image" and use_image_statistics(model) > 0
+    model.roi_heads.detections_per_img = max_detections
+    model.roi_heads.score_thresh = score_min
+    model.rpn._post_nms_top_n["testing"] = proposals  # torchvision keeps them in this dict
+    model.rpn._pre_nms_top_n["testing"] = max(proposals, model.rpn._pre_nms_top_n["testing"])
+    return model, cfg, ck, per_image
+
+
+def _records(r: dict, image_id: int, agnostic_cat: int | None) -> list[dict]:
+    """One image's detections as COCO results records (`agnostic_cat`: the category id a
+    class-agnostic model's one class is given: any valid id, scored with --class-agnostic)."""
+    out = []
+    masks = (r["masks"][:, 0] > 0.5).cpu().numpy().astype(np.uint8)
+    for j in range(len(r["scores"])):
+        x1, y1, x2, y2 = (float(v) for v in r["boxes"][j])
+        rle = mask_utils.encode(np.asfortranarray(masks[j]))
+        kp = r["keypoints"][j].cpu().numpy()
+        kp[:, 2] = 1.0
+        out.append({"image_id": image_id, "score": round(float(r["scores"][j]), 5),
+                    "category_id": int(r["labels"][j]) if agnostic_cat is None else agnostic_cat,
+                    "bbox": [round(x1, 2), round(y1, 2), round(x2 - x1, 2), round(y2 - y1, 2)],
+                    "segmentation": {"size": [int(v) for v in rle["size"]],
+                                     "counts": rle["counts"].decode("ascii")},
+                    "keypoints": [round(float(v), 2) for v in kp.reshape(-1)]})
+    return out
+
+
+def image_predictor(checkpoint: Path, device: str = "cpu", *, max_detections: int = 100,
+                    score_min: float = 0.05, proposals: int = 1000, norm_stats: str = "auto"):
+    """clutter's hook: the model loaded once, then one forward pass an image, the image given as
+    `predict` reads it from its PNG (RGB / 255)."""
+    model, cfg, ck, _ = _ready(checkpoint, device, max_detections, score_min, proposals, norm_stats)
+
+    @torch.no_grad()
+    def predict_one(obs) -> list[dict]:
+        if len(obs.categories[0]["keypoints"]) != ck["num_keypoints"]:
+            raise GraspmeError(f"the model predicts {ck['num_keypoints']} keypoints, the subset has K = "
+                               f"{len(obs.categories[0]['keypoints'])}")
+        x = torch.from_numpy(np.asarray(obs.rgb, dtype=np.float32) / 255.0).permute(2, 0, 1).contiguous()
+        r = model([x.to(device)])[0]
+        return _records(r, obs.image_id, obs.categories[0]["id"] if cfg.class_agnostic else None)
+    return predict_one
