@@ -170,3 +170,30 @@ def test_the_plugin_refuses_a_model_of_the_wrong_task_in_one_line(models, part_r
     lines = [x for x in r.stderr.splitlines() if x.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "is a segment model" in lines[0], r.stderr
     assert not (tmp_path / "p.json").exists()
+
+
+def test_the_per_image_hook_gives_vals_detections_of_that_image_and_clears_a_scene(models, part_root,
+                                                                                 monkeypatch):
+    """clutter's hook, shown one image in memory, gives the detections the val-based plugin gives
+    that image in the whole subset, every one; and the loop runs on it."""
+    from graspme_bench.baselines import registry
+    from graspme_bench.baselines.observation import Observation
+    from graspme_bench.dataset.layout import read_annotations, read_image
+    from graspme_bench.grasp.clutter import clutter
+
+    tmp, weights = models
+    for k, v in _env(tmp).items():
+        monkeypatch.setenv(k, v)
+    subset = part_root / "test"
+    opts = {"weights": weights["pose"], "seg_weights": weights["seg"], "image_size": 64}
+    coco = read_annotations(subset)
+    preds = registry.run("ultralytics", subset, opts)
+    hook = registry.image_predictor("ultralytics", subset, opts)
+    key = lambda p: (-p["score"], p["category_id"], tuple(p["bbox"]))  # noqa: E731
+    for im in coco["images"][:3]:
+        rgb = np.asarray(read_image(subset, im["file_name"]).convert("RGB"))
+        mine = hook(Observation(0, 0, im, rgb, np.zeros(rgb.shape[:2]), (), tuple(coco["categories"])))
+        theirs = [p for p in preds if p["image_id"] == im["id"]]
+        assert theirs and sorted(mine, key=key) == sorted(theirs, key=key)
+    report = clutter("ultralytics", subset, scenes=1, options=opts)
+    assert report["scenes"][0]["attempts"] or report["scenes"][0]["stop"] == "nothing predicted"

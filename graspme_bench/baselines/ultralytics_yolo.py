@@ -10,15 +10,26 @@ own keypoints and 0 for its padding, the segment model's masks merged into the p
 box IoU). So the plugin and `yolo pose val` + `convert ultralytics` give the same predictions.
 Not `predict`: its NMS keeps one class a box where val keeps every class above `conf`
 (multi-label), and it resizes with another interpolation than val's loader, so on the same
-weights and images it gave other (and far fewer) detections than val (issue 46)."""
+weights and images it gave other (and far fewer) detections than val (issue 46).
+
+clutter's per-image hook does the same one image at a time: the image is written as a one-image
+folder (a PNG, an empty label file, a data.yaml with the model's names) and the validator run on
+it, so that its detections are those val gives that image in the whole subset (tested). Not
+`predict` here either: besides the NMS, val letterboxes a 128 px image onto a 160 px canvas (its
+rect batches pad by half a stride) where predict does not pad it, and the model sees another
+input."""
 
 from __future__ import annotations
 
 import json
 import logging
+import shutil
 import tempfile
+import weakref
 from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 from graspme_bench.baselines.options import Option
 from graspme_bench.errors import GraspmeError, MissingDependency
@@ -74,13 +85,42 @@ def run_val(model, subset_dir: Path, options: dict, work: Path) -> list[dict]:
     text = yaml.read_text()
     missing = [k for k in ("train", "val") if f"\n{k}:" not in text]
     yaml.write_text(text + "".join(f"{k}: images/{subset}\n" for k in missing))
+    return _val(model, yaml, subset, options, work)
+
+
+def val_one_image(model, rgb: np.ndarray, image_id: int, num_keypoints: int, options: dict,
+                  work: Path) -> list[dict]:
+    """Ultralytics' save_json records of `model` on one image held in memory: written as a
+    one-image folder in `work` (named by the image id, as the exports name images) and run
+    through the validator as run_val runs it on a subset."""
+    from PIL import Image
+
+    task = model.task
+    root = work / f"one-{task}"
+    shutil.rmtree(root, ignore_errors=True)  # the last image, and Ultralytics' label cache
+    (root / "images" / "test").mkdir(parents=True)
+    (root / "labels" / "test").mkdir(parents=True)
+    Image.fromarray(np.asarray(rgb, dtype=np.uint8)).save(root / "images" / "test" / f"{image_id}.png")
+    (root / "labels" / "test" / f"{image_id}.txt").write_text("")
+    lines = [f"path: {root}", "train: images/test", "val: images/test", "test: images/test", "names:"]
+    lines += [f"  {i}: {model.names[i]}" for i in range(len(model.names))]
+    if task == "pose":
+        lines += [f"kpt_shape: [{num_keypoints}, 3]", f"flip_idx: {list(range(num_keypoints))}"]
+    (root / "data.yaml").write_text("\n".join(lines) + "\n")
+    return _val(model, root / "data.yaml", "test", {**options, "batch_size": 1}, work)
+
+
+def _val(model, yaml: Path, split: str, options: dict, work: Path) -> list[dict]:
+    task = model.task
     with _quiet_ultralytics():
-        model.val(data=str(yaml), split=subset, imgsz=options["image_size"], conf=options["score_min"],
+        model.val(data=str(yaml), split=split, imgsz=options["image_size"], conf=options["score_min"],
                   iou=options["nms_iou"], max_det=options["max_detections"], batch=options["batch_size"],
                   device=options["device"], save_json=True, plots=False, project=str(work), name=task,
                   exist_ok=True, verbose=False)
     path = work / task / "predictions.json"
-    return json.loads(path.read_bytes()) if path.exists() else []  # none written: no detections
+    out = json.loads(path.read_bytes()) if path.exists() else []  # none written: no detections
+    path.unlink(missing_ok=True)
+    return out
 
 
 class UltralyticsBaseline:
@@ -120,6 +160,27 @@ class UltralyticsBaseline:
         ids = {im["id"] for im in coco["images"]}
         preds, _ = convert(poses, names, coco["categories"], ids, segs, index_base="1")
         return preds
+
+    def image_predictor(self, subset_dir: Path, options: dict):
+        """clutter's hook: the models loaded once; each image through the validator as a one-image
+        folder (val_one_image), converted as `predict` converts."""
+        from graspme_bench.convert.from_ultralytics import convert
+
+        pose = _yolo(options["weights"], "pose")
+        names = [pose.names[i] for i in range(len(pose.names))]
+        seg = None if options["seg_weights"] is None else _yolo(options["seg_weights"], "segment")
+        if seg is not None and [seg.names[i] for i in range(len(seg.names))] != names:
+            raise GraspmeError(f"{options['seg_weights']} has other classes than {options['weights']}")
+        work = Path(tempfile.mkdtemp(prefix="graspme-ultralytics-"))
+        weakref.finalize(self, shutil.rmtree, work, True)  # removed when the process ends
+
+        def predict_one(obs) -> list[dict]:
+            K = len(obs.categories[0]["keypoints"])
+            poses = val_one_image(pose, obs.rgb, obs.image_id, K, options, work)
+            segs = None if seg is None else val_one_image(seg, obs.rgb, obs.image_id, K, options, work)
+            preds, _ = convert(poses, names, list(obs.categories), {obs.image_id}, segs, index_base="1")
+            return preds
+        return predict_one
 
 
 plugin = UltralyticsBaseline()
