@@ -38,6 +38,32 @@ def grasp_cells(e: dict) -> list[str]:
     return out
 
 
+# Clearing the table (grasp/clutter_official.py): GSR and DR in %, attempts per object, each with
+# its 95 % interval over scenes.
+CLUTTER_COLUMNS = [("gsr", "GSR % (grasps that took an object)"), ("dr", "DR % (objects taken)"),
+                   ("attempts_per_object", "attempts per object")]
+
+
+def clutter_cells(e: dict) -> list[str]:
+    figures = (e.get("clutter") or {}).get("figures") or {}
+    out = []
+    for k, _ in CLUTTER_COLUMNS:
+        f = figures.get(k)
+        digits = 2 if k == "attempts_per_object" else 1
+        out.append("–" if not f else
+                   f"{f['value']:.{digits}f} ({f['ci95'][0]:.{digits}f}-{f['ci95'][1]:.{digits}f})")
+    return out
+
+
+def clutter_rows(entries: list[dict], text=lambda s: s) -> list[list[str]]:
+    """The split's entries with clutter figures, best DR first: [method, scenes, objects, cells...]."""
+    rows = sorted((e for e in entries if e.get("clutter")),
+                  key=lambda e: (-(((e["clutter"].get("figures") or {}).get("dr") or {}).get("value") or -1),
+                                 e["method"]))
+    return [[text(e["method"]), str(e["clutter"].get("scenes")), str(e["clutter"].get("objects")),
+             *clutter_cells(e)] for e in rows]
+
+
 # An entry's strings are a stranger's input (issue 44): checked on add and check, escaped where
 # they are rendered. Limits in characters.
 TEXT_LIMITS = {"method": 120, "config": 2000, "url": 500}

@@ -18,7 +18,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from graspme_bench.board_shared import GRASP_COLUMNS, TEXT_LIMITS, find_subset, text_problems
+from graspme_bench.board_shared import CLUTTER_COLUMNS, GRASP_COLUMNS, TEXT_LIMITS, find_subset, text_problems
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.specs.registry import SPLITS
@@ -302,6 +302,51 @@ def _method_table(rows: list[tuple[str, dict]]) -> list[str]:
     return out + ["</tbody>", "</table>"]
 
 
+def _clutter_cell(figures: dict, key: str) -> str:
+    f = figures.get(key)
+    if not f:
+        return '<td class="num" data-sort="">–</td>'
+    d = 2 if key == "attempts_per_object" else 1
+    lo, hi = f["ci95"]
+    shown = f'{f["value"]:.{d}f} ({lo:.{d}f}-{hi:.{d}f})'
+    return f'<td class="num" data-sort="{float(f["value"]):.4f}">{shown}</td>'
+
+
+def _clutter_table(rows: list[tuple[str, dict]]) -> list[str]:
+    heads = ["method", "scenes", "objects"] + [c for _, c in CLUTTER_COLUMNS]
+    out = ['<p class="note">The first 50 test scenes cleared one grasp at a time (docs/GRASPING.md, '
+           '"Clearing the table"); 95 % intervals over scenes.</p>',
+           '<table class="sortable" id="clutter">', "<thead><tr>" + "".join(f"<th>{h}</th>" for h in heads)
+           + "</tr></thead>", "<tbody>"]
+    for href, e in rows:
+        c = e.get("clutter")
+        if not c:
+            continue
+        figures = c.get("figures") or {}
+        cells = [f"<td>{_name(e, href)}</td>", f'<td class="num">{esc(c.get("scenes"))}</td>',
+                 f'<td class="num">{esc(c.get("objects"))}</td>']
+        cells += [_clutter_cell(figures, k) for k, _ in CLUTTER_COLUMNS]
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    return out + ["</tbody>", "</table>"]
+
+
+def _clutter_section(e: dict) -> list[str]:
+    c = e.get("clutter")
+    if not c:
+        return ["<h2>Clearing the table</h2>", '<p class="note">No clutter run recorded for this entry.</p>']
+    figures = c.get("figures") or {}
+    rows = [f"<tr><th>{col}</th>{_clutter_cell(figures, k)}</tr>" for k, col in CLUTTER_COLUMNS]
+    plugin = c.get("plugin") if isinstance(c.get("plugin"), dict) else {}
+    made = {"settings": c.get("settings"), "plugin": plugin}
+    return ["<h2>Clearing the table</h2>",
+            f"<p>Protocol {esc(c.get('clutter_version', ''))}: the first {esc(c.get('scenes', ''))} test "
+            f"scenes, {esc(c.get('objects', ''))} objects, {esc(c.get('attempts', ''))} attempts; plugin "
+            f"<code>{esc(plugin.get('name', ''))}</code>.</p>",
+            "<table><tbody>", *rows, "</tbody></table>",
+            "<details><summary>settings, plugin options and model files</summary>",
+            f"<pre>{esc(json.dumps(made, indent=1, sort_keys=True))}</pre></details>"]
+
+
 def _planner_table(rows: list[tuple[str, dict]]) -> list[str]:
     heads = ["method", "subset", "grasps"] + [c for _, c in GRASP_COLUMNS] + ["date"]
     out = ['<table class="sortable" id="planners">', "<thead><tr>" + "".join(f"<th>{h}</th>" for h in heads)
@@ -313,6 +358,21 @@ def _planner_table(rows: list[tuple[str, dict]]) -> list[str]:
         cells += [_grasp_cell(figures, k) for k, _ in GRASP_COLUMNS] + [f"<td>{esc(e.get('date'))}</td>"]
         out.append("<tr>" + "".join(cells) + "</tr>")
     return out + ["</tbody>", "</table>"]
+
+
+def _split_page(split: str, links: list, plinks: list) -> bytes:
+    """A split's page: the methods' table and chart, clearing the table, the grasp planners."""
+    body = [f"<h1>{split}</h1>"]
+    if links:
+        body += _method_table(links)
+        body.append(f'<p><img src="{split}.png" alt="the {split} entries\' figures"></p>')
+    else:
+        body.append('<p class="note">No entries yet.</p>')
+    if any(e.get("clutter") for _, e in links):
+        body += [f"<h2>Clearing the table on {split}</h2>", *_clutter_table(links)]
+    if plinks:
+        body += [f"<h2>Grasp planners on {split}</h2>", *_planner_table(plinks)]
+    return _page(f"graspme-bench leaderboard: {split}", body)
 
 
 def _entry_page(e: dict, kind: str, stem: str, images: list[str]) -> bytes:
@@ -330,7 +390,10 @@ def _entry_page(e: dict, kind: str, stem: str, images: list[str]) -> bytes:
         else:
             body += ["<h2>Floor</h2>", '<p class="note">No floor in its own boxes recorded.</p>']
         body += ["<h2>Per category</h2>", *_per_category(e["report"])]
-    body += _grasp_section(e) + images
+    body += _grasp_section(e)
+    if kind == "method":
+        body += _clutter_section(e)
+    body += images
     return _page(f"{e.get('method')} ({e.get('split')})", body, depth=1)
 
 
@@ -463,16 +526,9 @@ def build_site(out: Path, root: Path | None = None, data: Path | None = None,
                     imgs = _images_section(e, data, sources, tmp / "entries", stem, images)
                     (tmp / "entries" / f"{stem}.html").write_bytes(_entry_page(e, kind, stem, imgs))
                     into.append((f"entries/{stem}.html", e))
-            body = [f"<h1>{split}</h1>"]
             if links:
                 (tmp / f"{split}.png").write_bytes(bar_chart(rows))
-                body += _method_table(links)
-                body.append(f'<p><img src="{split}.png" alt="the {split} entries\' figures"></p>')
-            else:
-                body.append('<p class="note">No entries yet.</p>')
-            if plinks:
-                body += [f"<h2>Grasp planners on {split}</h2>", *_planner_table(plinks)]
-            (tmp / f"{split}.html").write_bytes(_page(f"graspme-bench leaderboard: {split}", body))
+            (tmp / f"{split}.html").write_bytes(_split_page(split, links, plinks))
         (tmp / "index.html").write_bytes(_index_page(counts, skipped))
         if out.exists():
             old = out.with_name(f".{out.name}-old")

@@ -22,7 +22,9 @@ from pathlib import Path
 from PIL import Image, ImageDraw
 
 from graspme_bench.board_shared import (
+    CLUTTER_COLUMNS,
     GRASP_COLUMNS,
+    clutter_rows,
     find_subset,
     grasp_cells,
     md_name,
@@ -83,8 +85,9 @@ RETAINED_METRIC_VERSIONS = ("1.2",)
 
 # Optional fields, covered by the digest where present: how to remake the predictions, the
 # floor (random keypoints in the entry's own boxes, scored alike), the run's timings, the grasp
-# track's figures (grasp/official.py: grasp-eval --official on the entry's predictions).
-OPTIONAL_KEYS = ("reproduce", "floor", "timings", "grasps")
+# track's figures (grasp/official.py: grasp-eval --official on the entry's predictions), the
+# clutter figures (grasp/clutter_official.py: `clutter` on the entry's method).
+OPTIONAL_KEYS = ("reproduce", "floor", "timings", "grasps", "clutter")
 
 
 def _digest(entry: dict) -> str:
@@ -95,10 +98,11 @@ def _digest(entry: dict) -> str:
 
 def make_entry(report: dict, method: str, url: str = "", config: str = "",
                date: str | None = None, reproduce: dict | None = None, floor: dict | None = None,
-               timings: dict | None = None, grasps: dict | None = None) -> dict:
+               timings: dict | None = None, grasps: dict | None = None, clutter: dict | None = None) -> dict:
     """A leaderboard entry for a score report. `floor`: the report of random keypoints in this
     method's own boxes (`baseline run random --boxes PREDS`), scored alike; kept as its metrics.
-    `grasps`: the grasp track's field (grasp/official.py entry_grasps)."""
+    `grasps`: the grasp track's field (grasp/official.py entry_grasps); `clutter`: the clutter
+    figures' (grasp/clutter_official.py entry_clutter)."""
     ds = report.get("dataset", {})
     if not method.strip():
         raise GraspmeError("the method name must not be empty")
@@ -116,6 +120,8 @@ def make_entry(report: dict, method: str, url: str = "", config: str = "",
         entry["timings"] = timings
     if grasps is not None:
         entry["grasps"] = grasps
+    if clutter is not None:
+        entry["clutter"] = clutter
     entry["entry_sha256"] = _digest(entry)
     return entry
 
@@ -149,29 +155,34 @@ def _read_report(path: Path) -> dict:
 
 
 def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None,
-        floor_path: Path | None = None, grasps_path: Path | None = None) -> Path:
+        floor_path: Path | None = None, grasps_path: Path | None = None,
+        clutter_path: Path | None = None) -> Path:
     report = _read_report(report_path)
     floor = _read_report(floor_path) if floor_path is not None else None
-    grasps = None
-    if grasps_path is not None:
-        from graspme_bench.grasp.official import entry_grasps, read_grasp_report
+    grasps = clutter = None
+    try:
+        if grasps_path is not None:
+            from graspme_bench.grasp.official import entry_grasps, read_grasp_report
 
-        try:
             grasps = entry_grasps(*read_grasp_report(grasps_path))
-        except GraspmeError as e:
-            raise GraspmeError(f"not added: {e}") from None
+        if clutter_path is not None:
+            from graspme_bench.grasp.clutter_official import entry_clutter, read_clutter_report
+
+            clutter = entry_clutter(*read_clutter_report(clutter_path))
+    except GraspmeError as e:
+        raise GraspmeError(f"not added: {e}") from None
     for r, what in ((report, "report"), (floor, "floor report")):
         if r is not None and r.get("metric_version") != METRIC_VERSION:
             raise GraspmeError(f"not added: the {what} is scored under metric version "
                                f"{r.get('metric_version')}, not {METRIC_VERSION}: score the predictions "
                                f"again")
-    entry = make_entry(report, method, url, config, floor=floor, grasps=grasps)
+    entry = make_entry(report, method, url, config, floor=floor, grasps=grasps, clutter=clutter)
     problems = check_entry(entry, official_digests(root))
     if problems:
         raise GraspmeError(f"not added: {problems[0]}")
     root = root or board_dir(writing=True)
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
-    for given in (report_path, floor_path, grasps_path):
+    for given in (report_path, floor_path, grasps_path, clutter_path):
         if given is not None and Path(given).resolve() == path.resolve():
             raise GraspmeError(f"not added: the entry would be written over its own input {given}; "
                                f"keep the report elsewhere")
@@ -206,11 +217,15 @@ def check_entry(entry: dict, official: dict) -> list[str]:
     elif rep.get("predictions", {}).get("sha256") != entry["predictions_sha256"] or \
             rep.get("dataset", {}).get("annotations_sha256") != entry["dataset_sha256"]:
         out.append("the digests disagree with the report")
-    if "grasps" in entry:
-        from graspme_bench.grasp.official import grasps_problems
+    return out + _physical_problems(entry)
 
-        out += grasps_problems(entry)
-    return out
+
+def _physical_problems(entry: dict) -> list[str]:
+    """The grasp track's and the clutter figures' problems (grasp/official.py, clutter_official.py)."""
+    from graspme_bench.grasp.clutter_official import clutter_problems
+    from graspme_bench.grasp.official import grasps_problems
+
+    return grasps_problems(entry) + clutter_problems(entry)
 
 
 def _partial(entry: dict) -> str:
@@ -337,7 +352,20 @@ def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m:
             if not same_json(mine[k], entry["grasps"].get(k)):
                 theirs = entry["grasps"].get(k)
                 return [f"grasp protocol re-run, {k} differ ({mine[k]} here, {theirs} in the entry)"]
+    if "clutter" in entry:
+        mine = _clutter_of(r["baseline"], r.get("options", {}), subset_dir, workers, log)
+        for k in ("objects", "attempts", "figures"):
+            if not same_json(mine[k], entry["clutter"].get(k)):
+                theirs = entry["clutter"].get(k)
+                return [f"clutter re-run, {k} differ ({mine[k]} here, {theirs} in the entry)"]
     return []
+
+
+def _clutter_of(baseline: str, options: dict, subset_dir: Path, workers: int = 1, log=lambda m: None) -> dict:
+    """The clutter field of a baseline: the official clutter protocol run with it."""
+    from graspme_bench.grasp.clutter_official import entry_clutter, official_clutter_of
+
+    return entry_clutter(*official_clutter_of(baseline, options, subset_dir, workers, log))
 
 
 def _grasps_bytes(data: bytes, subset_dir: Path, workers: int = 1, log=lambda m: None) -> dict:
@@ -348,9 +376,11 @@ def _grasps_bytes(data: bytes, subset_dir: Path, workers: int = 1, log=lambda m:
 
 
 def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info, grasps: bool = True,
-                            workers: int = 1) -> list[Path]:
-    """(Re)write the oracle and random entries of every official test subset found in `data`,
-    with their grasp figures (the official grasp protocol) unless `grasps` is False."""
+                            workers: int = 1, clutter: bool = True, keep: bool = False) -> list[Path]:
+    """(Re)write the oracle, random and axis entries of every official test subset found in
+    `data`, with their grasp figures (the official grasp protocol) unless `grasps` is False and
+    their clutter figures unless `clutter` is False. `keep`: an entry's grasp and clutter figures
+    are kept, not run again, where its predictions and the protocols' versions are unchanged."""
     root = root or board_dir(writing=True)
     written = []
     for split in SPLITS:
@@ -359,19 +389,42 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info,
             log(f"{split}/test: not under {data}; its entries are left as they are")
             continue
         for method, baseline, options, config in BASELINE_ENTRIES:
+            path = root / "entries" / f"{split}-test-{slug(method)}.json"
             preds = baseline_predictions(baseline, options, sdir)
             report = _score_bytes(preds, sdir, False)
-            g = _grasps_bytes(preds, sdir, workers, log) if grasps else None
+            old = _kept(path, hashlib.sha256(preds).hexdigest()) if keep else {}
+            g = (old.get("grasps") or _grasps_bytes(preds, sdir, workers, log)) if grasps else None
+            c = (old.get("clutter") or _clutter_of(baseline, options, sdir, workers, log)) \
+                if clutter else None
             entry = make_entry(report, method, config=config,
-                               reproduce={"baseline": baseline, "options": options}, grasps=g)
+                               reproduce={"baseline": baseline, "options": options}, grasps=g, clutter=c)
             problems = check_entry(entry, official_digests(root))
             if problems:
                 raise GraspmeError(f"{split}/test {method}: {problems[0]}")
-            path = root / "entries" / f"{split}-test-{slug(method)}.json"
             write_json_atomic(path, entry, sort_keys=True)
             written.append(path)
             log(f"wrote {path}")
     return written
+
+
+def _kept(path: Path, predictions_sha256: str) -> dict:
+    """The grasp and clutter fields of the entry at `path` that hold for these predictions and
+    the present protocols (an empty dict: none)."""
+    from graspme_bench.grasp.clutter_official import clutter_problems
+    from graspme_bench.grasp.official import grasps_problems
+
+    try:
+        e = json.loads(path.read_bytes())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(e, dict) or e.get("predictions_sha256") != predictions_sha256:
+        return {}
+    out = {}
+    if "grasps" in e and not grasps_problems(e):
+        out["grasps"] = e["grasps"]
+    if "clutter" in e and not clutter_problems(e):
+        out["clutter"] = e["clutter"]
+    return out
 
 
 # The ranked figure and the other mode beside it (report["ranking"]), then the report's metrics
@@ -444,7 +497,11 @@ def render(root: Path | None = None) -> Path:
              "Held % over all objects in view counts an object no prediction matches as failed grasps",
              "(the robot's view); over the matched objects alone beside it; the truth's manifolds (the",
              "ceiling) and random points in the true boxes (the floor) on all the same objects; 95 %",
-             "intervals over objects. \"–\": no grasp run recorded.", ""]
+             "intervals over objects. \"–\": no grasp run recorded.",
+             "Clearing the table (docs/GRASPING.md): `graspme-bench clutter PLUGIN --data D --subset test",
+             "--scenes 50 --json clutter.json` and `leaderboard add ... --clutter clutter.json`; the first",
+             "50 test scenes cleared one grasp at a time: GSR (attempts that took an object away), DR",
+             "(objects taken away), attempts per object, 95 % intervals over scenes.", ""]
     for split in SPLITS:
         rows = [e for e in entries if e["split"] == split]
         lines += [f"## {split}", ""]
@@ -467,6 +524,12 @@ def render(root: Path | None = None) -> Path:
                              + f" | {scored_mode(e)} | `baseline run random --boxes` on its predictions | "
                              f"{e['date']} |")
         lines += planner_rows(planners, split)
+        cl = clutter_rows(rows, md_text)
+        if cl:
+            lines += ["", f"Clearing the table ({split}, the first 50 test scenes):", "",
+                      "| method | scenes | objects | " + " | ".join(c for _, c in CLUTTER_COLUMNS) + " |",
+                      "|" + " --- |" * (3 + len(CLUTTER_COLUMNS))]
+            lines += ["| " + " | ".join(r) + " |" for r in cl]
         chart = root / f"{split}.png"
         write_bytes_atomic(chart, bar_chart(rows))
         lines += ["", f"![{split}]({chart.name})", ""]

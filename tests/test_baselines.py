@@ -109,6 +109,19 @@ def test_a_third_party_plugin_installed_with_pip_declares_and_takes_an_option(tm
     assert r.returncode == 0, r.stderr
     n, message = r.stdout.splitlines()
     assert int(n) > 0 and "did you mean 'margin'" in message
+    # its per-image hook, in clutter's worker processes (which import the plugin themselves)
+    report = tmp_path / "clutter.json"
+    r = cli("clutter", "diagonal", "--data", str(part_root), "--subset", "test", "--scenes", "2",
+            "--workers", "2", "--margin", "0.3", "--quiet", "--json", str(report))
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(report.read_text())
+    assert rep["plugin"]["options"] == {"margin": 0.3} and rep["overall"]["attempts"] > 0
+
+
+def test_the_plugin_docs_show_the_example_the_suite_installs():
+    doc = (Path(__file__).parent.parent / "docs" / "PLUGINS.md").read_text()
+    block = doc.split("```python\n# graspme_diagonal/plugin.py\n", 1)[1].split("```", 1)[0]
+    assert block == (PLUGIN_PKG / "graspme_diagonal" / "plugin.py").read_text()
 
 
 def test_declared_options_are_checked_and_defaulted():

@@ -258,7 +258,8 @@ def test_the_command_writes_the_report_it_prints(part_ds, tmp_path):
                                    "--workers", "1", "--quiet", "--json", str(out)])
     assert res.exit_code == 0, res.output
     report = json.loads(out.read_text())
-    assert report["plugin"] == {"name": "axis", "options": {"boxes": None, "masks": "ground_truth"}}
+    assert report["plugin"] == {"name": "axis", "options": {"boxes": None, "masks": "ground_truth"},
+                                "files_sha256": {}}
     overall = next(line for line in res.output.splitlines() if line.startswith("all "))
     assert f"{100 * report['overall']['dr']:.1f}" in overall
     assert report == json.loads(json.dumps(cl.clutter("axis", part_ds, scenes=2, workers=1)))

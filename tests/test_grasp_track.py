@@ -110,7 +110,7 @@ def test_an_edited_grasp_figure_is_caught_and_rescore_runs_the_protocol_again(ma
     (data / "part").symlink_to(part_root, target_is_directory=True)
     runner = CliRunner()
     r = runner.invoke(cli, ["leaderboard", "remake-baselines", str(data), "--root", str(root),
-                            "--workers", "1"])
+                            "--workers", "1", "--no-clutter"])
     assert r.exit_code == 0, r.output
     paths = sorted((root / "entries").glob("part-test-*.json"))
     assert all("grasps" in json.loads(p.read_text()) for p in paths)

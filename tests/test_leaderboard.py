@@ -93,7 +93,8 @@ def test_rescore_remakes_and_rescores_reproducible_entries(board, part_root):
         data.mkdir()
         (data / "part").symlink_to(part_root, target_is_directory=True)
     runner = CliRunner()
-    r = runner.invoke(cli, ["leaderboard", "remake-baselines", str(data), "--root", str(root), "--no-grasps"])
+    r = runner.invoke(cli, ["leaderboard", "remake-baselines", str(data), "--root", str(root), "--no-grasps",
+                            "--no-clutter"])
     assert r.exit_code == 0, r.output
     paths = sorted((root / "entries").glob("part-test-*.json"))
     assert [p.name for p in paths] == ["part-test-axis-ground-truth-masks.json",

@@ -1,6 +1,7 @@
 """The Mask R-CNN baseline: training, resuming, determinism and predictions on a tiny split
 (skipped without torch)."""
 
+import hashlib
 import json
 
 import numpy as np
@@ -487,3 +488,5 @@ def test_the_per_image_hook_predicts_what_predict_does_and_clears_a_scene(part_r
     scene = report["scenes"][0]
     assert scene["attempts"] and all(t["predictions"] == 5 for t in scene["attempts"])
     assert report["plugin"]["options"]["checkpoint"] == str(two_iterations)
+    digest = hashlib.sha256(two_iterations.read_bytes()).hexdigest()
+    assert report["plugin"]["files_sha256"] == {"checkpoint": digest}

@@ -41,12 +41,18 @@ def leaderboard() -> None:
 @click.option("--grasps", "grasps", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="The grasp track: the report `grasp-eval PREDS --official --json GRASPS` wrote on the "
                    "same predictions; its figures go into the entry (refused when made otherwise).")
+@click.option("--clutter", "clutter", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Clearing the table: the report `clutter PLUGIN ... --scenes 50 --json REPORT` wrote "
+                   "for the same method on the official test subset (seed 0, top-down); its figures "
+                   "and the SHA-256 of the plugin's model files go into the entry.")
 @_root_option
-def leaderboard_add(report, method, url, config, floor, grasps, root) -> None:
+def leaderboard_add(report, method, url, config, floor, grasps, clutter, root) -> None:
     """Add the score REPORT (graspme-bench score --json) as an entry."""
     from graspme_bench import leaderboard as lb
 
-    click.echo(f"wrote {lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps)}")
+    path = lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps,
+                  clutter_path=clutter)
+    click.echo(f"wrote {path}")
 
 
 @leaderboard.command("add-planner")
@@ -101,9 +107,9 @@ def leaderboard_site(out, root, data, predictions, images) -> None:
 @_root_option
 @click.option("--rescore", "rescore_data", type=click.Path(file_okay=False, exists=True, path_type=Path),
               default=None, help="A folder with official data (<split>/<subset>, as generate writes "
-              "it): make the predictions of every reproducible entry (oracle, random) again, "
+              "it): make the predictions of every reproducible entry (oracle, random, axis) again, "
               "re-score them and re-run the official grasp protocol on them (about 4 minutes an "
-              "entry on 2 cores).")
+              "entry on 2 cores) and the clutter protocol (about a minute).")
 @click.option("--workers", type=click.IntRange(1, 512), default=None,
               help="Processes for the grasp runs of --rescore (default: every core).")
 def leaderboard_check(root, rescore_data, workers) -> None:
@@ -129,18 +135,22 @@ def leaderboard_check(root, rescore_data, workers) -> None:
 @_root_option
 @click.option("--no-grasps", is_flag=True, help="Leave the grasp track out (it takes about 4 minutes an "
               "entry on 2 cores).")
+@click.option("--no-clutter", is_flag=True, help="Leave the clutter figures out (about a minute an entry).")
+@click.option("--keep", is_flag=True, help="Keep an entry's grasp and clutter figures where its predictions "
+              "and the protocols are unchanged, instead of running them again.")
 @click.option("--workers", type=click.IntRange(1, 512), default=None,
-              help="Processes for the grasp runs (default: every core).")
-def leaderboard_remake_baselines(data, root, no_grasps, workers) -> None:
-    """(Re)write the oracle and random entries of every official test subset under DATA
-    (<split>/test, seed 0, 512 px), with their grasp figures, after `record-official` (a new
-    benchmark version) or a new grasp protocol.
+              help="Processes for the grasp and clutter runs (default: every core).")
+def leaderboard_remake_baselines(data, root, no_grasps, no_clutter, keep, workers) -> None:
+    """(Re)write the oracle, random and axis entries of every official test subset under DATA
+    (<split>/test, seed 0, 512 px), with their grasp and clutter figures, after `record-official`
+    (a new benchmark version) or a new grasp protocol.
     """
     from graspme_bench import leaderboard as lb
     from graspme_bench.planner_board import remake_planner_entries
 
     log = lambda m: click.echo(m, err=True)  # noqa: E731
-    lb.remake_baseline_entries(data, root, log=log, grasps=not no_grasps, workers=_cores(workers))
+    lb.remake_baseline_entries(data, root, log=log, grasps=not no_grasps, workers=_cores(workers),
+                               clutter=not no_clutter, keep=keep)
     if not no_grasps:  # the grasp planners' entries are grasp figures alone
         board = root or lb.board_dir(writing=True)
         remake_planner_entries(data, board, lb.official_digests(board), _cores(workers), log)

@@ -294,6 +294,21 @@ def _plain(options: dict) -> dict:
     return {k: str(v) if isinstance(v, Path) else v for k, v in sorted(options.items())}
 
 
+def _files(options: dict) -> dict:
+    """The SHA-256 of every file an option names (a model's weights): what ties a report to them."""
+    import hashlib
+
+    return {k: hashlib.sha256(Path(v).read_bytes()).hexdigest() for k, v in sorted(options.items())
+            if isinstance(v, Path) and Path(v).is_file()}
+
+
+def settings(seed: int, approach: str) -> dict:
+    """The protocol's settings as a report records them."""
+    return {"seed": seed, "approach": approach, "max_failures_in_a_row": MAX_FAILURES,
+            "attempts_per_object": ATTEMPTS_PER_OBJECT, "settle_max_s": world.SETTLE_MAX_STEPS / 240,
+            "gripper": DEFAULT.to_dict()}
+
+
 def clutter(plugin, subset_dir: Path, *, scenes: int = OFFICIAL["scenes"], indices: list[int] | None = None,
             options: dict | None = None, seed: int = OFFICIAL["seed"], approach: str = OFFICIAL["approach"],
             workers: int = 1, progress: bool = False, log: Callable[[str], None] = _log.info) -> dict:
@@ -337,12 +352,10 @@ def clutter(plugin, subset_dir: Path, *, scenes: int = OFFICIAL["scenes"], indic
     done.sort(key=lambda s: s["index"])
     report = {
         "clutter_version": CLUTTER_VERSION,
-        "plugin": {"name": p.name, "options": _plain(opts)},
+        "plugin": {"name": p.name, "options": _plain(opts), "files_sha256": _files(opts)},
         "ground_truth": {k: facts[k] for k in ("split", "subset", "annotations_sha256")} | {
             "scenes": [s["index"] for s in done]},
-        "settings": {"seed": seed, "approach": approach, "max_failures_in_a_row": MAX_FAILURES,
-                     "attempts_per_object": ATTEMPTS_PER_OBJECT, "settle_max_s": world.SETTLE_MAX_STEPS / 240,
-                     "gripper": DEFAULT.to_dict()},
+        "settings": settings(seed, approach),
         **figures(done, facts["categories"], seed),
         "scenes": done,
     }
