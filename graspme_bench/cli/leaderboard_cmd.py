@@ -137,7 +137,8 @@ def leaderboard_check(root, rescore_data, workers) -> None:
               "entry on 2 cores).")
 @click.option("--no-clutter", is_flag=True, help="Leave the clutter figures out (about a minute an entry).")
 @click.option("--keep", is_flag=True, help="Keep an entry's grasp and clutter figures where its predictions "
-              "and the protocols are unchanged, instead of running them again.")
+              "and the protocols are unchanged, instead of running them again (the grasp planners' "
+              "entries are left as they are).")
 @click.option("--workers", type=click.IntRange(1, 512), default=None,
               help="Processes for the grasp and clutter runs (default: every core).")
 def leaderboard_remake_baselines(data, root, no_grasps, no_clutter, keep, workers) -> None:
@@ -151,7 +152,7 @@ def leaderboard_remake_baselines(data, root, no_grasps, no_clutter, keep, worker
     log = lambda m: click.echo(m, err=True)  # noqa: E731
     lb.remake_baseline_entries(data, root, log=log, grasps=not no_grasps, workers=_cores(workers),
                                clutter=not no_clutter, keep=keep)
-    if not no_grasps:  # the grasp planners' entries are grasp figures alone
+    if not no_grasps and not keep:  # the grasp planners' entries are grasp figures alone
         board = root or lb.board_dir(writing=True)
         remake_planner_entries(data, board, lb.official_digests(board), _cores(workers), log)
 
