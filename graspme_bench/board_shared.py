@@ -45,10 +45,13 @@ CLUTTER_COLUMNS = [("gsr", "GSR % (grasps that took an object)"), ("dr", "DR % (
 
 
 def clutter_cells(e: dict) -> list[str]:
+    from graspme_bench.grasp.clutter_official import figure_ok
+
     figures = (e.get("clutter") or {}).get("figures") or {}
     out = []
     for k, _ in CLUTTER_COLUMNS:
-        f = figures.get(k)
+        f = figures.get(k) if isinstance(figures, dict) else None
+        f = f if figure_ok(f) else None  # a hand-edited entry: shown as missing, never run as code
         digits = 2 if k == "attempts_per_object" else 1
         out.append("–" if not f else
                    f"{f['value']:.{digits}f} ({f['ci95'][0]:.{digits}f}-{f['ci95'][1]:.{digits}f})")

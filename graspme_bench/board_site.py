@@ -303,8 +303,10 @@ def _method_table(rows: list[tuple[str, dict]]) -> list[str]:
 
 
 def _clutter_cell(figures: dict, key: str) -> str:
-    f = figures.get(key)
-    if not f:
+    from graspme_bench.grasp.clutter_official import figure_ok
+
+    f = figures.get(key) if isinstance(figures, dict) else None
+    if not f or not figure_ok(f):
         return '<td class="num" data-sort="">–</td>'
     d = 2 if key == "attempts_per_object" else 1
     lo, hi = f["ci95"]

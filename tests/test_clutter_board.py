@@ -117,3 +117,19 @@ def test_check_rescore_runs_the_baselines_clutter_again(board, tmp_path, part_ro
     finally:
         lb._clutter_of = original
     assert calls == [] and lb.check(root) == []
+
+
+def test_a_hand_edited_clutter_figure_is_named_and_shown_as_missing(board, tmp_path, part_ds):
+    from graspme_bench.board_site import build_site
+
+    root, rep = board
+    assert _add(root, rep, _clutter(tmp_path, part_ds, "c.json")).exit_code == 0
+    (path, e), = lb.load_entries(root)
+    e["clutter"]["figures"]["gsr"] = {"value": "<b>99</b>", "ci95": [0, 1]}
+    e["entry_sha256"] = lb._digest(e)
+    path.write_text(json.dumps(e))
+    assert lb.check(root) == [f"{path.name}: its clutter figures are not numbers with a 95 % interval"]
+    md = lb.render(root).read_text()
+    assert "<b>99</b>" not in md and "| – |" in md
+    page = next((build_site(tmp_path / "site", root, images=0).parent / "entries").glob("*.html")).read_text()
+    assert "<b>99</b>" not in page

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 from graspme_bench.errors import GraspmeError
@@ -97,7 +98,21 @@ def clutter_problems(entry: dict) -> list[str]:
         out.append("its clutter report was made with another plugin or options than the entry reproduces")
     if set(c["figures"]) != set(FIGURES):
         out.append("its clutter figures are incomplete")
+    elif not all(figure_ok(f) for f in c["figures"].values()):
+        out.append("its clutter figures are not numbers with a 95 % interval")
     return out
+
+
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def figure_ok(f) -> bool:
+    """A figure as entry_clutter writes it: None, or a finite value with a two-number interval."""
+    if f is None:
+        return True
+    ci = f.get("ci95") if isinstance(f, dict) else None
+    return isinstance(ci, list) and len(ci) == 2 and all(map(_number, [f.get("value"), *ci]))
 
 
 def official_clutter_of(plugin: str, options: dict, subset_dir: Path, workers: int = 1,
