@@ -604,6 +604,17 @@ MUTATIONS = [
     ("clutter's rerender skips the depth's 0.1 mm steps", _CLUTTER_WORLD,
      "    depth = units * DEPTH_SCALE_MM / 1000.0", "    depth = frame.depth", _CLUTTER_TESTS),
 
+    ("clutter entry on other ground truth accepted", "graspme_bench/grasp/clutter_official.py",
+     '    if c.get("annotations_sha256") != entry.get("dataset_sha256"):', "    if False:",
+     "tests/test_clutter_board.py"),
+    ("clutter report of other scenes accepted", "graspme_bench/grasp/clutter_official.py",
+     'report["ground_truth"].get("scenes"), list(range(OFFICIAL["scenes"]))',
+     'report["ground_truth"].get("scenes"), report["ground_truth"].get("scenes")',
+     "tests/test_clutter_board.py"),
+    ("clutter rescore compares the counts, not the figures", "graspme_bench/leaderboard.py",
+     '        for k in ("objects", "attempts", "figures"):', '        for k in ("objects", "attempts"):',
+     "tests/test_clutter_board.py"),
+
 ]
 
 
