@@ -248,7 +248,7 @@ def test_the_command_refuses_in_one_line(part_ds, tmp_path):
         (["clutter", "nosuch", "--data", str(part_ds)], "unknown baseline"),
     ):
         res = runner.invoke(cli, args)
-        assert res.exit_code != 0 and says in res.output, (args, res.output)
+        assert res.exit_code == 2 and says in res.output, (args, res.output)  # as docs/GRASPING.md says
         assert "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1, res.output
 
 
