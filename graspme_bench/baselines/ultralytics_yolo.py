@@ -55,12 +55,13 @@ def _yolo(path: Path, task: str):
 
 
 @contextmanager
-def _quiet_ultralytics():
-    """Ultralytics' validator logs its metric tables to stdout: kept to warnings here."""
+def _quiet_ultralytics(keep: int = logging.WARNING):
+    """Ultralytics' validator logs its metric tables to stdout: kept to warnings here (to errors
+    for a one-image folder, whose missing labels it warns of at every image)."""
     from ultralytics.utils import LOGGER
 
     level = LOGGER.level
-    LOGGER.setLevel(logging.WARNING)
+    LOGGER.setLevel(keep)
     try:
         yield
     finally:
@@ -107,12 +108,12 @@ def val_one_image(model, rgb: np.ndarray, image_id: int, num_keypoints: int, opt
     if task == "pose":
         lines += [f"kpt_shape: [{num_keypoints}, 3]", f"flip_idx: {list(range(num_keypoints))}"]
     (root / "data.yaml").write_text("\n".join(lines) + "\n")
-    return _val(model, root / "data.yaml", "test", {**options, "batch_size": 1}, work)
+    return _val(model, root / "data.yaml", "test", {**options, "batch_size": 1}, work, logging.ERROR)
 
 
-def _val(model, yaml: Path, split: str, options: dict, work: Path) -> list[dict]:
+def _val(model, yaml: Path, split: str, options: dict, work: Path, keep: int = logging.WARNING) -> list[dict]:
     task = model.task
-    with _quiet_ultralytics():
+    with _quiet_ultralytics(keep):
         model.val(data=str(yaml), split=split, imgsz=options["image_size"], conf=options["score_min"],
                   iou=options["nms_iou"], max_det=options["max_detections"], batch=options["batch_size"],
                   device=options["device"], save_json=True, plots=False, project=str(work), name=task,
