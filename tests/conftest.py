@@ -11,7 +11,7 @@ FIXTURES = Path(__file__).resolve().parent / "fixtures"
 SLOW_MODULES = {"test_maskrcnn", "test_gpu_reference", "test_grasp", "test_check_grasps", "test_readme_tour",
                 "test_cpu_independence", "test_ultralytics_plugin", "test_ray_executor", "test_reliability",
                 "test_objects", "test_grasp_track", "test_planner_grasps", "test_at_rest", "test_drop",
-                "test_torch_data", "test_collision_geometry", "test_clutter"}
+                "test_torch_data", "test_collision_geometry", "test_clutter", "test_clutter_board"}
 
 
 # The longest modules first (measured: pyproject's addopts runs each module whole in one worker):
