@@ -18,8 +18,8 @@ SLOW_MODULES = {"test_maskrcnn", "test_gpu_reference", "test_grasp", "test_check
 # started last, one of them would keep a worker busy after the others have finished.
 LONGEST_FIRST = ("test_maskrcnn", "test_grasp", "test_grasp_track", "test_cpu_independence",
                  "test_reliability", "test_objects", "test_gpu_reference", "test_readme_tour",
-                 "test_ultralytics_plugin", "test_score", "test_cli_mistakes", "test_fuzz",
-                 "test_planner_grasps")
+                 "test_ultralytics_plugin", "test_clutter_board", "test_clutter", "test_score",
+                 "test_cli_mistakes", "test_fuzz", "test_planner_grasps")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -93,7 +93,8 @@ def test_a_clutter_report_made_otherwise_is_refused(board, tmp_path, part_ds):
     assert lb.load_entries(root) == []
 
 
-def test_check_rescore_runs_the_baselines_clutter_again(board, tmp_path, part_root):
+def test_check_rescore_runs_the_baselines_clutter_again(board, tmp_path, part_root, monkeypatch):
+    monkeypatch.setitem(cl.OFFICIAL, "scenes", 1)  # three entries, each run three times: one scene
     root, _ = board
     written = lb.remake_baseline_entries(part_root, root, log=lambda m: None, grasps=False, workers=1)
     assert len(written) == 3 and all("clutter" in json.loads(p.read_text()) for p in written)
