@@ -137,7 +137,7 @@ def test_grasp_targets_take_each_objects_k_predicted_keypoints(part_ds):
     raw = registry.run(oracle, part_ds)
     for r in raw:
         kp = np.asarray(r["keypoints"], float).reshape(-1, 3)
-        kp[kp[:, 2] == 0, :2] = -9999.0
+        kp[kp[:, 2] == 0, :2] = -120.0  # off the 128 px image, inside the bound
         r["keypoints"] = kp.reshape(-1).tolist()
     records, _ = validate_records(raw, gt.images, set(gt.categories), gt.num_keypoints)
     by_image, _ = targets(gt, records, seed=0, class_agnostic=True)
@@ -226,13 +226,13 @@ def _perms(symmetry: str, k: int) -> list[list[int]]:
 
 def test_each_mean_and_spread_is_of_its_own_series(tmp_path, part_ds):
     """mDist, mDist_sym, IoU_clip, IoU_full and their standard deviations, from pairs matched
-    independently (a greedy matching on decoded masks) and measured here: some predictions flag
+    independently (metric 1.4's assignment on decoded masks) and measured here: some predictions flag
     their last keypoint absent (IoU_full differs from IoU_clip), some list theirs backwards
     (mDist_sym differs from mDist)."""
     from graspme_bench.score.api import score_file
     from graspme_bench.score.validate import validate_records
     from tests.test_score import _noisy
-    from tests.test_score_imperfect import _greedy_mask_pairs
+    from tests.test_score_imperfect import _mask_candidate_pairs
 
     preds = _noisy(part_ds, seed=4)
     for n, p in enumerate(preds):
@@ -251,7 +251,7 @@ def test_each_mean_and_spread_is_of_its_own_series(tmp_path, part_ds):
     recs, _ = validate_records(preds, gt.images, set(gt.categories), gt.num_keypoints)
     ann = {a["id"]: a for a in gt.coco["annotations"]}
     d, ds, clip, full = [], [], [], []
-    for i, gid in _greedy_mask_pairs(gt.coco["annotations"], recs, class_agnostic=False):
+    for i, gid in _mask_candidate_pairs(gt.coco["annotations"], recs, class_agnostic=False):
         a, kp = ann[gid], np.asarray(recs[i]["keypoints"], float).reshape(-1, 3)
         g = np.asarray(a["keypoints"], float).reshape(-1, 3)
         k = int((g[:, 2] > 0).sum())

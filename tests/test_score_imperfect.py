@@ -154,7 +154,7 @@ def test_iou_clip_and_full_differ_on_the_extra_keypoints(tmp_path, part_ds):
         x, y, w, h = next(a["bbox"] for a in gt["annotations"]
                           if a["image_id"] == p["image_id"] and a["category_id"] == p["category_id"]
                           and a["keypoints"][:3 * n] == p["keypoints"][:3 * n])
-        kp[n:, :2] = [x + 3 * w + 40, y + 3 * h + 40]
+        kp[n:, :2] = [min(x + 3 * w + 40, 250), min(y + 3 * h + 40, 250)]  # within the bound, 2 x 128
         kp[n:, 2] = 1
         p["keypoints"] = kp.reshape(-1).tolist()
     m = _score(tmp_path, preds, part_ds)["metrics"]
@@ -263,21 +263,27 @@ def test_match_needs_the_category_unless_class_agnostic(tmp_path):
     assert _score(tmp_path, wrong, ds, class_agnostic=True)["metrics"]["matched"] == 100.0
 
 
-def test_match_is_one_to_one_greedy_by_score(tmp_path):
+def test_each_prediction_is_of_the_object_it_overlaps_most_and_the_first_is_its_candidate(tmp_path):
     """Two ground truths A (left) and B (right). Prediction P1 (score 0.9) overlaps B most,
-    P2 (0.8) overlaps B even more and A less; P3 (0.7) is an exact copy of A. By score: P1 takes
-    B, P2 takes A (B is taken, IoU with A >= 0.5), P3 finds nothing left. Each prediction's
-    keypoints are its own distance off, so mDist tells which pairs were made."""
+    P2 (0.8) overlaps B even more and A less (>= 0.5 both); P3 (0.7) is an exact copy of A.
+    Metric 1.4: each is of the object it overlaps most, whatever the others are: P1 and P2 of B
+    (P1, the first by score, its candidate; P2 a false positive), P3 of A. Metric 1.3's greedy
+    matching gave P2 to A (B taken) and left P3 unmatched. Each prediction's keypoints are its
+    own distance off, so mDist tells which pairs were made."""
     a, b = _rect(20, 20, 80, 100), _rect(60, 20, 120, 100)  # A and B overlap in columns 60..80
     ds = _subset(tmp_path, [_ann(1, 1, a, LINE), _ann(2, 1, b, [(x + 60, y) for x, y in LINE])],
                  [_category(1, "a")])
     p1 = _pred(1, 0.9, _rect(50, 20, 120, 100), [(x + 61, y) for x, y in LINE])  # B 0.86, A 0.30
     p2 = _pred(1, 0.8, _rect(30, 20, 115, 100), [(x + 2, y) for x, y in LINE])  # B 0.61, A 0.53
     p3 = _pred(1, 0.7, a, [(x + 7, y) for x, y in LINE])  # A 1.0
-    m = _score(tmp_path, [p3, p2, p1], ds)["metrics"]  # file order is not score order
-    assert m["matched"] == 100.0
-    assert m["mDist"] == pytest.approx((1 + 2) / 2)  # P1-B 1 px, P2-A 2 px; P3 unmatched
-    assert m["mDist_std"] == pytest.approx(0.5)
+    rep = _score(tmp_path, [p3, p2, p1], ds)  # file order is not score order
+    m = rep["metrics"]
+    assert m["matched"] == 100.0 and rep["predictions"]["matched_pairs"] == 2
+    assert m["mDist"] == pytest.approx((1 + 7) / 2)  # P1-B 1 px, P3-A 7 px; P2 a false positive
+    assert m["mDist_std"] == pytest.approx(3.0)
+    # without P1, P2 is B's candidate and P3 still A's: a record's object never moves
+    m = _score(tmp_path, [p3, p2], ds)["metrics"]
+    assert m["matched"] == 100.0 and m["mDist"] == pytest.approx((58 + 7) / 2)  # P2 keeps A's line, 58 px off B's
 
 
 def test_worked_example_of_the_metrics_doc(tmp_path):
@@ -362,10 +368,12 @@ def test_report_counts_and_means_follow_from_constructed_pairs(tmp_path, request
     assert rep["metrics"]["mDist"] == pytest.approx(weighted / pairs, abs=2e-3)
 
 
-def _greedy_box_matches(gts: list[dict], preds: list[dict], class_agnostic: bool) -> int:
-    """Matches counted independently: per image, predictions by descending score (ties by file
-    order) take the free ground truth of the largest box IoU if it is >= 0.5 (same category
-    unless class-agnostic); box IoU of [x, y, w, h] written out."""
+def _box_candidates(gts: list[dict], preds: list[dict], class_agnostic: bool) -> int:
+    """Objects with a candidate, counted independently (metric 1.4's rule): per image, each
+    prediction is of the ground truth of the largest box IoU (same category unless
+    class-agnostic; the first on a tie) if it is >= 0.5, whatever the other predictions are;
+    an object with one or more predictions of it is matched once. Box IoU of [x, y, w, h]
+    written out."""
     def iou(a, b):
         ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
         iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
@@ -373,32 +381,26 @@ def _greedy_box_matches(gts: list[dict], preds: list[dict], class_agnostic: bool
         union = a[2] * a[3] + b[2] * b[3] - inter
         return inter / union if union > 0 else 0.0
 
-    n = 0
-    for image_id in {p["image_id"] for p in preds}:
-        g = [x for x in gts if x["image_id"] == image_id]
-        free = [True] * len(g)
-        mine = sorted([(i, p) for i, p in enumerate(preds) if p["image_id"] == image_id],
-                      key=lambda t: (-t[1]["score"], t[0]))
-        for _, p in mine:
-            best, arg = -1.0, None
-            for j, x in enumerate(g):
-                if not free[j] or (not class_agnostic and x["category_id"] != p["category_id"]):
-                    continue
-                v = iou(p["bbox"], x["bbox"])
-                if v > best:
-                    best, arg = v, j
-            if arg is not None and best >= 0.5:
-                free[arg] = False
-                n += 1
-    return n
+    found = set()
+    for p in preds:
+        best, arg = -1.0, None
+        for x in gts:
+            if x["image_id"] != p["image_id"] or (not class_agnostic and x["category_id"] != p["category_id"]):
+                continue
+            v = iou(p["bbox"], x["bbox"])
+            if v > best:
+                best, arg = v, x["id"]
+        if arg is not None and best >= 0.5:
+            found.add(arg)
+    return len(found)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(st.floats(0.0, 0.6), st.integers(0, 2**31), st.booleans())
 def test_box_only_predictions_are_matched_by_box_iou(part_ds, tmp_path_factory, shift, seed, agnostic):
     """Box-only predictions (no mask): the truth's boxes moved right by `shift` of their width,
-    with random scores and categories changed for some: the pairs the scorer forms are the ones an
-    independent greedy box-IoU matching forms (same box IoU (1 - s) / (1 + s) >= 0.5 iff s <= 1/3)."""
+    with random scores and categories changed for some: the objects the scorer pairs are those an
+    independent box-IoU assignment finds (same box IoU (1 - s) / (1 + s) >= 0.5 iff s <= 1/3)."""
     rng = np.random.default_rng(seed)
     coco = json.loads((part_ds / "annotations.json").read_text())
     cats = [c["id"] for c in coco["categories"]]
@@ -409,7 +411,7 @@ def test_box_only_predictions_are_matched_by_box_iou(part_ds, tmp_path_factory, 
         preds.append({"image_id": a["image_id"], "category_id": cid, "score": float(rng.random()),
                       "bbox": [x + shift * w, y, w, h], "keypoints": a["keypoints"]})
     rep = _score(tmp_path_factory.mktemp("box"), preds, part_ds, class_agnostic=agnostic)
-    want = _greedy_box_matches(coco["annotations"], preds, agnostic)
+    want = _box_candidates(coco["annotations"], preds, agnostic)
     assert rep["predictions"]["matched_pairs"] == want
     if shift == 0.0 and agnostic:
         assert want == len(preds)  # every object finds its own box
@@ -750,38 +752,33 @@ def test_the_matching_from_kept_class_agnostic_ious_equals_a_fresh_one(part_ds, 
     assert [(p.pred["_index"], p.gt["id"]) for p in fast] == [(p.pred["_index"], p.gt["id"]) for p in slow]
 
 
-def _greedy_mask_pairs(gts: list[dict], preds: list[dict], class_agnostic: bool) -> list[tuple[int, int]]:
-    """(prediction index, ground-truth id) pairs formed independently: per image, predictions by
-    descending score (ties by list order) take the free ground truth of the largest mask IoU
-    (the first on a tie) if it is >= 0.5, same category unless class-agnostic; IoUs of the
-    decoded masks counted pixel by pixel."""
-    out = []
-    for image_id in sorted({p["image_id"] for p in preds}):
-        g = [x for x in gts if x["image_id"] == image_id]
-        gm = [mask_utils.decode(x["segmentation"]).astype(bool) for x in g]
-        free = [True] * len(g)
-        mine = sorted([(i, p) for i, p in enumerate(preds) if p["image_id"] == image_id],
-                      key=lambda t: (-t[1]["score"], t[0]))
-        for i, p in mine:
-            pm = mask_utils.decode(p["segmentation"]).astype(bool)
-            best, arg = -1.0, None
-            for j, x in enumerate(g):
-                if not free[j] or (not class_agnostic and x["category_id"] != p["category_id"]):
-                    continue
-                union = (pm | gm[j]).sum()
-                v = (pm & gm[j]).sum() / union if union else 0.0
-                if v > best:
-                    best, arg = v, j
-            if arg is not None and best >= 0.5:
-                free[arg] = False
-                out.append((i, g[arg]["id"]))
-    return out
+def _mask_candidate_pairs(gts: list[dict], preds: list[dict], class_agnostic: bool) -> list[tuple[int, int]]:
+    """(prediction index, ground-truth id) pairs formed independently by metric 1.4's rule: per
+    image, each prediction is of the ground truth of the largest mask IoU (the first on a tie;
+    same category unless class-agnostic) if it is >= 0.5, whatever the other predictions are;
+    an object's pair is its first prediction by descending score (ties by list order, the
+    canonical one). IoUs of the decoded masks counted pixel by pixel."""
+    decoded = {x["id"]: mask_utils.decode(x["segmentation"]).astype(bool) for x in gts}
+    first: dict[int, tuple[float, int]] = {}  # ground-truth id -> (-score, prediction index)
+    for i, p in enumerate(preds):
+        pm = mask_utils.decode(p["segmentation"]).astype(bool)
+        best, arg = -1.0, None
+        for x in gts:
+            if x["image_id"] != p["image_id"] or (not class_agnostic and x["category_id"] != p["category_id"]):
+                continue
+            union = (pm | decoded[x["id"]]).sum()
+            v = (pm & decoded[x["id"]]).sum() / union if union else 0.0
+            if v > best:
+                best, arg = v, x["id"]
+        if arg is not None and best >= 0.5:
+            first[arg] = min(first.get(arg, (np.inf, 0)), (-p["score"], i))
+    return [(i, gid) for gid, (_, i) in first.items()]
 
 
 @pytest.mark.parametrize("agnostic", [False, True])
-def test_mask_matching_equals_an_independent_greedy_matching(part_ds, agnostic):
+def test_mask_matching_equals_an_independent_assignment(part_ds, agnostic):
     """The matching takes the segm evaluation's mask IoUs (not computed again): its pairs are
-    those of an independent greedy matching on decoded masks, and of its own path that computes
+    those of an independent assignment on decoded masks, and of its own path that computes
     the IoUs itself, in the same order; with score ties, copies of a detection, and detections
     of the wrong category."""
     from graspme_bench.score import coco as coco_ap
@@ -805,7 +802,7 @@ def test_mask_matching_equals_an_independent_greedy_matching(part_ds, agnostic):
     assert got == [(p.pred["_index"], p.gt["id"]) for p in slow]
     # the records in canonical order (equal scores by content: test_a_permuted_file_scores_the_same)
     assert [r["_index"] for r in recs] == list(range(len(recs)))
-    assert sorted(got) == sorted(_greedy_mask_pairs(gt.coco["annotations"], recs, agnostic))
+    assert sorted(got) == sorted(_mask_candidate_pairs(gt.coco["annotations"], recs, agnostic))
     assert len(got) > 0.5 * len(gt.coco["annotations"])
 
 

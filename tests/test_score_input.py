@@ -63,6 +63,13 @@ CASES = [
      "score must be a finite"),
     ("keypoint length", lambda g: _edit(g, keypoints=[1.0] * 29), "keypoints must be a list of 30"),
     ("keypoint type", lambda g: _edit(g, keypoints=["a"] * 30), "keypoints must be finite"),
+    # finite, but beyond the image's bound (metric 1.4): mDist would be infinite
+    ("keypoint 1e200", lambda g: _edit(g, keypoints=[1e200, 5.0, 2.0] + g["keypoints"][3:]),
+     "prediction 1: keypoints: keypoint 1's x = 1e+200 lies more than the image's larger side"),
+    ("keypoint -1e200", lambda g: _edit(g, keypoints=g["keypoints"][:4] + [-1e200] + g["keypoints"][5:]),
+     "prediction 1: keypoints: keypoint 2's y = -1e+200 lies more than"),
+    ("keypoint 1e308", lambda g: _edit(g, keypoints=g["keypoints"][:27] + [1e308] + g["keypoints"][28:]),
+     "prediction 1: keypoints: keypoint 10's x = 1e+308"),
     ("bbox negative", lambda g: _edit(g, bbox=[1, 2, -3, 4]), "negative width or height"),
     ("bbox short", lambda g: _edit(g, bbox=[1, 2, 3]), "bbox must be 4 finite numbers"),
     ("rle size", lambda g: _edit(g, segmentation={"size": [10, 10], "counts": "P1"}), "is not the image's"),
@@ -100,6 +107,94 @@ def test_size_limit(tmp_path, part_ds):
     assert r.exit_code == 2 and "more than the limit" in r.output
     r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--max-size-mb", "4"])
     assert r.exit_code == 0, r.output
+
+
+@pytest.mark.parametrize("value", [1e200, -1e200, 1e308, -1e308])
+def test_a_far_keypoint_is_one_line_and_writes_no_report(tmp_path, part_ds, value):
+    """`score --json`: a finite keypoint far beyond the image is refused in one line naming the
+    record, exit 2, and no report is written (under metric 1.3 mDist became inf, its std NaN, and
+    the JSON writer raised)."""
+    g = _good(part_ds)
+    bad = {**g, "keypoints": g["keypoints"][:3] + [value] + g["keypoints"][4:]}
+    p, out = tmp_path / "p.json", tmp_path / "report.json"
+    p.write_text(json.dumps([g, bad]))
+    r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--json", str(out)])
+    assert r.exit_code == 2 and r.output.strip().count("\n") == 0, r.output
+    assert r.output.startswith("error: prediction 1: keypoints: keypoint 2's x = ") and "Traceback" not in r.output
+    assert not out.exists()
+
+
+def test_keypoints_on_the_bound_are_scored_and_beyond_it_refused(tmp_path, part_ds):
+    """The bound is [-limit, 2 * limit], limit the image's larger side (128 px here): both ends
+    accepted, a hair beyond either refused."""
+    g = _good(part_ds)
+    limit = 128.0
+    for x, ok in ((-limit, True), (2 * limit, True), (-limit - 1e-6, False), (2 * limit + 1e-6, False)):
+        kp = list(g["keypoints"])
+        kp[0] = x
+        r = _run(tmp_path, part_ds, json.dumps([{**g, "keypoints": kp}]))
+        assert (r.exit_code == 0) is ok, (x, r.output)
+
+
+@pytest.mark.parametrize("box", [[0, 0, 1e308, 1e308], [1e300, 1e300, 1, 1], [-1e308, -1e308, 1e308, 1e308],
+                                 [0, 0, 1e-300, 1e-300]])
+def test_every_figure_is_finite_for_hostile_boxes(tmp_path, part_ds, box):
+    """Boxes of finite but enormous (or vanishing) size score like any wrong box: every number in
+    the report finite, the JSON written."""
+    g = _good(part_ds)
+    p, out = tmp_path / "p.json", tmp_path / "report.json"
+    rec = {k: v for k, v in g.items() if k != "segmentation"}
+    p.write_text(json.dumps([g, {**rec, "bbox": box, "score": 0.95}]))
+    r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    text = out.read_text()
+    assert "NaN" not in text and "Infinity" not in text
+    rep = json.loads(text)
+    assert rep["metrics"]["matched"] > 0 and rep["metrics"]["mDist"] is not None
+
+
+def _runs(m: np.ndarray) -> list[int]:
+    """Uncompressed COCO RLE counts of a mask, written out: run lengths in column-major order,
+    the first counting zeros (0 when the mask starts at pixel 0)."""
+    flat = m.flatten(order="F")
+    runs, cur, n = [], 0, 0
+    for v in flat:
+        if v != cur:
+            runs.append(n)
+            cur, n = v, 0
+        n += 1
+    runs.append(n)
+    return runs
+
+
+def test_a_mask_starting_at_pixel_0_is_accepted_in_every_encoding(tmp_path):
+    """An object in the image's corner: its mask's first run of zeros is empty. Its uncompressed
+    RLE ([0, ...], as pycocotools' own frPyObjects reads it) and its compressed one (as
+    mask.encode writes it) are both accepted, the scorer keeps the very mask pycocotools
+    decodes, and each scores as the truth itself (AP_segm 100)."""
+    from graspme_bench.score.groundtruth import load_ground_truth
+    from graspme_bench.score.validate import validate_records
+    from tests.test_score_imperfect import LINE, _ann, _category, _rect, _subset
+
+    corner = _rect(0, 0, 60, 100)
+    ds = _subset(tmp_path, [_ann(1, 1, corner, LINE)], [_category(1, "a")])
+    runs = _runs(corner)
+    assert runs[0] == 0
+    py = mask_utils.frPyObjects({"size": [200, 200], "counts": runs}, 200, 200)
+    assert (mask_utils.decode(py) == corner).all()  # pycocotools reads it as this mask
+    compressed = mask_utils.encode(np.asfortranarray(corner))
+    gt = load_ground_truth(ds)
+    for seg in ({"size": [200, 200], "counts": runs},
+                {"size": [200, 200], "counts": compressed["counts"].decode()}):
+        rec = {"image_id": 0, "category_id": 1, "score": 0.9, "segmentation": seg}
+        clean, _ = validate_records([rec], gt.images, set(gt.categories), gt.num_keypoints)
+        kept = clean[0]["segmentation"]
+        assert (mask_utils.decode({"size": kept["size"], "counts": kept["counts"].encode()}) == corner).all()
+        p = tmp_path / "corner.json"
+        p.write_text(json.dumps([rec]))
+        r = CliRunner().invoke(cli, ["score", str(p), "--data", str(ds), "--json", str(tmp_path / "r.json")])
+        assert r.exit_code == 0, r.output
+        assert json.loads((tmp_path / "r.json").read_text())["metrics"]["AP_segm"] == 100.0
 
 
 def test_uncompressed_rle_is_accepted(tmp_path, part_ds):

@@ -50,8 +50,8 @@ MUTATIONS = [
     ("AP_kp_sym with a quarter of sigma", "graspme_bench/score/coco.py",
      "var = (np.asarray(p.kpt_oks_sigmas) * 2) ** 2", "var = (np.asarray(p.kpt_oks_sigmas) / 2) ** 2",
      "tests/test_score_imperfect.py"),
-    ("matching not one to one", "graspme_bench/score/manifold.py",
-     "            taken[j] = True\n", "            pass\n", "tests/test_score_imperfect.py"),
+    ("matching not one to one: every record of an object paired with it", "graspme_bench/score/manifold.py",
+     "for i in np.sort(rows[first])]", "for i in rows]", "tests/test_score_imperfect.py"),
     ("mDist_paper against the first ground truth, not the closest", "graspme_bench/score/manifold.py",
      "        best = np.argmin(dist, axis=1)", "        best = np.argmax(dist, axis=1)",
      "tests/test_score_imperfect.py"),
@@ -295,12 +295,12 @@ MUTATIONS = [
      'side="left")', 'side="right")',
      "tests/test_score_imperfect.py -k accumulates"),
     ("equal scores ordered by the file, not by content", "graspme_bench/score/validate.py",
-     '_content(r) if ties[r["image_id"], r["score"]] > 1 else ""', '""',
+     '(_content(r), r["category_id"])\n', '("", 0)\n',
      "tests/test_score_imperfect.py -k permuted"),
     ("the other mode's per-class matching from class-agnostic IoUs without the category check",
      "graspme_bench/score/manifold.py",
-     "            sim = np.where(same, sim, 0.0)\n        for i, j in _greedy(sim):",
-     "            pass\n        for i, j in _greedy(sim):",
+     "            sim = np.where(same, sim, 0.0)\n        for i, j in _assign(sim):",
+     "            pass\n        for i, j in _assign(sim):",
      "tests/test_score_imperfect.py -k kept_class"),
     ("IoU_full drawn through all K keypoints when fewer than 2 are present",
      "graspme_bench/score/manifold.py", "if flagged.sum() >= 2 else None",
@@ -480,8 +480,8 @@ MUTATIONS = [
      "            ignored[i] = True\n", "            pass\n",
      "tests/test_score_edges.py -k without_keypoints"),
     # -- fast paths that must change nothing
-    ("greedy matching's prefilter strict at the threshold", _MANIFOLD,
-     "sim.max(axis=1, initial=-1.0) >= MATCH_THRESHOLD", "sim.max(axis=1, initial=-1.0) > MATCH_THRESHOLD",
+    ("matching strict at COCO's 0.5", _MANIFOLD,
+     "best] >= MATCH_THRESHOLD)", "best] > MATCH_THRESHOLD)",
      "tests/test_score_edges.py -k one_half"),
     ("full manifold taken for the clipped one when as long", _MANIFOLD,
      "and not (len(t[4]) == len(t[3]) and np.array_equal(t[4], t[3]))]", "and not (len(t[4]) == len(t[3]))]",
@@ -493,9 +493,17 @@ MUTATIONS = [
     ("RLE checker's common case skips the last-character check", "graspme_bench/score/rle.py",
      "    ok[ok] &= v[ends[ok] - 1] < 32\n", "", "tests/test_score_input.py -k reference"),
     # -- thresholds and edges
-    ("greedy matching strict at COCO's 0.5", _MANIFOLD,
-     "        if s[j] >= MATCH_THRESHOLD:", "        if s[j] > MATCH_THRESHOLD:",
-     "tests/test_score_edges.py -k one_half"),
+    ("metric 1.3's greedy matching planted (a record takes the next object when its best is taken)", _MANIFOLD,
+     "    best = np.argmax(sim, axis=1)  # the first largest\n",
+     "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
+     "    for i in range(len(sim)):\n"
+     "        s = np.where(taken, -1.0, sim[i])\n"
+     "        j = int(np.argmax(s))\n"
+     "        if s[j] >= MATCH_THRESHOLD:\n"
+     "            taken[j] = True\n"
+     "            out.append((i, j))\n"
+     "    return out\n",
+     "tests/test_score_additions.py"),
     ("AP_manifold: an IoU equal to a threshold a miss", "graspme_bench/score/manifold_ap.py",
      "tps = iou[rank][None, :] >= IOU_THRESHOLDS[:, None]",
      "tps = iou[rank][None, :] > IOU_THRESHOLDS[:, None]",

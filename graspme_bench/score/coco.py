@@ -86,7 +86,8 @@ def _load_results(coco_gt, records: list[dict], iou_type: str, backend: str, cla
     cats = [AGNOSTIC_ID] * n if class_agnostic else [r["category_id"] for r in records]
     if iou_type == "bbox":
         b = float_rows(values).reshape(n, 4)
-        areas = (b[:, 2] * b[:, 3]).tolist()
+        with np.errstate(over="ignore"):  # a box of 1e308 px: an infinite area, outside every range
+            areas = (b[:, 2] * b[:, 3]).tolist()
         dts = [{"image_id": r["image_id"], "score": r["score"], "bbox": v, "category_id": c, "area": a,
                 "id": i + 1, "iscrowd": 0}
                for i, (r, v, c, a) in enumerate(zip(records, values, cats, areas, strict=True))]

@@ -1,8 +1,12 @@
 """Grasp-manifold metrics over matched pairs (docs/METRICS.md).
 
-Matching: per image (and per category unless class-agnostic), predictions in order of score
-take the unmatched ground truth they overlap most, one to one, if that overlap is >= 0.5:
-mask IoU when the prediction has a mask, else box IoU when it has a box, else OKS.
+Matching (metric 1.4): per image (and per category unless class-agnostic), each prediction is of
+the ground-truth object it overlaps most, if that overlap is >= 0.5: mask IoU when the
+prediction has a mask, else box IoU when it has a box, else OKS (ties: the first object in the
+file). That depends on the prediction and the ground truth alone, never on the other
+predictions. An object's *candidate* is the highest-scored of the predictions of it (equal
+scores: the records' canonical order); the others are false positives. The pairs (object,
+candidate) serve every figure: matched, IoU, mDist and AP_manifold.
 Each matched pair with predicted keypoints gives
 - IoU_clip / IoU_full: the IoU of both manifolds' regions (the points within w / 2 of the
   polyline through the keypoints in order, w = max(3, round(0.1 * sqrt(w_box * h_box))) px from
@@ -62,14 +66,15 @@ def manifold_iou(gt_pts: np.ndarray, pred_pts: np.ndarray, manifold: str, width:
 
 def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[D, 4] x [G, 4] xywh boxes -> IoU [D, G]."""
-    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
-    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.clip(np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
-    ih = np.clip(np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
-    inter = iw * ih
-    union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None] - inter
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(union > 0, inter / union, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # boxes of 1e308 px
+        ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
+        bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
+        iw = np.clip(np.minimum(ax2[:, None], bx2[None]) - np.maximum(a[:, None, 0], b[None, :, 0]), 0, None)
+        ih = np.clip(np.minimum(ay2[:, None], by2[None]) - np.maximum(a[:, None, 1], b[None, :, 1]), 0, None)
+        inter = iw * ih
+        union = (a[:, 2] * a[:, 3])[:, None] + (b[:, 2] * b[:, 3])[None] - inter
+        iou = np.where(union > 0, inter / union, 0.0)
+    return np.where(np.isfinite(iou), iou, 0.0)  # a box of infinite area overlaps nothing
 
 
 def _oks(pred_kp: np.ndarray, gts: list[dict], sigma: float) -> np.ndarray:
@@ -86,7 +91,9 @@ def _oks(pred_kp: np.ndarray, gts: list[dict], sigma: float) -> np.ndarray:
 
 def match(gt: GroundTruth, records: list[dict], class_agnostic: bool,
           mask_ious: dict | None = None, ious_class_agnostic: bool | None = None) -> list[Pair]:
-    """One-to-one greedy matching by score, per image (and category unless class-agnostic).
+    """The pairs (object, candidate), per image (and category unless class-agnostic): each
+    record is of the object it overlaps most (>= 0.5), and an object's candidate is the first of
+    its records in order of score (`_assign`). `records`: validated, in canonical order.
     `mask_ious`: the segm evaluation's IoUs (coco.evaluate's keep_ious, of these records, scored
     class-agnostic if `ious_class_agnostic`, by default as `class_agnostic`), used when every
     record has a mask, instead of computing them again: class-agnostic IoUs serve a per-class
@@ -124,30 +131,31 @@ def match(gt: GroundTruth, records: list[dict], class_agnostic: bool,
         if not class_agnostic:
             same = np.array([[p["category_id"] == g["category_id"] for g in gts] for p in preds])
             sim = np.where(same, sim, 0.0)
-        pairs += [Pair(gts[j], preds[i], gts[j]["category_id"]) for i, j in _greedy(sim)]
+        pairs += [Pair(gts[j], preds[i], gts[j]["category_id"]) for i, j in _assign(sim)]
     return pairs
 
 
-def _greedy(sim: np.ndarray) -> list[tuple[int, int]]:
-    """(row, column) pairs: each row in order takes the untaken column it overlaps most (the
-    first on a tie), if that overlap is >= MATCH_THRESHOLD. Rows that reach it nowhere are
-    skipped at once (most detections of a file)."""
-    taken = np.zeros(sim.shape[1], dtype=bool)
-    out = []
-    for i in np.flatnonzero(sim.max(axis=1, initial=-1.0) >= MATCH_THRESHOLD):
-        s = np.where(taken, -1.0, sim[i])
-        j = int(np.argmax(s))
-        if s[j] >= MATCH_THRESHOLD:
-            taken[j] = True
-            out.append((int(i), j))
-    return out
+def _assign(sim: np.ndarray) -> list[tuple[int, int]]:
+    """(row, column) pairs, in row order: each row is of the column it overlaps most (the first
+    on a tie) if that overlap is >= MATCH_THRESHOLD, whatever the other rows are; a column's
+    pair is its first such row (rows come in order of score, canonical among equal scores), the
+    later ones are of that column but false positives. So a row's column never depends on the
+    other rows (metric 1.3's greedy matching let a row take the next column when its best was
+    taken, and an added record could so move another one onto a different object)."""
+    if sim.size == 0:
+        return []
+    sim = np.where(np.isnan(sim), 0.0, sim)
+    best = np.argmax(sim, axis=1)  # the first largest
+    rows = np.flatnonzero(sim[np.arange(len(sim)), best] >= MATCH_THRESHOLD)
+    _, first = np.unique(best[rows], return_index=True)  # each column's first row
+    return [(int(i), int(best[i])) for i in np.sort(rows[first])]
 
 
 def _match_by_kept_ious(gt: GroundTruth, records: list[dict], kept: dict,
                         by_image_pred: dict[int, list[dict]], same_class: bool = False) -> list[Pair]:
     """The matching from COCOeval's mask IoUs of each (image, category): a detection can only
-    match ground truth of its category (or of any, class-agnostic, one group per image), so the
-    greedy matching of an image is that of each group on its own. The columns are put in the
+    be of ground truth of its category (or of any, class-agnostic, one group per image), so the
+    matching of an image is that of each group on its own. The columns are put in the
     image's ground-truth order (ties go to the first, as above), the rows are in order of score
     (as above: COCOeval sorts stably by score, records in file order), and each image's pairs
     in the order of their detections, as above. `same_class`: the IoUs are class-agnostic and
@@ -162,7 +170,7 @@ def _match_by_kept_ious(gt: GroundTruth, records: list[dict], kept: dict,
             same = (np.array([records[d - 1]["category_id"] for d in dt_ids])[:, None]
                     == np.array([ann[gt_ids[c]]["category_id"] for c in cols])[None, :])
             sim = np.where(same, sim, 0.0)
-        for i, j in _greedy(sim):
+        for i, j in _assign(sim):
             r = records[dt_ids[i] - 1]  # detections are numbered from 1, in record order
             found.setdefault(int(image_id), []).append((r["_index"], r, ann[gt_ids[cols[j]]]))
     pairs = []

@@ -1,20 +1,23 @@
 """AP_manifold: average precision of the grasp manifolds, with each detection's object decided
-once (docs/METRICS.md).
+by that detection alone (docs/METRICS.md).
 
-Which object a detection is of is decided by the matching of the manifold figures
-(score/manifold.py `match`: per image, and per category unless class-agnostic, detections in
-order of score take the unmatched object their mask, else box, else keypoints overlap most, at
-least 0.5, one to one). The manifold IoU of that pair (its IoU_clip) only decides, at each
-threshold t of 0.50:0.05:0.95, whether the detection is a true positive (IoU >= t) or a false
-positive; a detection of no object is a false positive at every threshold, and so is a second
-detection of an object already taken, whatever its keypoints. Precision over recall is then
-accumulated as COCOeval does (detections of all images in order of score, precision made
-monotone, read at 101 recall points, averaged over thresholds and categories).
+Which object a record is of is decided by the matching of every figure (score/manifold.py
+`match`, metric 1.4: per image, and per category unless class-agnostic, the object its mask,
+else box, else keypoints overlap most, at least 0.5, whatever the other records are), and each
+object's candidate is the highest-scored of its records. The detections are the records with
+keypoints. The manifold IoU of a candidate's pair (its IoU_clip) decides, at each threshold t of
+0.50:0.05:0.95, whether it is a true positive (IoU >= t) or a false positive; every other
+detection (of no object, or of an object whose candidate is another record) is a false positive
+at every threshold. Precision over recall is then accumulated as COCOeval does (detections of
+all images in order of score, precision made monotone, read at 101 recall points, averaged over
+thresholds and categories).
 
-So no detection can be re-matched at a higher threshold where an earlier one failed (COCO's
-own keypoint AP allows it, and with the manifold IoU as its similarity it let jittered copies
-of every object raise the figure by 8 points), and a detection that finds no object the others
-missed cannot raise it, at any score (tests/test_score_imperfect.py tries).
+So a record cannot move another one to a different object (metric 1.3's greedy matching let a
+duplicate take a neighbour and push the original onto the object it carried the keypoints of),
+no detection can be re-matched at a higher threshold where the candidate failed (COCO's own
+keypoint AP allows it), and an added record raises the figure only by becoming its object's
+candidate: then by at most what putting it in the old candidate's place gives
+(tests/test_score_imperfect.py and tests/test_score_additions.py try).
 """
 
 from __future__ import annotations
@@ -35,7 +38,8 @@ def manifold_ap_from_pairs(gt: GroundTruth, records: list[dict], pairs: list[Pai
     id; None for a category without objects; {} when class-agnostic).
 
     `records`: the validated records (canonical order); those with keypoints are the detections.
-    `pairs`: the matching of those detections (manifold.match with the same class_agnostic);
+    `pairs`: the matching of the records (manifold.match with the same class_agnostic); a pair
+    whose record has no keypoints leaves its object without a true positive;
     `ious[(record _index, ground-truth id)]`: each pair's manifold IoU (IoU_clip)."""
     dets = [r for r in records if "keypoints" in r]
     if not dets:
@@ -114,13 +118,11 @@ def pair_ious(gt: GroundTruth, pairs: list[Pair], ious: dict | None = None,
 
 def ap_manifold(gt: GroundTruth, records: list[dict], class_agnostic: bool,
                 ious: dict | None = None) -> tuple[float | None, dict]:
-    """AP_manifold of validated `records` from scratch: the records with keypoints matched
-    (manifold.match), their pairs' IoUs (taken from `ious` where there, else computed), the
-    accumulation."""
+    """AP_manifold of validated `records` from scratch: the records matched (manifold.match),
+    their pairs' IoUs (taken from `ious` where there, else computed), the accumulation."""
     from graspme_bench.score.manifold import match
 
-    dets = [r for r in records if "keypoints" in r]
-    if not dets:
+    if not any("keypoints" in r for r in records):
         return None, {}
-    pairs = match(gt, dets, class_agnostic)
-    return manifold_ap_from_pairs(gt, dets, pairs, pair_ious(gt, pairs, ious), class_agnostic)
+    pairs = match(gt, records, class_agnostic)
+    return manifold_ap_from_pairs(gt, records, pairs, pair_ious(gt, pairs, ious), class_agnostic)

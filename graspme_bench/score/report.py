@@ -14,8 +14,11 @@ from graspme_bench.score.validate import Predictions
 # figures at an operating point, boxes copied from the ground truth shown as such; 1.3:
 # AP_manifold with each detection's object decided once (adding detections cannot raise it),
 # ranked class-agnostic and reported both ways, IoU_full never drawn through absent keypoints,
-# equal scores ordered by content, not by the file
-METRIC_VERSION = "1.3"
+# equal scores ordered by content, not by the file; 1.4: each record's object decided by that
+# record and the ground truth alone (an object's candidate its best-scored record), one matching
+# for every figure, keypoints beyond the image's bound refused, equal scores and the cap never read
+# the category
+METRIC_VERSION = "1.4"
 # The mode every leaderboard table ranks by (docs/METRICS.md, "One mode per table"): the paper's
 # M configs are class-agnostic, the Unseen split's types are by design unknown to a model, and
 # copies of a detection in other categories can raise a per-class AP, never a class-agnostic one.
@@ -61,8 +64,9 @@ def _manifold_summary(values: list[dict]) -> dict:
 def _ap_manifold_both_ways(gt: GroundTruth, records: list[dict], pairs: list, ious: dict,
                            mask_ious: dict, class_agnostic: bool, regions: dict) -> dict[bool, tuple]:
     """AP_manifold (and per category) class-agnostic (True) and per class (False). `pairs`: the
-    matching of every record in the mode asked for, `ious` its pairs' manifold IoUs (more are
-    added for the other mode's pairs); `mask_ious` the segm evaluation's IoUs in that mode."""
+    matching of every record in the mode asked for (the one matching of every figure), `ious`
+    its pairs' manifold IoUs (more are added for the other mode's pairs); `mask_ious` the segm
+    evaluation's IoUs in that mode, which serve the other mode's matching too."""
     if not records:
         return {True: (0.0, {}), False: (0.0, {})}
     dets = [r for r in records if "keypoints" in r]
@@ -70,11 +74,8 @@ def _ap_manifold_both_ways(gt: GroundTruth, records: list[dict], pairs: list, io
         return {True: (None, {}), False: (None, {})}
     out = {}
     for mode in (class_agnostic, not class_agnostic):
-        if mode == class_agnostic and len(dets) == len(records):
-            mine = pairs  # AP_manifold's detections are the records with keypoints: all of them
-        else:  # the IoUs kept serve only a matching of the same records (numbered by position)
-            kept = mask_ious if len(dets) == len(records) and mask_ious else None
-            mine = manifold.match(gt, dets, mode, kept, ious_class_agnostic=class_agnostic)
+        mine = pairs if mode == class_agnostic else manifold.match(
+            gt, records, mode, mask_ious or None, ious_class_agnostic=class_agnostic)
         out[mode] = manifold_ap_from_pairs(gt, dets, mine, pair_ious(gt, mine, ious, regions), mode)
     return out
 
@@ -109,6 +110,7 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         if not has["keypoints"]:
             notes.append("AP_manifold, AP_kp, AP_kp_sym, IoU and mDist are null: no prediction has keypoints")
 
+    # one matching for every figure: matched, IoU, mDist and AP_manifold (manifold.match)
     pairs = manifold.match(gt, records, class_agnostic, mask_ious if has["segmentation"] else None)
     regions: dict = {}  # the ground truth's manifold regions, made once for both modes
     metrics = manifold.pairs_metrics(gt, pairs, regions)
@@ -175,26 +177,30 @@ def _round(d: dict) -> dict:
 
 
 def table(report: dict, per_category: bool = False) -> str:
-    """A readable summary of a report."""
+    """A readable summary of a report: the ranked figure first (AP_manifold class-agnostic,
+    as the leaderboard ranks), then the per-class one, then the other figures under the name of
+    the mode they were scored in."""
     m = report["metrics"]
     f = lambda v, d=1: "-" if v is None else f"{v:.{d}f}"  # noqa: E731
     ds = report["dataset"]
     gt_boxes = report.get("boxes") == "ground_truth"
+    mode = "class-agnostic" if report["class_agnostic"] else "per class"
     lines = [f"{ds['split']}/{ds['subset']}: {ds['images']} images, {ds['objects']} objects; "
              f"{report['predictions']['records']} predictions"
-             f"{' (class-agnostic)' if report['class_agnostic'] else ''}"
-             f"{'; boxes: the ground truth' + chr(39) + 's' if gt_boxes else ''}",
-             "  AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
-             "         mDist_sym  mDist_paper  matched",
-             f"  {f(m['AP_manifold']):>11}  {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  "
-             f"{f(m['AP_kp_sym']):>9}  "
-             f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
-             f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
-             f"{f(m['mDist_sym']):>9}  {f(m['mDist_paper']):>11}  {f(m['matched']):>6}"]
+             f"{'; boxes: the ground truth' + chr(39) + 's' if gt_boxes else ''}"]
     rk = report.get("ranking")
     if rk:
-        lines.append(f"  AP_manifold class-agnostic {f(rk['AP_manifold_class_agnostic'])} (the leaderboard's "
-                     f"ranking), per class {f(rk['AP_manifold_per_class'])}")
+        lines += [f"  AP_manifold, class-agnostic: {f(rk['AP_manifold_class_agnostic']):>5}   "
+                  f"(the headline: the leaderboard ranks by it)",
+                  f"  AP_manifold, per class:      {f(rk['AP_manifold_per_class']):>5}"]
+    lines += [f"  {mode}{' (--class-agnostic)' if report['class_agnostic'] else ' (without --class-agnostic)'}:",
+              "    AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
+              "         mDist_sym  mDist_paper  matched",
+              f"    {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  "
+              f"{f(m['AP_kp_sym']):>9}  "
+              f"{f(m['IoU_clip']):>5} +- {f(m['IoU_clip_std']):<5}  {f(m['IoU_full']):>5} +- "
+              f"{f(m['IoU_full_std']):<5}  {f(m['mDist']):>5} +- {f(m['mDist_std']):<5} "
+              f"{f(m['mDist_sym']):>9}  {f(m['mDist_paper']):>11}  {f(m['matched']):>6}"]
     op = report.get("operating_point")
     if op:
         o = op["metrics"]
@@ -203,10 +209,10 @@ def table(report: dict, per_category: bool = False) -> str:
                      f"mDist_sym {f(o['mDist_sym'])}  mDist_paper {f(o['mDist_paper'])}  "
                      f"matched {f(o['matched'])}")
     if per_category:
-        lines.append("  per category:      AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist"
-                     "  matched")
+        lines += [f"  per category ({mode}):",
+                  "    category           AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist  matched"]
         for name, c in report["per_category"].items():
-            lines.append(f"  {name:<18} {f(c.get('AP_manifold')):>11}  {f(c['AP_bb']):>5}  "
+            lines.append(f"    {name:<18} {f(c.get('AP_manifold')):>11}  {f(c['AP_bb']):>5}  "
                          f"{f(c['AP_segm']):>7}  {f(c['AP_kp']):>5}  "
                          f"{f(c['AP_kp_sym']):>9}  {f(c['IoU_clip']):>8}  {f(c['mDist']):>5}  "
                          f"{f(c['matched']):>7}")

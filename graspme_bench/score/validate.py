@@ -138,9 +138,19 @@ def unwrap(value) -> tuple[list, dict]:
     return value["predictions"], meta
 
 
-def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
+def keypoint_bound(image: dict) -> float:
+    """A keypoint coordinate must lie in [-limit, 2 * limit], limit = the image's larger side
+    (pixels): the truth's own keypoints outside the frame lie well inside, and every distance and
+    region of a prediction stays finite (metric 1.4; 1.3 moved such coordinates onto the bound
+    for the regions only, and a keypoint at 1e200 made mDist infinite)."""
+    return float(max(image["width"], image["height"]))
+
+
+def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int,
+                limits: list[float] | None = None) -> None:
     """Boxes, keypoints and compressed RLE counts of all records at once (numpy, and the
-    vectorised RLE checker); the first bad record is named."""
+    vectorised RLE checker); the first bad record is named. `limits`: each keypoint record's
+    keypoint_bound."""
     _check_numbers(boxes, 4, "bbox must be 4 finite numbers [x, y, w, h]", "bbox must be 4 finite numbers")
     if boxes:
         wh = float_rows([b for _, b in boxes])[:, 2:]
@@ -150,6 +160,8 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
     n = 3 * num_keypoints
     _check_numbers(kps, n, f"keypoints must be a list of {n} numbers (x, y, v for K = {num_keypoints})",
                    "keypoints must be finite numbers")
+    if kps and limits is not None:
+        _check_keypoint_bound(kps, num_keypoints, limits)
     compressed = [(i, seg) for i, seg in rles if isinstance(seg["counts"], str)]
     if compressed:
         ok = counts_ok([seg["counts"].encode("ascii") for _, seg in compressed],
@@ -158,6 +170,18 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int) -> None:
         if len(bad):
             raise PredictionsError(f"prediction {compressed[bad[0]][0]}: segmentation: RLE counts "
                                    f"are malformed or do not cover the image")
+
+
+def _check_keypoint_bound(kps: list, num_keypoints: int, limits: list[float]) -> None:
+    xy = float_rows([k for _, k in kps]).reshape(len(kps), num_keypoints, 3)[:, :, :2]
+    lim = np.asarray(limits, dtype=np.float64)[:, None, None]
+    bad = np.argwhere((xy < -lim) | (xy > 2 * lim))
+    if len(bad):
+        row, point, axis = (int(v) for v in bad[0])
+        value, limit = xy[row, point, axis], limits[row]
+        raise PredictionsError(f"prediction {kps[row][0]}: keypoints: keypoint {point + 1}'s {'xy'[axis]} = "
+                               f"{value:g} lies more than the image's larger side ({limit:g} px) outside "
+                               f"it (allowed: {-limit:g} to {2 * limit:g})")
 
 
 def _record_head(i: int, r, images: dict[int, dict], category_ids: set[int]) -> dict:
@@ -200,6 +224,7 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
     boxes: list[tuple[int, list]] = []  # (record index, bbox)
     kps: list[tuple[int, list]] = []
     rles: list[tuple[int, dict]] = []
+    limits: list[float] = []  # each keypoint record's image's keypoint_bound
     for i, r in enumerate(raw):
         rec = _record_head(i, r, images, category_ids)
         if "bbox" in r:
@@ -211,32 +236,37 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
         if "keypoints" in r:
             rec["keypoints"] = r["keypoints"]
             kps.append((i, r["keypoints"]))
+            limits.append(keypoint_bound(images[rec["image_id"]]))
         if len(rec) == 4:
             raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
         clean.append(rec)
-    _check_bulk(boxes, kps, rles, num_keypoints)
+    _check_bulk(boxes, kps, rles, num_keypoints, limits)
     return _top_per_image(canonical_order(clean))
 
 
 def _content(r: dict) -> str:
-    """A record's scored fields as canonical text (numbers as floats): what orders equal scores."""
-    return repr((r["category_id"], [float(v) for v in r.get("bbox", ())],
-                 [float(v) for v in r.get("keypoints", ())], r.get("segmentation", {}).get("counts", "")))
+    """A record's scored fields but its category as canonical text (numbers as floats): what
+    orders equal scores."""
+    return repr(([float(v) for v in r.get("bbox", ())], [float(v) for v in r.get("keypoints", ())],
+                 r.get("segmentation", {}).get("counts", "")))
 
 
 def canonical_order(records: list[dict]) -> list[dict]:
     """The records by image, then score (highest first), then, among equal scores of an image,
-    by their content (category, box, keypoints, mask as canonical text); `_index` renumbered in
-    that order. Every metric reads detections in order of score, and COCO breaks equal scores
-    by the records' order: sorted so, a file's order cannot move a figure (the oracle and the
-    random baseline give every record the score 1). Records equal in content are
-    interchangeable."""
+    by their content (box, keypoints, mask as canonical text), then by category; `_index`
+    renumbered in that order. Every metric reads detections in order of score, and COCO breaks
+    equal scores by the records' order: sorted so, a file's order cannot move a figure (the
+    oracle and the random baseline give every record the score 1). The category comes last so
+    that relabelling cannot reorder records that differ in anything else: the class-agnostic
+    figures, which ignore the label, then never read it, not even through the order or the cap
+    of 100 an image (records that differ only in their label are alike to them)."""
     ties: dict[tuple[int, float], int] = {}
     for r in records:
         k = (r["image_id"], r["score"])
         ties[k] = ties.get(k, 0) + 1
     out = sorted(records, key=lambda r: (r["image_id"], -r["score"],
-                                         _content(r) if ties[r["image_id"], r["score"]] > 1 else ""))
+                                         (_content(r), r["category_id"])
+                                         if ties[r["image_id"], r["score"]] > 1 else ("", 0)))
     for n, r in enumerate(out):
         r["_index"] = n
     return out
