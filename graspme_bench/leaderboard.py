@@ -37,6 +37,7 @@ from graspme_bench.errors import GraspmeError
 from graspme_bench.io import same_json, write_bytes_atomic, write_json_atomic
 from graspme_bench.resources import data_dir
 from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION, RANKED_MODE
+from graspme_bench.kept_predictions import keep, kept_problems, read_kept
 from graspme_bench.specs.registry import SPLITS, get_split
 
 _log = logging.getLogger(__name__)
@@ -79,9 +80,10 @@ BASELINE_ENTRIES = (
 )
 
 
-# Entries scored under an earlier metric version whose predictions were not kept, so they cannot be
-# scored again: valid, shown below the current version's rows and marked, never ranked with them.
-RETAINED_METRIC_VERSIONS = ("1.2",)
+# Entries scored under an earlier metric version, valid, shown below the current version's rows and
+# marked, never ranked with them. None since metric 1.4: every entry keeps its predictions and is
+# scored again at a bump (`leaderboard rescore`); those that had not were retired (leaderboard/retired/).
+RETAINED_METRIC_VERSIONS: tuple[str, ...] = ()
 
 # Optional fields, covered by the digest where present: how to remake the predictions, the
 # floor (random keypoints in the entry's own boxes, scored alike), the run's timings, the grasp
@@ -154,10 +156,29 @@ def _read_report(path: Path) -> dict:
     return report
 
 
+def _read_predictions(path: Path | None, report: dict) -> bytes:
+    """The predictions file the report scored (the entry keeps it): its SHA-256 must be the
+    report's."""
+    if path is None:
+        raise GraspmeError("not added: give --predictions PREDS, the file the report scored: every entry "
+                           "keeps its predictions (leaderboard/predictions/), so that a later metric version "
+                           "can score them again")
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise GraspmeError(f"not added: cannot read {path}: {e.strerror}") from None
+    want = (report.get("predictions") or {}).get("sha256")
+    if hashlib.sha256(data).hexdigest() != want:
+        raise GraspmeError(f"not added: {path} is not the predictions file the report scored (its SHA-256 "
+                           f"is not the report's predictions.sha256)")
+    return data
+
+
 def add(report_path: Path, method: str, url: str = "", config: str = "", root: Path | None = None,
         floor_path: Path | None = None, grasps_path: Path | None = None,
-        clutter_path: Path | None = None) -> Path:
+        clutter_path: Path | None = None, predictions_path: Path | None = None) -> Path:
     report = _read_report(report_path)
+    predictions = _read_predictions(predictions_path, report)
     floor = _read_report(floor_path) if floor_path is not None else None
     grasps = clutter = None
     try:
@@ -182,10 +203,11 @@ def add(report_path: Path, method: str, url: str = "", config: str = "", root: P
         raise GraspmeError(f"not added: {problems[0]}")
     root = root or board_dir(writing=True)
     path = root / "entries" / f"{entry['split']}-{entry['subset']}-{slug(method)}.json"
-    for given in (report_path, floor_path, grasps_path, clutter_path):
+    for given in (report_path, floor_path, grasps_path, clutter_path, predictions_path):
         if given is not None and Path(given).resolve() == path.resolve():
             raise GraspmeError(f"not added: the entry would be written over its own input {given}; "
                                f"keep the report elsewhere")
+    keep(root, predictions)
     write_json_atomic(path, entry, sort_keys=True)
     return path
 
@@ -260,18 +282,20 @@ def check(root: Path | None = None, rescore_data: Path | None = None,
     """Problems of every entry; with `rescore_data` (a folder holding <split>/<subset> official
     data, or one dataset folder) the reproducible entries are also made and scored again."""
     official = official_digests(root)
+    board = root or board_dir()
     problems = []
     for p, e in load_entries(root):
         found = check_entry(e, official)
-        if not found and rescore_data is not None and "reproduce" in e:
+        found = found or kept_problems(board, e)
+        if not found and rescore_data is not None:
             sdir = find_subset(Path(rescore_data), e["split"], e["subset"])
             if sdir is None:
                 log(f"{p.name}: not re-scored (no {e['split']}/{e['subset']} under {rescore_data})")
             else:
-                found = rescore_entry(e, sdir, workers)
+                found = rescore_entry(e, sdir, workers, board=board)
                 log(f"{p.name}: re-scored on {sdir}: {'same numbers' if not found else found[0]}")
         problems += [f"{p.name}: {x}" for x in found]
-    return problems + _check_planners(root or board_dir(), official, rescore_data, log, workers)
+    return problems + _check_planners(board, official, rescore_data, log, workers)
 
 
 def _check_planners(root: Path, official: dict, rescore_data, log, workers: int) -> list[str]:
@@ -326,20 +350,40 @@ def _incomplete(entry: dict, subset_dir: Path) -> str | None:
             f"{entry['split']} --seed 0 --subset {entry['subset']}` (it resumes) and check again")
 
 
-def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m: None) -> list[str]:
-    """Make a reproducible entry's predictions on `subset_dir`, score them again and, where the
-    entry has grasp figures, run the official grasp protocol on them again."""
-    r = entry["reproduce"]
+def _reproduce_problem(entry: dict) -> str | None:
+    r = entry.get("reproduce")
     if not isinstance(r, dict) or not isinstance(r.get("baseline"), str) or \
             not isinstance(r.get("options", {}), dict):
-        return ["reproduce must be {\"baseline\": NAME, \"options\": {...}}"]
+        return "reproduce must be {\"baseline\": NAME, \"options\": {...}}"
+    return None
+
+
+def entry_predictions(entry: dict, subset_dir: Path, board: Path) -> bytes:
+    """The predictions an entry was scored on: its kept file, or a built-in baseline's made again
+    on `subset_dir` (`reproduce`); checked against its predictions_sha256."""
+    if "reproduce" not in entry:
+        return read_kept(board, entry["predictions_sha256"])
+    r = entry["reproduce"]
+    data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)
+    if hashlib.sha256(data).hexdigest() != entry["predictions_sha256"]:
+        raise GraspmeError(f"baseline {r['baseline']} makes other predictions than the ones scored")
+    return data
+
+
+def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m: None,
+                  board: Path | None = None) -> list[str]:
+    """Score an entry's predictions (kept, or a baseline's made again on `subset_dir`) again
+    and, where the entry has grasp figures, run the official grasp protocol on them again."""
+    if "reproduce" in entry and _reproduce_problem(entry):
+        return [_reproduce_problem(entry)]
     digest = annotations_sha256(subset_dir)
     if digest != entry["dataset_sha256"]:
         incomplete = _incomplete(entry, subset_dir)
         return [incomplete or f"{subset_dir} is not the ground truth the entry was scored on"]
-    data = baseline_predictions(r["baseline"], r.get("options", {}), subset_dir)
-    if hashlib.sha256(data).hexdigest() != entry["predictions_sha256"]:
-        return [f"baseline {r['baseline']} makes other predictions than the ones scored"]
+    try:
+        data = entry_predictions(entry, subset_dir, board or board_dir())
+    except GraspmeError as e:
+        return [str(e)]
     report = _score_bytes(data, subset_dir, bool(entry["report"].get("class_agnostic")))
     for part in ("metrics", "ranking", "per_category"):
         if not same_json(report[part], entry["report"].get(part)):
@@ -352,7 +396,8 @@ def rescore_entry(entry: dict, subset_dir: Path, workers: int = 1, log=lambda m:
             if not same_json(mine[k], entry["grasps"].get(k)):
                 theirs = entry["grasps"].get(k)
                 return [f"grasp protocol re-run, {k} differ ({mine[k]} here, {theirs} in the entry)"]
-    if "clutter" in entry:
+    if "clutter" in entry and "reproduce" in entry:  # a trained method's plugin and weights are its own
+        r = entry["reproduce"]
         mine = _clutter_of(r["baseline"], r.get("options", {}), subset_dir, workers, log)
         for k in ("objects", "attempts", "figures"):
             if not same_json(mine[k], entry["clutter"].get(k)):
@@ -404,6 +449,74 @@ def remake_baseline_entries(data: Path, root: Path | None = None, log=_log.info,
             write_json_atomic(path, entry, sort_keys=True)
             written.append(path)
             log(f"wrote {path}")
+    return written
+
+
+def _floor_again(entry: dict, predictions: bytes, subset_dir: Path) -> dict | None:
+    """The floor's report made again: random keypoints (seed 0) in the boxes of the entry's
+    predictions, scored alike; refused when those are not the floor's predictions."""
+    import tempfile
+
+    if "floor" not in entry:
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        boxes = Path(tmp) / "predictions.json"
+        boxes.write_bytes(predictions)
+        data = baseline_predictions("random", {"seed": 0, "boxes": boxes}, subset_dir)
+    if hashlib.sha256(data).hexdigest() != (entry["floor"] or {}).get("predictions_sha256"):
+        raise GraspmeError("its floor cannot be made again (random keypoints, seed 0, in its boxes give "
+                           "other predictions than the floor's)")
+    return _score_bytes(data, subset_dir, bool(entry["report"].get("class_agnostic")))
+
+
+def rescore(data: Path, root: Path | None = None, log=_log.info, workers: int = 1) -> list[Path]:
+    """Score every entry again, under the present metric, from the predictions it was scored on
+    (kept in leaderboard/predictions/, or a built-in baseline's made again) on the official
+    subsets under `data`, and rewrite the entries whose report changed: the report, the floor
+    (made again from the entry's boxes), the grasp figures run again where the grasp protocol
+    changed (else kept: they read the predictions, not the metric), the clutter figures kept
+    (a trained method's plugin and weights are not the board's to run; the baselines' are run
+    again where their protocol changed). Method, url, config, date and timings stay."""
+    from graspme_bench.grasp.clutter_official import clutter_problems
+    from graspme_bench.grasp.official import grasps_problems
+
+    root = root or board_dir(writing=True)
+    written = []
+    for path, e in load_entries(root):
+        sdir = find_subset(Path(data), e.get("split"), e.get("subset"))
+        if sdir is None:
+            raise GraspmeError(f"{path.name}: no official {e.get('split')}/{e.get('subset')} under {data}: "
+                               f"generate it (`graspme-bench generate --split {e.get('split')} --seed 0 "
+                               f"--subset {e.get('subset')}`)")
+        if annotations_sha256(sdir) != e.get("dataset_sha256"):
+            raise GraspmeError(f"{path.name}: " + (_incomplete(e, sdir) or f"{sdir} is not its ground truth"))
+        try:
+            preds = entry_predictions(e, sdir, root)
+            report = _score_bytes(preds, sdir, bool(e["report"].get("class_agnostic")))
+            floor = _floor_again(e, preds, sdir)
+        except GraspmeError as err:
+            raise GraspmeError(f"{path.name}: {err}") from None
+        if all(same_json(report.get(k), e["report"].get(k)) for k in
+               ("metric_version", "metrics", "ranking", "per_category", "operating_point")):
+            log(f"{path.name}: unchanged")
+            continue
+        grasps = e.get("grasps")
+        if grasps is not None and grasps_problems(e):
+            grasps = _grasps_bytes(preds, sdir, workers, log)
+        clutter = e.get("clutter")
+        if clutter is not None and clutter_problems(e) and "reproduce" in e:
+            r = e["reproduce"]
+            clutter = _clutter_of(r["baseline"], r.get("options", {}), sdir, workers, log)
+        new = make_entry(report, e["method"], e.get("url", ""), e.get("config", ""), date=e.get("date"),
+                         reproduce=e.get("reproduce"), floor=floor, timings=e.get("timings"),
+                         grasps=grasps, clutter=clutter)
+        problems = check_entry(new, official_digests(root))
+        if problems:
+            raise GraspmeError(f"{path.name}: re-scored, but {problems[0]}")
+        write_json_atomic(path, new, sort_keys=True)
+        written.append(path)
+        log(f"{path.name}: re-scored under metric {METRIC_VERSION} "
+            f"(AP_manifold class-agnostic {ranked(e['report'])} -> {ranked(report)})")
     return written
 
 

@@ -234,7 +234,8 @@ def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
     assert runner.invoke(cli, ["score", str(preds), "--data", str(data / "test"), "--json",
                                str(scored)]).exit_code == 0
     shutil.copy(scored, report)
-    r = runner.invoke(cli, ["leaderboard", "add", str(report), "--method", "M", "--root", str(board)])
+    r = runner.invoke(cli, ["leaderboard", "add", str(report), "--predictions", str(preds), "--method", "M",
+                            "--root", str(board)])
     assert r.exit_code == 2 and "its own input" in r.output, r.output
     planner = board / "planners" / "part-test-m.json"  # a grasp report where its entry would go
     planner.parent.mkdir()

@@ -42,7 +42,7 @@ def _clutter(tmp_path, part_ds, name, *extra):
 
 def _add(root, rep, c):
     return CliRunner().invoke(cli, ["leaderboard", "add", str(rep), "--method", "Oracle", "--clutter", str(c),
-                                    "--root", str(root)])
+                                    "--predictions", str(rep.with_name("oracle.json")), "--root", str(root)])
 
 
 def test_an_entry_carries_its_clutter_figures_and_the_board_shows_them(board, tmp_path, part_ds):

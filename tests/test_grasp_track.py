@@ -51,7 +51,7 @@ def test_an_entry_carries_its_grasp_figures_and_the_board_shows_them(made, part_
     root, out = made
     _, rep, g = out["oracle"]
     r = CliRunner().invoke(cli, ["leaderboard", "add", str(rep), "--method", "Oracle", "--grasps", str(g),
-                                 "--root", str(root)])
+                                 "--predictions", str(out["oracle"][0]), "--root", str(root)])
     assert r.exit_code == 0, r.output
     (_, entry), = lb.load_entries(root)
     grasps = entry["grasps"]
@@ -79,8 +79,9 @@ def test_a_grasp_report_made_any_other_way_is_refused(made, part_ds, tmp_path):
     runner = CliRunner()
 
     def add(rep, g):
+        preds = rep.with_name(rep.name.replace("-report", ""))  # the predictions the report scored
         return runner.invoke(cli, ["leaderboard", "add", str(rep), "--method", "X", "--grasps", str(g),
-                                   "--root", str(root)])
+                                   "--predictions", str(preds), "--root", str(root)])
 
     # another method's predictions
     r = add(out["oracle"][1], out["random"][2])

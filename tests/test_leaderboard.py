@@ -36,11 +36,16 @@ def board(tmp_path, part_ds):
     return root, reports
 
 
+def _p(report):
+    """The predictions file a fixture report scored (an entry keeps it)."""
+    return report.with_name(report.name.replace("-report", ""))
+
+
 def test_add_render_check_round_trip(board):
     root, reports = board
     runner = CliRunner()
     for name, method in (("random", "Random (GT boxes)"), ("oracle", "Oracle")):
-        r = runner.invoke(cli, ["leaderboard", "add", str(reports[name]), "--method", method,
+        r = runner.invoke(cli, ["leaderboard", "add", str(reports[name]), "--predictions", str(_p(reports[name])), "--method", method,
                                 "--root", str(root), "--config", "test"])
         assert r.exit_code == 0, r.output
     entries = lb.load_entries(root)
@@ -57,7 +62,7 @@ def test_add_render_check_round_trip(board):
 
 def test_check_catches_a_tampered_entry(board):
     root, reports = board
-    path = lb.add(reports["random"], "Random", root=root)
+    path = lb.add(reports["random"], predictions_path=_p(reports["random"]), method="Random", root=root)
     entry = json.loads(path.read_text())
     entry["report"]["metrics"]["AP_kp"] = 99.0
     path.write_text(json.dumps(entry))
@@ -70,7 +75,7 @@ def test_entries_on_unofficial_data_are_refused(board, tmp_path):
     (root / "official.json").write_text(json.dumps({"part/test": "0" * 64}))
     with pytest.raises(GraspmeError, match="not scored on the official part/test .*holds 7 of the official "
                                            "4,000 scenes; make the whole subset"):
-        lb.add(reports["oracle"], "Oracle", root=root)
+        lb.add(reports["oracle"], predictions_path=_p(reports["oracle"]), method="Oracle", root=root)
 
 
 def test_the_shipped_leaderboard_is_valid():
@@ -220,32 +225,32 @@ def test_any_edit_of_a_shipped_entry_is_caught(path, data):
     assert lb.check_entry(forged, official), ident
 
 
-def test_one_mode_ranks_every_table_and_earlier_versions_rank_below(board):
+def test_one_mode_ranks_every_table_and_earlier_versions_are_refused(board):
     """The table ranks by AP_manifold class-agnostic whatever mode an entry was scored in (a
     per-class report and a class-agnostic one of the same predictions rank alike), shows the
-    per-class one beside it; an entry of metric 1.2 (its predictions not kept) is valid, shown
-    below the 1.3 rows and marked; a report of another version cannot be added."""
+    per-class one beside it; an entry of an earlier metric version (1.3) is refused by check
+    (since 1.4 every entry keeps its predictions and is scored again: `leaderboard rescore`),
+    and a report of another version cannot be added."""
     root, reports = board
     agnostic = json.loads(reports["random"].read_text())
     assert agnostic["ranking"]["mode"] == "class_agnostic"
-    lb.add(reports["random"], "Random per class", root=root)
-    lb.add(reports["oracle"], "Oracle", root=root)
-    old = lb.make_entry(dict(json.loads(reports["oracle"].read_text()), metric_version="1.2"), "Old")
-    old["report"].pop("ranking")
-    old["entry_sha256"] = lb._digest(old)
-    assert lb.check_entry(old, lb.official_digests(root)) == []
-    (root / "entries" / "part-test-old.json").write_text(json.dumps(old))
+    lb.add(reports["random"], predictions_path=_p(reports["random"]), method="Random per class", root=root)
+    lb.add(reports["oracle"], predictions_path=_p(reports["oracle"]), method="Oracle", root=root)
     lb.render(root)
     page = (root / "README.md").read_text().split("## part")[1]
     rows = [x for x in page.splitlines() if x.startswith("| ")]
-    names = [r.split("|")[1].strip() for r in rows[2:]]
-    assert names == ["Oracle", "Random per class", "Old"]
-    assert "metric 1.2" in rows[-1] and rows[-1].split("|")[3].strip() == "–"
+    assert [r.split("|")[1].strip() for r in rows[2:]] == ["Oracle", "Random per class"]
+    old = lb.make_entry(dict(json.loads(reports["oracle"].read_text()), metric_version="1.3"), "Old")
+    old["entry_sha256"] = lb._digest(old)
+    assert lb.check_entry(old, lb.official_digests(root)) == [
+        f"metric version 1.3 is not the scorer's {lb.METRIC_VERSION}; re-score"]
+    (root / "entries" / "part-test-old.json").write_text(json.dumps(old))
+    assert any("part-test-old.json: metric version 1.3" in p for p in lb.check(root))
     stale = root / "stale.json"
-    stale.write_text(json.dumps(dict(agnostic, metric_version="1.2")))
-    with pytest.raises(GraspmeError, match="metric version 1.2"):
-        lb.add(stale, "Stale", root=root)
-    forged = dict(old, metric_version="1.3")
+    stale.write_text(json.dumps(dict(agnostic, metric_version="1.3")))
+    with pytest.raises(GraspmeError, match="metric version 1.3"):
+        lb.add(stale, "Stale", root=root, predictions_path=_p(reports["random"]))
+    forged = dict(old, metric_version=lb.METRIC_VERSION)
     forged["entry_sha256"] = lb._digest(forged)
     assert "not its report's" in lb.check_entry(forged, lb.official_digests(root))[0]
 
@@ -263,7 +268,7 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     shown right under its method; a floor scored on other ground truth or unlike is refused."""
     root, reports = board
     runner = CliRunner()
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle",
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", "Oracle",
                             "--root", str(root), "--floor", str(reports["random"])])
     assert r.exit_code == 0, r.output
     (path, entry), = lb.load_entries(root)
@@ -284,7 +289,7 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     unlike = json.loads(reports["random"].read_text())
     unlike["class_agnostic"] = not unlike.get("class_agnostic")
     (tmp_path / "unlike.json").write_text(json.dumps(unlike))
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", "Oracle 2",
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", "Oracle 2",
                             "--root", str(root), "--floor", str(tmp_path / "unlike.json")])
     assert r.exit_code == 2 and "floor" in r.output
 
@@ -300,7 +305,8 @@ def test_a_hostile_name_renders_as_text(board, text):
     """Markdown and HTML in an entry's strings are shown, never run: the table keeps its columns,
     no raw tag reaches the page, and no link is made but to the entry's http(s) url."""
     root, reports = board
-    path = lb.add(reports["oracle"], text, url="https://example.org/a_(b)", config=text, root=root)
+    path = lb.add(reports["oracle"], predictions_path=_p(reports["oracle"]), method=text,
+                  url="https://example.org/a_(b)", config=text, root=root)
     assert lb.check(root) == []
     lb.render(root)
     page = (root / "README.md").read_text()
@@ -316,7 +322,7 @@ def test_a_hostile_name_renders_as_text(board, text):
 def test_a_hostile_string_is_refused_in_one_line(board, field, text):
     root, reports = board
     kw = {"method": "M", "url": "", "config": "", field: text}
-    r = CliRunner().invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--method", kw["method"],
+    r = CliRunner().invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", kw["method"],
                                  "--url", kw["url"], "--config", kw["config"], "--root", str(root)])
     lines = [x for x in r.output.splitlines() if x.strip()]
     assert r.exit_code == 2 and len(lines) == 1 and field in lines[0] and len(lines[0]) < 300, r.output
@@ -325,7 +331,7 @@ def test_a_hostile_string_is_refused_in_one_line(board, field, text):
 
 def test_check_refuses_a_committed_entry_with_a_hostile_url(board):
     root, reports = board
-    path = lb.add(reports["oracle"], "M", root=root)
+    path = lb.add(reports["oracle"], predictions_path=_p(reports["oracle"]), method="M", root=root)
     entry = json.loads(path.read_text())
     entry["url"] = "javascript:alert(document.cookie)"
     entry["entry_sha256"] = lb._digest(entry)  # consistent on its face
@@ -337,7 +343,7 @@ def test_check_refuses_a_committed_entry_with_a_hostile_url(board):
 def test_check_refuses_a_boolean_passed_off_as_seed_0(board):
     """false == 0 in Python: an entry (a stranger's JSON) whose seed is false is not seed 0."""
     root, reports = board
-    path = lb.add(reports["oracle"], "M", root=root)
+    path = lb.add(reports["oracle"], predictions_path=_p(reports["oracle"]), method="M", root=root)
     entry = json.loads(path.read_text())
     entry["seed"] = False
     entry["entry_sha256"] = lb._digest(entry)  # consistent on its face
@@ -364,3 +370,93 @@ def test_grasp_figures_with_a_number_of_another_type_are_not_the_official_protoc
         assert grasps_problems(entry(bad)) == ["its grasp figures were not made with the official protocol"]
     not_official = ["its grasp figures were not made with the official protocol"]
     assert grasps_problems(entry(s, scenes=100.0)) == not_official
+
+
+def test_an_entry_keeps_its_predictions_and_check_verifies_them(board, tmp_path):
+    """`leaderboard add --predictions PREDS` keeps the exact bytes scored, gzip-compressed, named
+    by their SHA-256 (the same bytes every time); check refuses an entry whose file is missing,
+    not gzip or other bytes; add refuses no file, or a file the report did not score."""
+    import gzip
+
+    from graspme_bench.kept_predictions import compress, kept_path
+
+    root, reports = board
+    runner = CliRunner()
+    preds = _p(reports["random"])
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--method", "R", "--root", str(root)])
+    assert r.exit_code == 2 and "--predictions" in r.output and len(r.output.strip().splitlines()) == 1
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--predictions", str(_p(reports["oracle"])),
+                            "--method", "R", "--root", str(root)])
+    assert r.exit_code == 2 and "not the predictions file the report scored" in r.output
+    assert not list((root / "entries").glob("*")) and not (root / "predictions").exists()
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--predictions", str(preds),
+                            "--method", "R", "--root", str(root)])
+    assert r.exit_code == 0, r.output
+    (path, entry), = lb.load_entries(root)
+    kept = kept_path(root, entry["predictions_sha256"])
+    assert kept.name == hashlib.sha256(preds.read_bytes()).hexdigest() + ".json.gz"
+    assert gzip.decompress(kept.read_bytes()) == preds.read_bytes()
+    assert kept.read_bytes() == compress(preds.read_bytes())  # deterministic
+    assert lb.check(root) == []
+    good = kept.read_bytes()
+    for damage, words in ((b"", "not a readable gzip"), (b"not gzip at all", "not a readable gzip"),
+                          (compress(preds.read_bytes() + b" "), "other bytes than the ones scored"),
+                          (None, "are not kept")):
+        if damage is None:
+            kept.unlink()
+        else:
+            kept.write_bytes(damage)
+        problems = lb.check(root)
+        assert len(problems) == 1 and path.name in problems[0] and words in problems[0], problems
+        kept.write_bytes(good)
+    assert lb.check(root) == []
+
+
+def test_rescore_scores_every_entry_again_from_its_kept_predictions(board, part_root, part_ds, tmp_path):
+    """An entry scored under an earlier metric (here: made to look so, its figures stale) is
+    refused by check; `leaderboard rescore DATA` scores its kept predictions under the present
+    metric, makes its floor again (random keypoints, seed 0, in its boxes), rewrites it and check
+    passes; an entry already current is left byte for byte; a baseline entry is made again."""
+    root, reports = board
+    data = part_root.parent / "rescore-data"
+    if not data.exists():
+        data.mkdir()
+        (data / "part").symlink_to(part_root, target_is_directory=True)
+    from graspme_bench.io import dumps
+    from tests.test_score import _noisy
+
+    noisy = tmp_path / "noisy.json"
+    noisy.write_text(json.dumps(_noisy(part_ds, seed=2)))
+    floor_preds = tmp_path / "floor.json"
+    floor_preds.write_bytes(dumps(registry.run(random_baseline, part_ds, {"seed": 0, "boxes": noisy})))  # as `baseline run` writes
+    rep, floor = (tmp_path / "noisy-report.json", tmp_path / "floor-report.json")
+    for src, out in ((noisy, rep), (floor_preds, floor)):
+        out.write_text(json.dumps(score_file(src, data=part_ds, log=lambda m: None)))
+    path = lb.add(rep, "Noisy", root=root, floor_path=floor, predictions_path=noisy)
+    current = lb.add(reports["oracle"], "Oracle", root=root, predictions_path=_p(reports["oracle"]))
+    fresh = json.loads(path.read_text())
+    stale = json.loads(path.read_text())
+    stale["metric_version"] = stale["report"]["metric_version"] = "1.3"
+    stale["report"]["metrics"]["AP_manifold"] += 7.0
+    stale["floor"]["metrics"]["IoU_clip"] += 3.0
+    stale["entry_sha256"] = lb._digest(stale)
+    path.write_text(json.dumps(stale))
+    before = current.read_bytes()
+    assert any("metric version 1.3" in p for p in lb.check(root))
+    r = CliRunner().invoke(cli, ["leaderboard", "rescore", str(data), "--root", str(root), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert "1 entries rewritten" in r.output and "part-test-oracle.json: unchanged" in r.output
+    again = json.loads(path.read_text())
+    assert again["metric_version"] == lb.METRIC_VERSION
+    for part in ("metrics", "ranking", "per_category"):
+        assert again["report"][part] == fresh["report"][part], part
+    assert again["floor"] == fresh["floor"] and again["date"] == fresh["date"]
+    assert current.read_bytes() == before
+    assert lb.check(root) == []
+    assert lb.check(root, data) == []  # --rescore re-scores the kept predictions too
+    # the kept file gone: rescore says which entry, in one line
+    from graspme_bench.kept_predictions import kept_path
+
+    kept_path(root, again["predictions_sha256"]).unlink()
+    r = CliRunner().invoke(cli, ["leaderboard", "rescore", str(data), "--root", str(root)])
+    assert r.exit_code == 2 and path.name in r.output and "not kept" in r.output

@@ -50,7 +50,8 @@ def board(tmp_path_factory, part_ds):
         p.write_text(json.dumps(registry.run(plugin, part_ds)))
         r = tmp / f"{plugin.name}-report.json"
         r.write_text(json.dumps(score_file(p, data=part_ds, log=lambda m: None)))
-        res = runner.invoke(cli, ["leaderboard", "add", str(r), "--method", method, "--root", str(root),
+        res = runner.invoke(cli, ["leaderboard", "add", str(r), "--predictions", str(p), "--method", method,
+                                  "--root", str(root),
                                   "--url", "https://example.org/x?a=1&b=2"])
         assert res.exit_code == 0, res.output
     bad = json.loads(next((root / "entries").glob("*random.json")).read_text())
@@ -236,7 +237,8 @@ def test_a_hostile_string_is_text_on_every_page_of_the_site(plain_board, tmp_pat
     tmp, report = plain_board
     root = tmp_path / "board"
     shutil.copytree(tmp, root)
-    path = lb.add(report, text, url="https://example.org/a_(b)", config=text, root=root)
+    path = lb.add(report, text, url="https://example.org/a_(b)", config=text, root=root,
+                  predictions_path=tmp / "oracle.json")
     out = build_site(tmp_path / "site", root, images=0)
     own = out.parent / "entries" / f"method-{path.stem}.html"
     for page, stem in ((out.parent / "part.html", None), (own, 1)):
@@ -259,7 +261,7 @@ def test_a_committed_entry_that_breaks_the_rules_is_left_out_and_named(plain_boa
     tmp, report = plain_board
     root = tmp_path / "board"
     shutil.copytree(tmp, root)
-    path = lb.add(report, "Fine", root=root)
+    path = lb.add(report, "Fine", root=root, predictions_path=tmp / "oracle.json")
     entry = json.loads(path.read_text())
     entry[field] = text
     path.write_text(json.dumps(entry))

@@ -45,13 +45,18 @@ def leaderboard() -> None:
               help="Clearing the table: the report `clutter PLUGIN ... --scenes 50 --json REPORT` wrote "
                    "for the same method on the official test subset (seed 0, top-down); its figures "
                    "and the SHA-256 of the plugin's model files go into the entry.")
+@click.option("--predictions", "predictions", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Required: the predictions file REPORT scored (its SHA-256 must be the report's). The "
+                   "entry keeps it, gzip-compressed, in leaderboard/predictions/, so that a later metric "
+                   "version can score it again (`leaderboard rescore`).")
 @_root_option
-def leaderboard_add(report, method, url, config, floor, grasps, clutter, root) -> None:
-    """Add the score REPORT (graspme-bench score --json) as an entry."""
+def leaderboard_add(report, method, url, config, floor, grasps, clutter, predictions, root) -> None:
+    """Add the score REPORT (graspme-bench score --json) as an entry, keeping the predictions it
+    scored."""
     from graspme_bench import leaderboard as lb
 
     path = lb.add(report, method, url, config, root, floor_path=floor, grasps_path=grasps,
-                  clutter_path=clutter)
+                  clutter_path=clutter, predictions_path=predictions)
     click.echo(f"wrote {path}")
 
 
@@ -155,6 +160,25 @@ def leaderboard_remake_baselines(data, root, no_grasps, no_clutter, keep, worker
     if not no_grasps and not keep:  # the grasp planners' entries are grasp figures alone
         board = root or lb.board_dir(writing=True)
         remake_planner_entries(data, board, lb.official_digests(board), _cores(workers), log)
+
+
+@leaderboard.command("rescore")
+@click.argument("data", type=click.Path(file_okay=False, exists=True, path_type=Path))
+@_root_option
+@click.option("--workers", type=click.IntRange(1, 512), default=None,
+              help="Processes for grasp runs where the grasp protocol changed (default: every core).")
+def leaderboard_rescore(data, root, workers) -> None:
+    """Score every entry again under the present metric version, from the predictions it was
+    scored on (kept in leaderboard/predictions/, or the built-in baselines' made again), on the
+    official test subsets under DATA (<split>/test, seed 0, 512 px), and rewrite the entries
+    whose report changed (their floors too; grasp figures run again only where the grasp
+    protocol changed). Run it after a metric bump; then `leaderboard render`.
+    """
+    from graspme_bench import leaderboard as lb
+
+    log = lambda m: click.echo(m, err=True)  # noqa: E731
+    written = lb.rescore(data, root, log=log, workers=_cores(workers))
+    click.echo(f"{len(written)} entries rewritten")
 
 
 @leaderboard.command("record-official")

@@ -12,13 +12,14 @@ from graspme_bench.errors import GraspmeError
 _FILE = Path(__file__).with_name("configs.toml")
 AUGMENTATIONS = ("flip", "lighting", "saturation", "brightness", "contrast")
 NORMS = ("batch", "group")
+BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet101")  # torchvision builds each without weights
 OPTIMIZERS = ("sgd", "adamw")
 
 
 @dataclass(frozen=True)
 class MaskRCNNConfig:
     name: str
-    backbone: str  # resnet50 | resnet101 (with an FPN)
+    backbone: str  # resnet50 | resnet101 (Table I's) | resnet18 | resnet34 (lighter, for a CPU), with an FPN
     split: str
     class_agnostic: bool
     iterations: int
@@ -100,7 +101,7 @@ def load_configs(path: Path = _FILE) -> dict[str, MaskRCNNConfig]:
                                                for k, v in merged.items()})
         except TypeError as e:
             raise GraspmeError(f"{path}: [{name}]: {e}") from None
-        if cfg.backbone not in ("resnet50", "resnet101") or set(cfg.augmentations) - set(AUGMENTATIONS):
+        if cfg.backbone not in BACKBONES or set(cfg.augmentations) - set(AUGMENTATIONS):
             raise GraspmeError(f"{path}: [{name}]: unknown backbone or augmentation")
         if len(cfg.anchor_sizes) != 5 or any(type(a) is not int or a < 1 for a in cfg.anchor_sizes):
             raise GraspmeError(f"{path}: [{name}]: anchor_sizes must be 5 positive integers (one a level)")

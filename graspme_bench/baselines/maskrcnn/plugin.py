@@ -6,6 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+from graspme_bench.baselines.maskrcnn.config import BACKBONES
 from graspme_bench.baselines.options import Option
 from graspme_bench.errors import MissingDependency, OptionError
 
@@ -58,6 +59,9 @@ class MaskRCNNBaseline:
                "try 2).", min=1.0, max=4.0),
         Option("optimizer", str, help="Override the config's: sgd (momentum 0.9, the paper's) or adamw "
                "(from-scratch short runs; pair it with an lr near 0.0003).", choices=("sgd", "adamw")),
+        Option("backbone", str, help="Override the config's backbone (with an FPN, from scratch): "
+               "resnet50 / resnet101 (Table I's), or the lighter resnet18 / resnet34 for a CPU.",
+               choices=BACKBONES),
         Option("init", Path, help="Start from the tensors of a local file whose names and shapes fit "
                "(torchvision's COCO keypointrcnn_resnet50_fpn state dict, or RUN/model_final.pt); "
                "the predictors for this split's classes and keypoints start fresh."),
@@ -97,7 +101,7 @@ class MaskRCNNBaseline:
             lr=options["lr"], warmup_iterations=options["warmup"],
             box_batch_size_per_image=options["roi_samples"],
             keypoint_head=parse_head(options["keypoint_head"]), optimizer=options["optimizer"],
-            keypoint_box_scale=options["keypoint_box_scale"])
+            keypoint_box_scale=options["keypoint_box_scale"], backbone=options["backbone"])
         require_torch()
         from graspme_bench.baselines.maskrcnn.train import train
 
