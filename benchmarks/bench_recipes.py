@@ -4,7 +4,9 @@
         [--minutes 10] [--image-size 128] [--recipes sgd-bn-4x256 adamw-bn-4x256 ...] [--root DIR]
 
 Each recipe starts from R50-P-M-cpu (or R50-S-M-cpu for a Simple --data) and changes one
-thing or two: the backbone's normalisation, the keypoint head, the optimizer, the anchors.
+thing or two: the backbone (ResNet-18/34 instead of 50), its normalisation, the keypoint head,
+the optimizer, the anchors. `--probe-only` prints each recipe's speed (iterations a second) and
+trains nothing.
 Each gets the same wall time: a 12-iteration probe measures its speed, and it trains for the
 iterations that fit --minutes (its lr divided by 10 at three quarters of them, as the CPU
 configs), on the train subset of --data; it is then run on --val (each image normalised by its
@@ -29,6 +31,10 @@ RECIPES = {
     "sgd-bn-8x512": {"keypoint_head": (512,) * 8},
     "adamw-bn-4x256": {"optimizer": "adamw", "lr": 3e-4},
     "adamw-bn-4x256-anchors": {"optimizer": "adamw", "lr": 3e-4, "anchors": "scaled"},
+    # lighter backbones torchvision builds without downloaded weights (metric 1.4's reference entries)
+    "r18-sgd-bn-4x256": {"backbone": "resnet18"},
+    "r34-sgd-bn-4x256": {"backbone": "resnet34"},
+    "r18-adamw-bn-4x256": {"backbone": "resnet18", "optimizer": "adamw", "lr": 3e-4},
 }
 KEYS = ("AP_manifold", "AP_bb", "AP_segm", "AP_kp", "AP_kp_sym", "IoU_clip", "mDist", "mDist_paper",
         "matched")
@@ -59,6 +65,7 @@ def main() -> None:
     ap.add_argument("--recipes", nargs="+", default=list(RECIPES), choices=list(RECIPES))
     ap.add_argument("--max-detections", type=int, default=10)
     ap.add_argument("--root", type=Path, default=None, help="keep the runs here")
+    ap.add_argument("--probe-only", action="store_true", help="only measure each recipe's speed")
     args = ap.parse_args()
     from graspme_bench.baselines.maskrcnn.config import get_config
     from graspme_bench.baselines.maskrcnn.predict import predict
@@ -73,6 +80,12 @@ def main() -> None:
             over = {"image_size": args.image_size, **RECIPES[name]}
             if over.pop("anchors", None) == "scaled":
                 over["anchor_sizes"] = base.with_overrides(image_size=args.image_size).scaled_anchors()
+            if args.probe_only:
+                rate = probe_rate(train, base.with_overrides(**over, warmup_iterations=0), args.data,
+                                  root / f"{name}-probe")
+                rows.append({"recipe": name, "image_size": args.image_size, "it_per_s": round(rate, 3)})
+                print(json.dumps(rows[-1]), flush=True)
+                continue
             iterations = args.iterations or max(20, int(args.minutes * 60 * probe_rate(
                 train, base.with_overrides(**over, warmup_iterations=0), args.data, root / f"{name}-probe")))
             cfg = base.with_overrides(**over, iterations=iterations,

@@ -187,6 +187,54 @@ def test_thirty_iterations_lower_the_loss(tmp_path, part_root):
     assert sum(losses[-5:]) / 5 < 0.85 * sum(losses[:5]) / 5
 
 
+def test_each_iteration_draws_its_own_batch_and_augmentations(tmp_path, part_root, monkeypatch):
+    """The training loop's batches and augmentations, recorded as they reach the model: each
+    iteration's are those of its own generator, Generator(PCG64(SeedSequence([seed, it]))),
+    computed here (the batch's scenes, then the augmentations' names), so they differ from one
+    iteration to the next; a seed that dropped the iteration would feed the same batch every time."""
+    from graspme_bench.baselines.maskrcnn import train as train_module
+
+    seen = []
+    real = train_module.augment
+
+    def recording(images, targets, names, rng):
+        seen.append((sorted(int(t["image_id"]) for t in targets), list(names)))
+        return real(images, targets, names, rng)
+
+    monkeypatch.setattr(train_module, "augment", recording)
+    cfg = _tiny(6, checkpoint_every=100, image_size=64)
+    train_module.train(cfg, part_root / "test", tmp_path / "run", log=lambda m: None)
+    ids = sorted(json.loads((part_root / "test" / "annotations.json").read_text())["images"],
+                 key=lambda im: im["id"])
+    n = len(ids)
+    want = []
+    for it in range(6):
+        rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([cfg.seed, it])))
+        scenes = rng.choice(n, size=cfg.batch_size, replace=n < cfg.batch_size)
+        names = rng.choice(list(cfg.augmentations), size=cfg.augmentations_per_batch, replace=False)
+        want.append((sorted(ids[int(i)]["id"] for i in scenes), [str(x) for x in names]))
+    assert [(b, [str(x) for x in a]) for b, a in seen] == want
+    assert len({tuple(b) for b, _ in seen}) > 1 and len({tuple(a) for _, a in seen}) > 1
+
+
+def test_predict_keeps_only_detections_at_or_above_its_score_threshold(part_root, two_iterations):
+    """`score_min`: the detections of a threshold t are exactly those of no threshold that score
+    at least t (torchvision drops the others before its NMS, which cannot bring back a box that a
+    lower one suppressed), t half-way between two scores of the unthresholded run near its median
+    (scores are written to 5 decimals: no record lies within 5e-6 of t)."""
+    from graspme_bench.baselines.maskrcnn.predict import predict
+
+    kw = {"max_detections": 100, "proposals": 100, "limit": 2, "batch_size": 1}
+    every = predict(two_iterations, part_root / "test", score_min=0.0, **kw)
+    assert len(every) > 4
+    scores = sorted({r["score"] for r in every})
+    t = (scores[len(scores) // 2 - 1] + scores[len(scores) // 2]) / 2
+    some = predict(two_iterations, part_root / "test", score_min=t, **kw)
+    assert 0 < len(some) < len(every) and min(r["score"] for r in some) > t
+    key = lambda r: (r["image_id"], -r["score"], r["bbox"])  # noqa: E731
+    assert sorted(some, key=key) == sorted([r for r in every if r["score"] > t], key=key)
+
+
 def test_predictions_pass_validation_and_score(tmp_path, part_root, two_iterations):
     from click.testing import CliRunner
 

@@ -623,6 +623,25 @@ MUTATIONS = [
      '        for k in ("objects", "attempts", "figures"):', '        for k in ("objects", "attempts"):',
      "tests/test_clutter_board.py"),
 
+    ("training: every iteration's batch drawn with the iteration left out of its seed",
+     "graspme_bench/baselines/maskrcnn/train.py",
+     "    rng = _rng(cfg.seed, it)\n    return rng, rng.choice(", "    rng = _rng(cfg.seed, 0)\n    return rng, rng.choice(",
+     "tests/test_maskrcnn.py -k own_batch"),
+    ("predict: the score threshold ignored", "graspme_bench/baselines/maskrcnn/predict.py",
+     "    model.roi_heads.score_thresh = score_min\n", "    model.roi_heads.score_thresh = 0.0\n",
+     "tests/test_maskrcnn.py -k score_threshold"),
+    ("equal scores: the category read before the content (relabelling reorders)", "graspme_bench/score/validate.py",
+     '(_content(r), r["category_id"])\n', '(repr(r["category_id"]) + _content(r), 0)\n',
+     "tests/test_score_additions.py -k relabelled"),
+    ("keypoints beyond the image's bound accepted", "graspme_bench/score/validate.py",
+     "bad = np.argwhere((xy < -lim) | (xy > 2 * lim))", "bad = np.argwhere((xy < -lim) & (xy > 2 * lim))",
+     "tests/test_score_input.py -k bound"),
+    ("leaderboard: an entry's kept predictions not checked", "graspme_bench/leaderboard.py",
+     "        found = found or kept_problems(board, e)\n", "",
+     "tests/test_leaderboard.py -k keeps_its_predictions"),
+    ("leaderboard rescore: an entry left as it was when its report changed", "graspme_bench/leaderboard.py",
+     '("metric_version", "metrics", "ranking", "per_category", "operating_point")):',
+     '("predictions",)):', "tests/test_leaderboard.py -k rescore_scores"),
 ]
 
 
