@@ -245,11 +245,12 @@ def test_a_surface_interior_follows_the_even_odd_rule():
 
 
 def test_keypoints_far_off_the_image_are_moved_onto_the_bound():
-    """The region lives in the image plane, not clipped to the frame; a keypoint beyond
-    [-limit, 2 * limit] (limit: the image's larger side) counts as on that bound."""
+    """The region lives in the image plane, not clipped to the frame; a keypoint given to it
+    beyond [-2 * limit, 3 * limit] (limit: the image's larger side) counts as on that bound (the
+    scorer refuses such predictions: tests/test_score_input.py)."""
     g = np.array([[100.0, 100.0], [300.0, 100.0]])
     far = np.array([[100.0, 100.0], [1e9, 100.0]])
-    bound = np.array([[100.0, 100.0], [1024.0, 100.0]])
+    bound = np.array([[100.0, 100.0], [1536.0, 100.0]])
     assert manifold_iou(g, far, "line", 6, 512) == manifold_iou(g, bound, "line", 6, 512) > 0.1
     outside = np.array([[-40.0, -30.0], [-10.0, -60.0]])  # wholly outside the frame: still a region
     assert manifold_iou(outside, outside, "line", 6, 512) == 1.0

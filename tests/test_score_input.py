@@ -65,7 +65,7 @@ CASES = [
     ("keypoint type", lambda g: _edit(g, keypoints=["a"] * 30), "keypoints must be finite"),
     # finite, but beyond the image's bound (metric 1.4): mDist would be infinite
     ("keypoint 1e200", lambda g: _edit(g, keypoints=[1e200, 5.0, 2.0] + g["keypoints"][3:]),
-     "prediction 1: keypoints: keypoint 1's x = 1e+200 lies more than the image's larger side"),
+     "prediction 1: keypoints: keypoint 1's x = 1e+200 lies more than 2 image sides outside the image"),
     ("keypoint -1e200", lambda g: _edit(g, keypoints=g["keypoints"][:4] + [-1e200] + g["keypoints"][5:]),
      "prediction 1: keypoints: keypoint 2's y = -1e+200 lies more than"),
     ("keypoint 1e308", lambda g: _edit(g, keypoints=g["keypoints"][:27] + [1e308] + g["keypoints"][28:]),
@@ -125,15 +125,18 @@ def test_a_far_keypoint_is_one_line_and_writes_no_report(tmp_path, part_ds, valu
 
 
 def test_keypoints_on_the_bound_are_scored_and_beyond_it_refused(tmp_path, part_ds):
-    """The bound is [-limit, 2 * limit], limit the image's larger side (128 px here): both ends
-    accepted, a hair beyond either refused."""
+    """The bound is [-2 * limit, 3 * limit], limit the image's larger side (128 px here): both
+    ends accepted, a hair beyond either refused; every keypoint of the truth lies inside it."""
     g = _good(part_ds)
     limit = 128.0
-    for x, ok in ((-limit, True), (2 * limit, True), (-limit - 1e-6, False), (2 * limit + 1e-6, False)):
+    for x, ok in ((-2 * limit, True), (3 * limit, True), (-2 * limit - 1e-6, False), (3 * limit + 1e-6, False)):
         kp = list(g["keypoints"])
         kp[0] = x
         r = _run(tmp_path, part_ds, json.dumps([{**g, "keypoints": kp}]))
         assert (r.exit_code == 0) is ok, (x, r.output)
+    truth = np.array([a["keypoints"] for a in json.loads((part_ds / "annotations.json").read_text())
+                      ["annotations"]]).reshape(-1, 3)[:, :2]
+    assert truth.min() >= -2 * limit and truth.max() <= 3 * limit
 
 
 @pytest.mark.parametrize("box", [[0, 0, 1e308, 1e308], [1e300, 1e300, 1, 1], [-1e308, -1e308, 1e308, 1e308],

@@ -634,7 +634,7 @@ MUTATIONS = [
      '(_content(r), r["category_id"])\n', '(repr(r["category_id"]) + _content(r), 0)\n',
      "tests/test_score_additions.py -k relabelled"),
     ("keypoints beyond the image's bound accepted", "graspme_bench/score/validate.py",
-     "bad = np.argwhere((xy < -lim) | (xy > 2 * lim))", "bad = np.argwhere((xy < -lim) & (xy > 2 * lim))",
+     "bad = np.argwhere((xy < lo) | (xy > hi))", "bad = np.argwhere((xy < lo) & (xy > hi))",
      "tests/test_score_input.py -k bound"),
     ("leaderboard: an entry's kept predictions not checked", "graspme_bench/leaderboard.py",
      "        found = found or kept_problems(board, e)\n", "",

@@ -53,7 +53,7 @@ def line_width(gt_bbox: list[float]) -> int:
 def manifold_ious(gt_pts: np.ndarray, preds: list[np.ndarray], manifold: str, width: float,
                   limit: float) -> list[float]:
     """IoU of the ground-truth manifold's region with each predicted one's (coordinates
-    clipped to [-limit, 2 * limit]); the ground truth's region is made once."""
+    clipped to region.keypoint_bound(limit)); the ground truth's region is made once."""
     g = region(gt_pts, manifold, width, limit)
     return region_ious([g] * len(preds), regions_of([(p, manifold, width, limit) for p in preds])).tolist()
 

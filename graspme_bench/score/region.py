@@ -12,8 +12,9 @@ The round parts are polygons with QUAD_SEGS segments a quarter circle, inscribed
 analytic IoUs of offset bands (round ends) at 0-90 degrees, discs and rounded squares, widths
 3-20, the IoU is within 0.04 points (tests/test_score.py). The region lives in the image plane,
 not clipped to the frame (ground-truth keypoints outside the image are labelled too); only
-coordinates beyond [-limit, 2 * limit] (limit: the image's larger side) are moved onto that
-bound, so that a hostile keypoint cannot make a region of any size.
+coordinates beyond keypoint_bound(limit) = [-2 * limit, 3 * limit] (limit: the image's larger
+side; the scorer refuses predictions beyond it) are moved onto that bound, so that a keypoint
+given to these functions directly cannot make a region of any size.
 """
 
 from __future__ import annotations
@@ -23,6 +24,16 @@ import shapely
 from shapely.errors import GEOSException
 
 QUAD_SEGS = 16  # segments a quarter circle: IoU within 0.04 points (8: 0.14; 32: 0.008)
+# How far outside the image a keypoint may lie, in image sides (limit: the larger one): the truth's
+# own keypoints outside the frame reach 1,135 px at 512 px on the official test subsets (1.22
+# sides beyond the far edge: docs/METRICS.md)
+BOUND_SIDES = 2
+
+
+def keypoint_bound(limit: float) -> tuple[float, float]:
+    """The interval every keypoint coordinate must lie in on an image whose larger side is
+    `limit` pixels: [-2 * limit, 3 * limit], two image sides beyond either edge."""
+    return -BOUND_SIDES * limit, (1 + BOUND_SIDES) * limit
 
 
 def region(points: np.ndarray, manifold: str, width: float, limit: float):
@@ -39,7 +50,8 @@ def regions(items: list[tuple[np.ndarray, str, float, float]]) -> np.ndarray:
     discs: list[tuple[int, np.ndarray, float]] = []
     surfaces: list[tuple[int, np.ndarray, float]] = []
     for i, (points, manifold, width, limit) in enumerate(items):
-        pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), -limit), 2 * limit)
+        lo, hi = keypoint_bound(limit)
+        pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), lo), hi)
         if len(pts) == 0:
             out[i] = shapely.Polygon()
         elif not (pts != pts[0]).any():  # one point, or all in one place: a disc

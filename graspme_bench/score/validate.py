@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from graspme_bench.errors import GraspmeError
+from graspme_bench.score.region import BOUND_SIDES, keypoint_bound
 from graspme_bench.score.rle import counts_ok
 
 DEFAULT_MAX_MB = 512
@@ -138,11 +139,11 @@ def unwrap(value) -> tuple[list, dict]:
     return value["predictions"], meta
 
 
-def keypoint_bound(image: dict) -> float:
-    """A keypoint coordinate must lie in [-limit, 2 * limit], limit = the image's larger side
-    (pixels): the truth's own keypoints outside the frame lie well inside, and every distance and
-    region of a prediction stays finite (metric 1.4; 1.3 moved such coordinates onto the bound
-    for the regions only, and a keypoint at 1e200 made mDist infinite)."""
+def image_side(image: dict) -> float:
+    """The image's larger side (pixels): a keypoint coordinate must lie within
+    region.keypoint_bound of it, so that every distance and region of a prediction stays finite
+    (metric 1.4; 1.3 moved such coordinates onto the bound for the regions only, and a keypoint
+    at 1e200 made mDist infinite)."""
     return float(max(image["width"], image["height"]))
 
 
@@ -150,7 +151,7 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int,
                 limits: list[float] | None = None) -> None:
     """Boxes, keypoints and compressed RLE counts of all records at once (numpy, and the
     vectorised RLE checker); the first bad record is named. `limits`: each keypoint record's
-    keypoint_bound."""
+    image_side."""
     _check_numbers(boxes, 4, "bbox must be 4 finite numbers [x, y, w, h]", "bbox must be 4 finite numbers")
     if boxes:
         wh = float_rows([b for _, b in boxes])[:, 2:]
@@ -174,14 +175,14 @@ def _check_bulk(boxes: list, kps: list, rles: list, num_keypoints: int,
 
 def _check_keypoint_bound(kps: list, num_keypoints: int, limits: list[float]) -> None:
     xy = float_rows([k for _, k in kps]).reshape(len(kps), num_keypoints, 3)[:, :, :2]
-    lim = np.asarray(limits, dtype=np.float64)[:, None, None]
-    bad = np.argwhere((xy < -lim) | (xy > 2 * lim))
+    lo, hi = keypoint_bound(np.asarray(limits, dtype=np.float64)[:, None, None])
+    bad = np.argwhere((xy < lo) | (xy > hi))
     if len(bad):
         row, point, axis = (int(v) for v in bad[0])
-        value, limit = xy[row, point, axis], limits[row]
+        value, (low, high) = xy[row, point, axis], keypoint_bound(limits[row])
         raise PredictionsError(f"prediction {kps[row][0]}: keypoints: keypoint {point + 1}'s {'xy'[axis]} = "
-                               f"{value:g} lies more than the image's larger side ({limit:g} px) outside "
-                               f"it (allowed: {-limit:g} to {2 * limit:g})")
+                               f"{value:g} lies more than {BOUND_SIDES} image sides outside the image "
+                               f"(allowed: {low:g} to {high:g})")
 
 
 def _record_head(i: int, r, images: dict[int, dict], category_ids: set[int]) -> dict:
@@ -224,7 +225,7 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
     boxes: list[tuple[int, list]] = []  # (record index, bbox)
     kps: list[tuple[int, list]] = []
     rles: list[tuple[int, dict]] = []
-    limits: list[float] = []  # each keypoint record's image's keypoint_bound
+    limits: list[float] = []  # each keypoint record's image's larger side
     for i, r in enumerate(raw):
         rec = _record_head(i, r, images, category_ids)
         if "bbox" in r:
@@ -236,7 +237,7 @@ def validate_records(raw: list, images: dict[int, dict], category_ids: set[int],
         if "keypoints" in r:
             rec["keypoints"] = r["keypoints"]
             kps.append((i, r["keypoints"]))
-            limits.append(keypoint_bound(images[rec["image_id"]]))
+            limits.append(image_side(images[rec["image_id"]]))
         if len(rec) == 4:
             raise PredictionsError(f"prediction {i}: needs at least one of bbox, segmentation, keypoints")
         clean.append(rec)
