@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import html
 import json
+import os
 import shutil
 import tempfile
 from pathlib import Path
@@ -418,18 +419,24 @@ def _index_page(counts: dict[str, tuple[int, int]], skipped: list[str]) -> bytes
     return _page("graspme-bench leaderboard", body)
 
 
+# The submit page's commands, in order (tests/test_site.py parses each with the CLI itself).
+SUBMIT_STEPS = (
+    ("Make the official test subset (4,000 scenes, about 0.3 GB)",
+     "graspme-bench generate --split part --subset test --seed 0"),
+    ("Predict on it with your method (a COCO results list) and score the predictions",
+     "graspme-bench score preds.json --data data/part/test --json report.json"),
+    ("Run the grasp track on the same predictions (optional, about 4 minutes on 2 cores)",
+     "graspme-bench grasp-eval preds.json --data data/part/test --official --json grasps.json"),
+    ("Add the entry in your fork of the repository (the predictions are kept, compressed, so that "
+     "the entry can be scored again under a later metric)",
+     'graspme-bench leaderboard add report.json --predictions preds.json --method "My model" '
+     '--url https://example.org/paper --config "what it is" --grasps grasps.json'),
+    ("Check and render", "graspme-bench leaderboard check && graspme-bench leaderboard render"),
+)
+
+
 def _submit_page() -> bytes:
-    steps = [
-        ("Make the official test subset", "graspme-bench generate --split part --subsets test --seed 0"),
-        ("Predict on it with your method and score the predictions",
-         "graspme-bench score preds.json --data data/part/test --json report.json"),
-        ("Run the grasp track on the same predictions (optional, about 4 minutes on 2 cores)",
-         "graspme-bench grasp-eval preds.json --data data/part/test --official --json grasps.json"),
-        ("Add the entry in your fork of the repository",
-         'graspme-bench leaderboard add report.json --method "My model" --url https://... '
-         '--config "what it is" --grasps grasps.json'),
-        ("Check and render", "graspme-bench leaderboard check && graspme-bench leaderboard render"),
-    ]
+    steps = SUBMIT_STEPS
     body = ["<h1>Submit an entry</h1>", "<ol>"]
     body += [f"<li>{esc(t)}:<pre>{esc(c)}</pre></li>" for t, c in steps]
     body += ["<li>Open a pull request with the new file in <code>leaderboard/entries/</code> (and the "
@@ -479,32 +486,26 @@ def _check_out(out: Path, root: Path, data: Path | None) -> None:
                            "name a new or empty folder")
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def build_site(out: Path, root: Path | None = None, data: Path | None = None,
                predictions: Path | None = None, images: int = 3, log=lambda m: None) -> Path:
     """Write the site to OUT (replaced whole, atomically: a failed build leaves the old site)."""
-    from graspme_bench.leaderboard import bar_chart, board_dir, load_entries, ranked_rows
-    from graspme_bench.planner_board import load_planner_entries
+    from graspme_bench.leaderboard import bar_chart, board_dir, published, ranked_rows
 
     root = Path(root) if root is not None else board_dir()
     out = Path(out)
     _check_out(out, root, data)
     sources = _Sources(predictions, log)
-    skipped = []
-
-    def usable(pairs):
-        keep = []
-        for p, e in pairs:
-            bad = (["not JSON"] if not e else []) or text_problems(e)
-            if bad:
-                skipped.append(f"{p.name}: {bad[0]}")
-            else:
-                keep.append((p, e))
-        return keep
-
-    methods = usable(load_entries(root))
-    planners = usable(load_planner_entries(root))
+    # exactly what `leaderboard check` accepts (and `render` publishes); the rest named on the index
+    methods, planners, skipped = published(root)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    tmp.chmod(0o755 & ~_umask())  # mkdtemp's 0700 would keep a web server out
     try:
         (tmp / "entries").mkdir()
         for name, text in ((MARKER, "written by graspme-bench leaderboard site\n"), ("site.css", CSS),

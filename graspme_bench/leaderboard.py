@@ -298,6 +298,23 @@ def check(root: Path | None = None, rescore_data: Path | None = None,
     return problems + _check_planners(board, official, rescore_data, log, workers)
 
 
+def published(root: Path | None = None) -> tuple[list[tuple[Path, dict]], list[tuple[Path, dict]], list[str]]:
+    """The entries `render` and `site` publish: exactly those `check` accepts (its rules, without
+    re-scoring), methods and planners; the rest are named in the third list ("file: why")."""
+    from graspme_bench.planner_board import check_planner_entry, load_planner_entries
+
+    board = root or board_dir()
+    official = official_digests(root)
+    methods, planners, left_out = [], [], []
+    for p, e in load_entries(root):
+        found = ["not JSON"] if not e else (check_entry(e, official) or kept_problems(board, e))
+        (left_out.append(f"{p.name}: {found[0]}") if found else methods.append((p, e)))
+    for p, e in load_planner_entries(board):
+        found = ["not JSON"] if not e else check_planner_entry(e, official)
+        (left_out.append(f"planners/{p.name}: {found[0]}") if found else planners.append((p, e)))
+    return methods, planners, left_out
+
+
 def _check_planners(root: Path, official: dict, rescore_data, log, workers: int) -> list[str]:
     """The grasp planners' entries (planner_board.py), re-run with --rescore where reproducible."""
     from graspme_bench.planner_board import check_planner_entry, load_planner_entries, rescore_planner
@@ -581,12 +598,16 @@ def ranked_rows(rows: list[dict]) -> list[dict]:
                                        -(e["report"]["metrics"].get("AP_manifold") or -1), e["method"]))
 
 
-def render(root: Path | None = None) -> Path:
-    from graspme_bench.planner_board import load_planner_entries, planner_rows
+def render(root: Path | None = None, log=_log.warning) -> Path:
+    """Write README.md and the charts of the entries `check` accepts (the others are logged, left out)."""
+    from graspme_bench.planner_board import planner_rows
 
     root = root or board_dir(writing=True)
-    entries = [e for _, e in load_entries(root) if e]
-    planners = [e for _, e in load_planner_entries(root) if e]
+    methods, planner_pairs, left_out = published(root)
+    for why in left_out:
+        log(f"left out (`leaderboard check` refuses it): {why}")
+    entries = [e for _, e in methods]
+    planners = [e for _, e in planner_pairs]
     lines = ["# graspme-bench leaderboard", "",
              "Scores on the official test subsets (seed 0, 512 x 512), made with `graspme-bench score`",
              f"(metric version {METRIC_VERSION}; docs/METRICS.md). Every table is ranked by",

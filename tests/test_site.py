@@ -264,11 +264,39 @@ def test_a_committed_entry_that_breaks_the_rules_is_left_out_and_named(plain_boa
     path = lb.add(report, "Fine", root=root, predictions_path=tmp / "oracle.json")
     entry = json.loads(path.read_text())
     entry[field] = text
+    entry["entry_sha256"] = lb._digest(entry)  # its digest made again: the text rule must refuse it
     path.write_text(json.dumps(entry))
     out = build_site(tmp_path / "site", root, images=0)
     index = out.read_text()
     assert f"{path.name}: {field}" in index and len(index) < 20_000
     assert list((out.parent / "entries").iterdir()) == []
+
+
+def test_render_and_site_publish_exactly_what_check_accepts(plain_board, tmp_path):
+    """A hand-edited entry (its number raised, its digest left) is refused by `check`, and so left
+    out, by name, of both the README `render` writes and the site; the site's folders can be served
+    (not mkdtemp's 0700)."""
+    tmp, report = plain_board
+    root = tmp_path / "board"
+    shutil.copytree(tmp, root)
+    fine = lb.add(report, "Fine", root=root, predictions_path=tmp / "oracle.json")
+    edited = lb.add(report, "Edited", root=root, predictions_path=tmp / "oracle.json")
+    entry = json.loads(edited.read_text())
+    entry["report"]["ranking"]["AP_manifold_class_agnostic"] = 101.0
+    edited.write_text(json.dumps(entry))
+    problems = lb.check(root)
+    assert [p for p in problems if p.startswith(edited.name)] and not [p for p in problems if p.startswith(fine.name)]
+    said = []
+    readme = lb.render(root, log=said.append).read_text()
+    assert "Fine" in readme and "Edited" not in readme and "101" not in readme
+    assert any(edited.name in m for m in said)
+    out = build_site(tmp_path / "site", root, images=0)
+    pages = {p.name for p in (out.parent / "entries").iterdir()}
+    assert f"method-{fine.stem}.html" in pages and f"method-{edited.stem}.html" not in pages
+    assert f"{edited.name}: its content does not match" in out.read_text()
+    assert "Edited" not in (out.parent / "part.html").read_text()
+    for d in (out.parent, out.parent / "entries"):
+        assert d.stat().st_mode & 0o755 == 0o755, oct(d.stat().st_mode)
 
 
 # -- in a real browser ------------------------------------------------------------------------
@@ -441,3 +469,34 @@ def test_the_site_works_from_file_urls(board, browser):
     browser.get(next((out / "entries").glob("*oracle.html")).resolve().as_uri())
     decoded = browser.execute_async_script(DECODE_CHECK)
     assert _errors(browser) == [] and decoded and all(r[1] == "ok" for r in decoded), decoded
+
+
+def test_every_command_on_the_submit_page_parses(tmp_path, monkeypatch):
+    """Each command the submit page gives a newcomer is one the CLI accepts as written (its options
+    exist, its files named): parsed by click down to the command, not run."""
+    import shlex
+
+    import click
+
+    from graspme_bench.board_site import SUBMIT_STEPS
+    from graspme_bench.cli import cli
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "data" / "part" / "test").mkdir(parents=True)
+    for name in ("preds.json", "report.json", "grasps.json"):
+        (tmp_path / name).write_text("[]")
+    commands = [c.strip() for _, line in SUBMIT_STEPS for c in line.split("&&")]
+    assert len(commands) >= 5
+    for line in commands:
+        words = shlex.split(line)
+        assert words[0] == "graspme-bench", line
+        cmd, args, parent = cli, words[1:], None
+        while isinstance(cmd, click.Group):
+            ctx = cmd.make_context(cmd.name, list(args), parent=parent, resilient_parsing=True)
+            with warnings.catch_warnings():  # click 8.2+: protected_args deprecated, still where the name is
+                warnings.simplefilter("ignore", DeprecationWarning)
+                rest = ctx.protected_args + ctx.args
+            name, cmd, args = cmd.resolve_command(ctx, rest)
+            assert cmd is not None, line
+            parent = ctx
+        cmd.make_context(cmd.name, list(args), parent=parent)  # raises click's UsageError if it does not parse

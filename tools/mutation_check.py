@@ -642,6 +642,10 @@ MUTATIONS = [
     ("leaderboard rescore: an entry left as it was when its report changed", "graspme_bench/leaderboard.py",
      '("metric_version", "metrics", "ranking", "per_category", "operating_point")):',
      '("predictions",)):', "tests/test_leaderboard.py -k rescore_scores"),
+    ("render and site publish an entry check refuses (only its text rules read)", "graspme_bench/leaderboard.py",
+     'found = ["not JSON"] if not e else (check_entry(e, official) or kept_problems(board, e))',
+     'found = ["not JSON"] if not e else text_problems(e)',
+     "tests/test_site.py -k exactly_what_check"),
 ]
 
 

@@ -80,10 +80,11 @@ def leaderboard_add_planner(grasps, method, url, config, root) -> None:
 @_root_option
 def leaderboard_render(root) -> None:
     """Write leaderboard/README.md (a table per split, ranked by AP_manifold class-agnostic) and a
-    bar chart per split."""
+    bar chart per split, of the entries `leaderboard check` accepts; any other is left out and
+    named."""
     from graspme_bench import leaderboard as lb
 
-    click.echo(f"wrote {lb.render(root)}")
+    click.echo(f"wrote {lb.render(root, log=lambda m: click.echo(m, err=True))}")
 
 
 @leaderboard.command("site")
