@@ -55,8 +55,8 @@ def read_kept(root: Path, sha256: str) -> bytes:
     decompressed, or holds other bytes."""
     path = kept_path(root, sha256)
     if not path.is_file():
-        raise GraspmeError(f"its predictions are not kept ({path.relative_to(Path(root).parent)} is missing): "
-                           f"an entry must keep the predictions it was scored on")
+        raise GraspmeError(f"its predictions are not kept ({path.relative_to(Path(root).parent)} is "
+                           f"missing): an entry must keep the predictions it was scored on")
     try:
         raw = path.read_bytes()
         if raw[:2] != b"\x1f\x8b":

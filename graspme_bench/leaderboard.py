@@ -35,9 +35,9 @@ from graspme_bench.board_shared import (
 from graspme_bench.dataset.layout import annotations_sha256
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import same_json, write_bytes_atomic, write_json_atomic
+from graspme_bench.kept_predictions import keep, kept_problems, read_kept
 from graspme_bench.resources import data_dir
 from graspme_bench.score.report import METRIC_KEYS, METRIC_VERSION, RANKED_MODE
-from graspme_bench.kept_predictions import keep, kept_problems, read_kept
 from graspme_bench.specs.registry import SPLITS, get_split
 
 _log = logging.getLogger(__name__)

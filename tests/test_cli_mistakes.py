@@ -62,6 +62,11 @@ def _cases(d, preds, data):
          "is not Ultralytics weights"),
         (["baseline", "run", "maskrcnn", "--checkpoint", str(d / "missing.pt"), "--data", test, "-o",
           str(d / "p.json")], "no checkpoint file"),
+        # a negative seed: one line, not numpy's traceback from SeedSequence
+        (["baseline", "run", "random", "--data", test, "--seed", "-3", "-o", str(d / "p.json")], "x>=0"),
+        (["grasp-eval", str(preds), "--data", test, "--seed", "-1"], "x>=0"),
+        (["clutter", "random", "--data", test, "--grasp-seed", "-1"], "x>=0"),
+        (["generate", "--split", "part", "--seed", "-1", "--out", str(d / "g")], "x>=0"),
     ]
 
 

@@ -65,6 +65,18 @@ def test_interrupted_run_resumes_to_the_same_bytes(part_root, tmp_path):
         generate(_req(out), progress=False, log=lambda m: None, on_shard=die_after_first_shard)
     assert (out / "test" / ".shards").is_dir()  # the run really stopped half-way
     assert not (out / "test" / "annotations.json").exists()
+    # every command that reads it names it incomplete and says how to complete it
+    from graspme_bench.dataset.layout import open_dataset, open_subset
+    from graspme_bench.errors import GraspmeError
+    from graspme_bench.generate.verify import verify
+
+    for read in (lambda: open_subset(out, "test"), lambda: open_subset(out / "test"),
+                 lambda: open_dataset(out / "test")):
+        with pytest.raises(GraspmeError, match=r"incomplete subset: a generate was stopped after \d+ of its "
+                                               r"scenes; run the same `graspme-bench generate` command again"):
+            read()
+    problems = verify(out).problems
+    assert problems and all("incomplete subset" in p for p in problems), problems
     (out / "test" / "images" / ".000006.png.123.tmp").write_bytes(b"half a file")  # as a kill leaves
     logs = []
     generate(_req(out), progress=False, log=logs.append)

@@ -45,7 +45,8 @@ def test_add_render_check_round_trip(board):
     root, reports = board
     runner = CliRunner()
     for name, method in (("random", "Random (GT boxes)"), ("oracle", "Oracle")):
-        r = runner.invoke(cli, ["leaderboard", "add", str(reports[name]), "--predictions", str(_p(reports[name])), "--method", method,
+        r = runner.invoke(cli, ["leaderboard", "add", str(reports[name]),
+                                "--predictions", str(_p(reports[name])), "--method", method,
                                 "--root", str(root), "--config", "test"])
         assert r.exit_code == 0, r.output
     entries = lb.load_entries(root)
@@ -268,7 +269,8 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     shown right under its method; a floor scored on other ground truth or unlike is refused."""
     root, reports = board
     runner = CliRunner()
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", "Oracle",
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]),
+                            "--predictions", str(_p(reports["oracle"])), "--method", "Oracle",
                             "--root", str(root), "--floor", str(reports["random"])])
     assert r.exit_code == 0, r.output
     (path, entry), = lb.load_entries(root)
@@ -289,7 +291,8 @@ def test_an_entry_keeps_its_floor_and_the_board_shows_it_under_it(board, tmp_pat
     unlike = json.loads(reports["random"].read_text())
     unlike["class_agnostic"] = not unlike.get("class_agnostic")
     (tmp_path / "unlike.json").write_text(json.dumps(unlike))
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", "Oracle 2",
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["oracle"]),
+                            "--predictions", str(_p(reports["oracle"])), "--method", "Oracle 2",
                             "--root", str(root), "--floor", str(tmp_path / "unlike.json")])
     assert r.exit_code == 2 and "floor" in r.output
 
@@ -322,7 +325,8 @@ def test_a_hostile_name_renders_as_text(board, text):
 def test_a_hostile_string_is_refused_in_one_line(board, field, text):
     root, reports = board
     kw = {"method": "M", "url": "", "config": "", field: text}
-    r = CliRunner().invoke(cli, ["leaderboard", "add", str(reports["oracle"]), "--predictions", str(_p(reports["oracle"])), "--method", kw["method"],
+    r = CliRunner().invoke(cli, ["leaderboard", "add", str(reports["oracle"]),
+                            "--predictions", str(_p(reports["oracle"])), "--method", kw["method"],
                                  "--url", kw["url"], "--config", kw["config"], "--root", str(root)])
     lines = [x for x in r.output.splitlines() if x.strip()]
     assert r.exit_code == 2 and len(lines) == 1 and field in lines[0] and len(lines[0]) < 300, r.output
@@ -383,9 +387,11 @@ def test_an_entry_keeps_its_predictions_and_check_verifies_them(board, tmp_path)
     root, reports = board
     runner = CliRunner()
     preds = _p(reports["random"])
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--method", "R", "--root", str(root)])
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--method", "R",
+                            "--root", str(root)])
     assert r.exit_code == 2 and "--predictions" in r.output and len(r.output.strip().splitlines()) == 1
-    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]), "--predictions", str(_p(reports["oracle"])),
+    r = runner.invoke(cli, ["leaderboard", "add", str(reports["random"]),
+                            "--predictions", str(_p(reports["oracle"])),
                             "--method", "R", "--root", str(root)])
     assert r.exit_code == 2 and "not the predictions file the report scored" in r.output
     assert not list((root / "entries").glob("*")) and not (root / "predictions").exists()
@@ -428,7 +434,8 @@ def test_rescore_scores_every_entry_again_from_its_kept_predictions(board, part_
     noisy = tmp_path / "noisy.json"
     noisy.write_text(json.dumps(_noisy(part_ds, seed=2)))
     floor_preds = tmp_path / "floor.json"
-    floor_preds.write_bytes(dumps(registry.run(random_baseline, part_ds, {"seed": 0, "boxes": noisy})))  # as `baseline run` writes
+    # as `baseline run` writes
+    floor_preds.write_bytes(dumps(registry.run(random_baseline, part_ds, {"seed": 0, "boxes": noisy})))
     rep, floor = (tmp_path / "noisy-report.json", tmp_path / "floor-report.json")
     for src, out in ((noisy, rep), (floor_preds, floor)):
         out.write_text(json.dumps(score_file(src, data=part_ds, log=lambda m: None)))

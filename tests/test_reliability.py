@@ -332,3 +332,28 @@ def test_a_huge_file_is_refused_before_it_is_read(tmp_path, part_ds, monkeypatch
     monkeypatch.setattr(Path, "read_bytes", guarded)
     with pytest.raises(GraspmeError, match="more than the limit of 512 MB"):
         score_file(p, data=part_ds, log=lambda m: None)
+
+
+# the damage a plain rerun sees without hashing the images (the merged files, the COCO digests)
+CHEAP = {"index cut short", "object index cut short", "index without a column", "annotations cut short",
+         "annotations of the wrong type", "annotations without images", "one bbox edited",
+         "an image entry removed"}
+
+
+@pytest.mark.parametrize("name, victim, damage", [d for d in DAMAGE if d[0] in CHEAP],
+                         ids=[d[0] for d in DAMAGE if d[0] in CHEAP])
+def test_a_plain_rerun_on_a_damaged_dataset_says_repair(tmp_path, clean_run, name, victim, damage):
+    """A plain `generate` rerun does not call a damaged subset complete: one line naming the
+    damage and --repair, exit 2, nothing touched; verify's line names the repair, not verify."""
+    out = tmp_path / "run"
+    shutil.copytree(clean_run, out)
+    damage(out / victim)
+    before = tree_digest(out)
+    r = subprocess.run(_cmd(out, 1), capture_output=True, text=True)
+    assert r.returncode == 2, (name, r.stderr)
+    last = r.stderr.strip().splitlines()[-1]
+    assert "is damaged" in last and "--repair" in last and "nothing to do" not in r.stderr, (name, r.stderr)
+    assert "Traceback" not in r.stderr
+    assert tree_digest(out) == before
+    for p in verify(out, sample=0).problems:
+        assert "graspme-bench verify" not in p, p

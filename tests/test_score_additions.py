@@ -194,7 +194,8 @@ def _object_of(rec, anns, agnostic):
         if not agnostic and a["category_id"] != rec["category_id"]:
             continue
         if "segmentation" in rec:
-            pm, gm = mask_utils.decode(rec["segmentation"]).astype(bool), mask_utils.decode(a["segmentation"]).astype(bool)
+            pm = mask_utils.decode(rec["segmentation"]).astype(bool)
+            gm = mask_utils.decode(a["segmentation"]).astype(bool)
             v = (pm & gm).sum() / (pm | gm).sum() if (pm | gm).any() else 0.0
         elif "bbox" in rec:
             v = _box_iou(rec["bbox"], a["bbox"])
@@ -254,7 +255,8 @@ def test_relabelled_predictions_score_the_same_class_agnostic(part_ds, cap):
     rng = np.random.default_rng(8)
     preds = [{**p, "score": float(rng.choice([0.25, 0.5]))} for p in imperfect_of_gt(gt, rng)]
     preds += _additions(gt, preds, rng, "duplicate")
-    preds += [{**p, "category_id": int(rng.choice(sorted(gt.categories)))} for p in preds[::3]]  # same, other label
+    # the same records, another label
+    preds += [{**p, "category_id": int(rng.choice(sorted(gt.categories)))} for p in preds[::3]]
     if cap:
         image = preds[0]["image_id"]
         mine = [p for p in preds if p["image_id"] == image]
@@ -270,4 +272,5 @@ def test_relabelled_predictions_score_the_same_class_agnostic(part_ds, cap):
                               class_agnostic=True)
         for key in ("metrics", "per_category", "operating_point", "boxes", "notes", "warnings"):
             assert again[key] == first[key], key
-        assert again["ranking"]["AP_manifold_class_agnostic"] == first["ranking"]["AP_manifold_class_agnostic"]
+        key = "AP_manifold_class_agnostic"
+        assert again["ranking"][key] == first["ranking"][key]

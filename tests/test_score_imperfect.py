@@ -283,7 +283,8 @@ def test_each_prediction_is_of_the_object_it_overlaps_most_and_the_first_is_its_
     assert m["mDist_std"] == pytest.approx(3.0)
     # without P1, P2 is B's candidate and P3 still A's: a record's object never moves
     m = _score(tmp_path, [p3, p2], ds)["metrics"]
-    assert m["matched"] == 100.0 and m["mDist"] == pytest.approx((58 + 7) / 2)  # P2 keeps A's line, 58 px off B's
+    # P2 keeps A's line, 58 px off B's
+    assert m["matched"] == 100.0 and m["mDist"] == pytest.approx((58 + 7) / 2)
 
 
 def test_worked_example_of_the_metrics_doc(tmp_path):
@@ -385,7 +386,8 @@ def _box_candidates(gts: list[dict], preds: list[dict], class_agnostic: bool) ->
     for p in preds:
         best, arg = -1.0, None
         for x in gts:
-            if x["image_id"] != p["image_id"] or (not class_agnostic and x["category_id"] != p["category_id"]):
+            other_class = not class_agnostic and x["category_id"] != p["category_id"]
+            if x["image_id"] != p["image_id"] or other_class:
                 continue
             v = iou(p["bbox"], x["bbox"])
             if v > best:
@@ -764,7 +766,8 @@ def _mask_candidate_pairs(gts: list[dict], preds: list[dict], class_agnostic: bo
         pm = mask_utils.decode(p["segmentation"]).astype(bool)
         best, arg = -1.0, None
         for x in gts:
-            if x["image_id"] != p["image_id"] or (not class_agnostic and x["category_id"] != p["category_id"]):
+            other_class = not class_agnostic and x["category_id"] != p["category_id"]
+            if x["image_id"] != p["image_id"] or other_class:
                 continue
             union = (pm | decoded[x["id"]]).sum()
             v = (pm & decoded[x["id"]]).sum() / union if union else 0.0

@@ -120,7 +120,8 @@ def test_a_far_keypoint_is_one_line_and_writes_no_report(tmp_path, part_ds, valu
     p.write_text(json.dumps([g, bad]))
     r = CliRunner().invoke(cli, ["score", str(p), "--data", str(part_ds), "--json", str(out)])
     assert r.exit_code == 2 and r.output.strip().count("\n") == 0, r.output
-    assert r.output.startswith("error: prediction 1: keypoints: keypoint 2's x = ") and "Traceback" not in r.output
+    assert r.output.startswith("error: prediction 1: keypoints: keypoint 2's x = ")
+    assert "Traceback" not in r.output
     assert not out.exists()
 
 
@@ -129,7 +130,8 @@ def test_keypoints_on_the_bound_are_scored_and_beyond_it_refused(tmp_path, part_
     ends accepted, a hair beyond either refused; every keypoint of the truth lies inside it."""
     g = _good(part_ds)
     limit = 128.0
-    for x, ok in ((-2 * limit, True), (3 * limit, True), (-2 * limit - 1e-6, False), (3 * limit + 1e-6, False)):
+    cases = ((-2 * limit, True), (3 * limit, True), (-2 * limit - 1e-6, False), (3 * limit + 1e-6, False))
+    for x, ok in cases:
         kp = list(g["keypoints"])
         kp[0] = x
         r = _run(tmp_path, part_ds, json.dumps([{**g, "keypoints": kp}]))

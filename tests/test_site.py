@@ -285,7 +285,8 @@ def test_render_and_site_publish_exactly_what_check_accepts(plain_board, tmp_pat
     entry["report"]["ranking"]["AP_manifold_class_agnostic"] = 101.0
     edited.write_text(json.dumps(entry))
     problems = lb.check(root)
-    assert [p for p in problems if p.startswith(edited.name)] and not [p for p in problems if p.startswith(fine.name)]
+    assert [p for p in problems if p.startswith(edited.name)]
+    assert not [p for p in problems if p.startswith(fine.name)]
     said = []
     readme = lb.render(root, log=said.append).read_text()
     assert "Fine" in readme and "Edited" not in readme and "101" not in readme
@@ -499,4 +500,4 @@ def test_every_command_on_the_submit_page_parses(tmp_path, monkeypatch):
             name, cmd, args = cmd.resolve_command(ctx, rest)
             assert cmd is not None, line
             parent = ctx
-        cmd.make_context(cmd.name, list(args), parent=parent)  # raises click's UsageError if it does not parse
+        cmd.make_context(cmd.name, list(args), parent=parent)  # click's UsageError if it does not parse

@@ -90,7 +90,8 @@ def test_the_readme_tour_runs_from_the_wheel(installed, tmp_path):
     report = json.loads((work / "report.json").read_text())
     assert report["ranking"]["AP_manifold_class_agnostic"] == 100.0
     # not the official ground truth (2 scenes at 64 px): refused in one line, nothing written
-    r = _run(site, work, "leaderboard", "add", "report.json", "--predictions", "preds.json", "--method", "Mine")
+    r = _run(site, work, "leaderboard", "add", "report.json", "--predictions", "preds.json",
+             "--method", "Mine")
     assert r.returncode == 2 and "not scored on the official simple/test" in r.stderr
     assert list((work / "leaderboard" / "entries").iterdir()) == []
     r = _run(site, work, "leaderboard", "render")

@@ -493,7 +493,8 @@ MUTATIONS = [
     ("RLE checker's common case skips the last-character check", "graspme_bench/score/rle.py",
      "    ok[ok] &= v[ends[ok] - 1] < 32\n", "", "tests/test_score_input.py -k reference"),
     # -- thresholds and edges
-    ("metric 1.3's greedy matching planted (a record takes the next object when its best is taken)", _MANIFOLD,
+    ("metric 1.3's greedy matching planted (a record takes the next object when its best is taken)",
+     _MANIFOLD,
      "    best = np.argmax(sim, axis=1)  # the first largest\n",
      "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
      "    for i in range(len(sim)):\n"
@@ -625,12 +626,14 @@ MUTATIONS = [
 
     ("training: every iteration's batch drawn with the iteration left out of its seed",
      "graspme_bench/baselines/maskrcnn/train.py",
-     "    rng = _rng(cfg.seed, it)\n    return rng, rng.choice(", "    rng = _rng(cfg.seed, 0)\n    return rng, rng.choice(",
+     "    rng = _rng(cfg.seed, it)\n    return rng, rng.choice(",
+     "    rng = _rng(cfg.seed, 0)\n    return rng, rng.choice(",
      "tests/test_maskrcnn.py -k own_batch"),
     ("predict: the score threshold ignored", "graspme_bench/baselines/maskrcnn/predict.py",
      "    model.roi_heads.score_thresh = score_min\n", "    model.roi_heads.score_thresh = 0.0\n",
      "tests/test_maskrcnn.py -k score_threshold"),
-    ("equal scores: the category read before the content (relabelling reorders)", "graspme_bench/score/validate.py",
+    ("equal scores: the category read before the content (relabelling reorders)",
+     "graspme_bench/score/validate.py",
      '(_content(r), r["category_id"])\n', '(repr(r["category_id"]) + _content(r), 0)\n',
      "tests/test_score_additions.py -k relabelled"),
     ("keypoints beyond the image's bound accepted", "graspme_bench/score/validate.py",
@@ -642,7 +645,8 @@ MUTATIONS = [
     ("leaderboard rescore: an entry left as it was when its report changed", "graspme_bench/leaderboard.py",
      '("metric_version", "metrics", "ranking", "per_category", "operating_point")):',
      '("predictions",)):', "tests/test_leaderboard.py -k rescore_scores"),
-    ("render and site publish an entry check refuses (only its text rules read)", "graspme_bench/leaderboard.py",
+    ("render and site publish an entry check refuses (only its text rules read)",
+     "graspme_bench/leaderboard.py",
      'found = ["not JSON"] if not e else (check_entry(e, official) or kept_problems(board, e))',
      'found = ["not JSON"] if not e else text_problems(e)',
      "tests/test_site.py -k exactly_what_check"),

@@ -24,7 +24,7 @@ class RandomKeypoints:
     description = "keypoints uniform inside each box (of a detections file, or of the ground truth)"
     options = (
         Option("boxes", Path, help="Take the boxes of this predictions file instead of the ground truth's."),
-        Option("seed", int, 0, "Seed of the keypoints (image i draws from SeedSequence([seed, i]))."),
+        Option("seed", int, 0, "Seed of the keypoints (image i draws from SeedSequence([seed, i])).", min=0),
     )
 
     def predict(self, subset_dir: Path, options: dict) -> list[dict]:

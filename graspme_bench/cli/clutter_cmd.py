@@ -33,7 +33,7 @@ def _run_clutter(plugin, options: dict, data: Path, subset: str | None, scenes: 
     click.Option(["--subset"], default=None, help="train, val or test, when --data is a dataset folder."),
     click.Option(["--scenes"], type=click.IntRange(1), default=50, show_default=True,
                  help="The first N scenes of the subset (the docs' tables: 50)."),
-    click.Option(["--grasp-seed", "grasp_seed"], type=int, default=0, show_default=True,
+    click.Option(["--grasp-seed", "grasp_seed"], type=click.IntRange(0), default=0, show_default=True,
                  help="Seed of the grasp points drawn on the manifolds (and of ties between scores)."),
     click.Option(["--approach"], type=click.Choice(["camera", "top"]), default="top", show_default=True,
                  help="camera: along the view ray; top: straight down (as grasp-eval)."),

@@ -28,7 +28,7 @@ from graspme_bench.errors import GraspmeError
 @click.option("--subset", default=None, help="Subset of a dataset folder given with --data.")
 @click.option("--grasps-per-object", default=5, show_default=True, type=click.IntRange(1, 1000),
               help="Grasps sampled along each matched object's manifold, per method.")
-@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the sampling.")
+@click.option("--seed", default=0, show_default=True, type=click.IntRange(0), help="Seed of the sampling.")
 @click.option("--approach", type=click.Choice(["camera", "top"]), default="top", show_default=True,
               help="camera: along the view ray, from the camera's side; top: straight down.")
 @click.option("--scenes", type=click.IntRange(1), default=None,
@@ -86,7 +86,7 @@ def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, 
 @click.option("--images", "images", default=None, help="Several scene indices: 0-15, or 1,4,9.")
 @click.option("--random", "random_n", type=click.IntRange(1, 64), default=None,
               help="N scenes chosen at random (with --seed).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of --random.")
+@click.option("--seed", type=click.IntRange(0), default=0, show_default=True, help="Seed of --random.")
 @click.option("--preds", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="A predictions file to show beside the ground truth.")
 @click.option("--view", type=click.Choice(["rgb", "depth", "segmentation"]), default="rgb",

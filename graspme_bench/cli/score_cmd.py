@@ -22,7 +22,8 @@ from graspme_bench.cli.core import (
 @click.option("--subset", default=None, help="train, val or test.")
 @click.option("--split", default=None, help="Score against the official split NAME (generated into "
               "the cache if not there yet); also read from a predictions object.")
-@click.option("--seed", type=int, default=None, help="Seed of --split (default 0, the official one).")
+@click.option("--seed", type=click.IntRange(0), default=None,
+              help="Seed of --split (default 0, the official one).")
 @click.option("--class-agnostic", is_flag=True,
               help="Map every category to one 'object' (the paper's M models) for every figure but "
                    "the ranking's AP_manifold, which the report gives both ways.")

@@ -153,6 +153,22 @@ def subsets_in(dataset: Path) -> list[str]:
     return [s for s in SUBSETS if is_subset(Path(dataset) / s)]
 
 
+def incomplete(path: Path) -> str | None:
+    """What to say of a subset folder a stopped generate left (its scene records in .shards, not
+    yet merged), or None when `path` is not one."""
+    path = Path(path)
+    shards = path / SHARDS
+    if is_subset(path) or not shards.is_dir():
+        return None
+    made = 0
+    for f in shards.glob("shard-*.json"):
+        parts = f.stem.split("-")
+        if len(parts) == 3 and parts[1].isdigit() and parts[2].isdigit():
+            made += int(parts[2]) - int(parts[1]) + 1
+    return (f"{path} is an incomplete subset: a generate was stopped after {made:,} of its scenes; "
+            f"run the same `graspme-bench generate` command again to complete it (it resumes)")
+
+
 def _what(path: Path) -> str:
     if not path.exists():
         return f"{path} does not exist"
@@ -178,9 +194,13 @@ def open_subset(path: str | Path, subset: str | None = None) -> Path:
             raise GraspmeError(f"{path} is a dataset folder: name its subset "
                                f"({', '.join(have) or 'it has none yet'})")
         if subset not in have:
+            if incomplete(path / subset):
+                raise GraspmeError(incomplete(path / subset))
             raise GraspmeError(f"{path} has no {subset} subset (it has: {', '.join(have) or 'none'}); "
                                f"generate it first")
         return path / subset
+    if incomplete(path):
+        raise GraspmeError(incomplete(path))
     raise GraspmeError(f"{_what(path)}: give a dataset folder and a subset, or a subset folder, "
                        f"e.g. data/part and test, or data/part/test")
 
@@ -201,6 +221,8 @@ def open_dataset(path: str | Path) -> DatasetView:
         root, chosen = path, None
     elif is_subset(path) and is_dataset(path.parent):
         root, chosen = path.parent, path.name
+    elif incomplete(path):
+        raise GraspmeError(incomplete(path))
     else:
         raise GraspmeError(f"{_what(path)}: give a dataset folder (what generate wrote, with "
                            f"{DATASET_FILE}) or one of its subset folders")

@@ -33,6 +33,7 @@ from graspme_bench.dataset.layout import (
     DamagedDataset,
     damaged_files,
     read_annotations,
+    repair_hint,
     scene_digests,
 )
 from graspme_bench.dataset.writer import read_index, read_subset_records, write_subset
@@ -116,6 +117,33 @@ def _check_identity(out: Path, ident: dict) -> dict:
     meta = {**ident, "subsets": {}}
     write_bytes_atomic(path, dumps(meta))
     return meta
+
+
+def _damage_seen_cheaply(sdir: Path, have: int) -> str | None:
+    """What a rerun can see wrong with a merged subset without hashing its images: its merged
+    files unreadable or ill-formed (annotations.json cut short, say), the index not of `have`
+    scenes, a scene's COCO entries not their recorded digest, a listed file missing or empty. None
+    when it looks whole (`verify` also hashes every image)."""
+    try:
+        rows = read_index(sdir)
+        coco = read_annotations(sdir)
+        read_index(sdir, OBJECTS_INDEX)
+    except DamagedDataset as e:
+        return str(e).removesuffix(repair_hint(sdir))
+    if [r["index"] for r in rows] != list(range(have)) or len(coco["images"]) != have:
+        return f"{sdir}'s index or annotations.json does not hold scenes 0..{have - 1}"
+    digests = scene_digests(sdir, coco, rows)
+    edited = [r["index"] for r in rows
+              if digests.get(r["index"], {}).get("annotations") != r["annotations_sha256"]]
+    if edited:
+        return (f"the COCO entries of {len(edited)} scene(s) differ from the index's digests "
+                f"(scene {edited[0]})")
+    for r in rows:
+        for k in FILES:
+            f = sdir / r[f"{k}_file"]
+            if not f.is_file() or f.stat().st_size == 0:
+                return f"{f} is missing or empty"
+    return None
 
 
 def _repair(req: Request, subset: str, sdir: Path, have: int, image_size: int,
@@ -205,6 +233,9 @@ def generate(req: Request, progress: bool = False, log: Callable[[str], None] = 
             have = int(meta["subsets"].get(subset, 0)) if (sdir / ANNOTATIONS).exists() else 0
             if req.repair and have:
                 have = _repair(req, subset, sdir, have, image_size, log, cats, info)
+            elif have and (damage := _damage_seen_cheaply(sdir, have)):
+                raise GraspmeError(f"{spec.name}/{subset} is damaged: {damage}; run the same command with "
+                                   f"--repair to make the damaged scenes again")
             if have >= n:
                 log(f"{spec.name}/{subset}: complete ({have} scenes), nothing to do")
                 continue

@@ -30,6 +30,7 @@ from graspme_bench.dataset.layout import (
     damaged_files,
     first_difference,
     image_id,
+    incomplete,
     read_annotations,
     scene_digests,
     scene_index,
@@ -87,7 +88,7 @@ def verify(root: Path, sample: int = 3, seed: int = 0,
             rep.problems.append(f"{p}: left by a generate that was stopped; run it again with the same "
                                 f"arguments to complete the dataset (it resumes and removes the lock)")
         elif p.name not in expected_top:
-            rep.problems.append(f"extra file: {p}")
+            rep.problems.append(incomplete(p) or f"extra file: {p}")
     digests: dict[str, dict[int, dict]] = {}
     for subset, n in subsets.items():
         d = _check_subset(root / subset, subset, n, rep)
@@ -112,7 +113,8 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
         coco = read_annotations(sdir)
         read_index(sdir, OBJECTS_INDEX)
     except DamagedDataset as e:  # a truncated or corrupted merged file, or one of another shape
-        rep.problems.append(str(e))
+        # (its hint names verify itself: here only the repair is news)
+        rep.problems.append(str(e).replace(f"`graspme-bench verify {sdir.parent}` says more, and ", ""))
         return None
     listed = set(MERGED) | {r[f"{k}_file"] for r in rows for k in FILES}
     damaged = damaged_files(sdir, rows)
@@ -139,7 +141,8 @@ def _check_subset(sdir: Path, subset: str, n: int, rep: VerifyReport) -> dict | 
                             f"differ from the digest the index records)")
     if len(edited) > 20:
         rep.problems.append(f"changed annotations: {len(edited) - 20} more scenes of {sdir / ANNOTATIONS}")
-    rep.lines.append(f"integrity {subset}: {n} scenes, {len(rows) * 3} images and their annotations checked, "
+    rep.lines.append(f"integrity {subset}: {n} scenes checked (each its RGB, depth and segmentation PNG "
+                     f"and its annotations), "
                      f"{'ok' if not (damaged or edited) else f'{len(damaged) + len(edited)} bad'}")
     return digests
 

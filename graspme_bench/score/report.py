@@ -193,7 +193,8 @@ def table(report: dict, per_category: bool = False) -> str:
         lines += [f"  AP_manifold, class-agnostic: {f(rk['AP_manifold_class_agnostic']):>5}   "
                   f"(the headline: the leaderboard ranks by it)",
                   f"  AP_manifold, per class:      {f(rk['AP_manifold_per_class']):>5}"]
-    lines += [f"  {mode}{' (--class-agnostic)' if report['class_agnostic'] else ' (without --class-agnostic)'}:",
+    flag = " (--class-agnostic)" if report["class_agnostic"] else " (without --class-agnostic)"
+    lines += [f"  {mode}{flag}:",
               "    AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip        IoU_full        mDist"
               "         mDist_sym  mDist_paper  matched",
               f"    {f(m['AP_bb']):>5}  {f(m['AP_segm']):>7}  {f(m['AP_kp']):>5}  "
@@ -210,7 +211,8 @@ def table(report: dict, per_category: bool = False) -> str:
                      f"matched {f(o['matched'])}")
     if per_category:
         lines += [f"  per category ({mode}):",
-                  "    category           AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist  matched"]
+                  "    category           AP_manifold  AP_bb  AP_segm  AP_kp  AP_kp_sym  IoU_clip  mDist"
+                  "  matched"]
         for name, c in report["per_category"].items():
             lines.append(f"    {name:<18} {f(c.get('AP_manifold')):>11}  {f(c['AP_bb']):>5}  "
                          f"{f(c['AP_segm']):>7}  {f(c['AP_kp']):>5}  "
