@@ -32,3 +32,49 @@ def main_left_alone() -> Iterator[None]:
     finally:
         if main is not None:
             main.__dict__.update(saved)
+
+
+def _worker_start(initializer, initargs) -> None:
+    # Ctrl-C reaches the whole process group: the main process alone acts on it (it stops the
+    # workers), so that a worker neither prints its own traceback nor dies half-way on its own.
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+@contextmanager
+def worker_pool(workers: int, initializer=None, initargs: tuple = ()) -> Iterator:
+    """A ProcessPoolExecutor of forkserver workers that do not re-run `__main__`. Interrupted
+    (Ctrl-C to the group or to the main process alone, SIGTERM), it stops its workers at once
+    rather than wait for their tasks; the interruption goes on up, so the command ends in the
+    CLI's one line."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    with main_left_alone(), ProcessPoolExecutor(workers, mp_context=get_context("forkserver"),
+                                                initializer=_worker_start,
+                                                initargs=(initializer, initargs)) as pool:
+        try:
+            yield pool
+        except BaseException:
+            # terminate, not cancel: cancelling first trips CPython 3.11's executor thread; the
+            # pool then fails its futures itself and the `with` ends at once
+            for proc in list((getattr(pool, "_processes", None) or {}).values()):
+                proc.terminate()
+            # a task bigger than the pipe's buffer leaves the queue's feeder thread blocked
+            # mid-write with no reader left; the pool's clean-up would wait for it forever
+            queue = getattr(pool, "_call_queue", None)
+            if queue is not None:
+                queue.cancel_join_thread()
+            raise
+
+
+def results_in_order(pool, fn, items) -> Iterator:
+    """fn(item) for each item on the pool's workers, yielded in the items' order. Unlike
+    Executor.map, stopping early cancels nothing: on CPython 3.11 a cancelled future makes the
+    pool's own thread fail with a traceback when the workers are then stopped."""
+    futures = [pool.submit(fn, x) for x in items]
+    for f in futures:
+        yield f.result()

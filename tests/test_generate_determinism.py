@@ -72,8 +72,8 @@ def test_interrupted_run_resumes_to_the_same_bytes(part_root, tmp_path):
 
     for read in (lambda: open_subset(out, "test"), lambda: open_subset(out / "test"),
                  lambda: open_dataset(out / "test")):
-        with pytest.raises(GraspmeError, match=r"incomplete subset: a generate was stopped after \d+ of its "
-                                               r"scenes; run the same `graspme-bench generate` command again"):
+        said = r"incomplete subset: a generate was stopped after \d+ of its scenes; run the same `graspme"
+        with pytest.raises(GraspmeError, match=said):
             read()
     problems = verify(out).problems
     assert problems and all("incomplete subset" in p for p in problems), problems

@@ -15,9 +15,6 @@ report depends on the seed alone, not on the worker count.
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
-
 import numpy as np
 
 from graspme_bench.errors import GraspmeError
@@ -27,7 +24,7 @@ from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, SceneObject
 from graspme_bench.objects.catalog import load_catalog
 from graspme_bench.objects.instance import sample_instance
-from graspme_bench.processes import main_left_alone
+from graspme_bench.processes import results_in_order, worker_pool
 from graspme_bench.progress import Progress
 from graspme_bench.sim.physics import Pose, Simulator
 from graspme_bench.sim.scene import random_quaternion
@@ -140,9 +137,8 @@ def check_grasps(types: list[str] | None = None, instances: int = 10, poses: int
             results.append(_type_trials(j))
             bar.update(1)
     else:
-        with main_left_alone(), ProcessPoolExecutor(min(workers, len(jobs)),
-                                                    mp_context=get_context("forkserver")) as pool:
-            for r in pool.map(_type_trials, jobs):
+        with worker_pool(min(workers, len(jobs))) as pool:
+            for r in results_in_order(pool, _type_trials, jobs):
                 results.append(r)
                 bar.update(1)
     out = {}

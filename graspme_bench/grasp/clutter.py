@@ -24,8 +24,6 @@ import json
 import logging
 import math
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +35,7 @@ from graspme_bench.grasp import clutter_world as world
 from graspme_bench.grasp.evaluate import BOOTSTRAP
 from graspme_bench.grasp.geometry import APPROACHES, MIN_HEIGHT, Camera, depth_at, grasp_pose, sample_in_image
 from graspme_bench.grasp.gripper import DEFAULT
-from graspme_bench.processes import main_left_alone
+from graspme_bench.processes import results_in_order, worker_pool
 from graspme_bench.progress import Progress
 
 _log = logging.getLogger(__name__)
@@ -338,10 +336,8 @@ def clutter(plugin, subset_dir: Path, *, scenes: int = OFFICIAL["scenes"], indic
     done: list[dict] = []
     args = [(job, seed, approach) for job in jobs]
     if workers > 1 and len(jobs) > 1:
-        with main_left_alone(), ProcessPoolExecutor(
-                min(workers, len(jobs)), mp_context=get_context("forkserver"), initializer=_start_worker,
-                initargs=(plugin, str(subset_dir), opts)) as ex:
-            for res in ex.map(_worker_scene, args):
+        with worker_pool(min(workers, len(jobs)), _start_worker, (plugin, str(subset_dir), opts)) as ex:
+            for res in results_in_order(ex, _worker_scene, args):
                 done.append(res)
                 bar.update()
     else:

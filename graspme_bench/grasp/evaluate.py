@@ -19,9 +19,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -45,7 +43,7 @@ from graspme_bench.grasp.geometry import (
 )
 from graspme_bench.grasp.gripper import DEFAULT
 from graspme_bench.grasp.trial import GraspScene, scene_objects
-from graspme_bench.processes import main_left_alone
+from graspme_bench.processes import results_in_order, worker_pool
 from graspme_bench.progress import Progress
 from graspme_bench.score.groundtruth import load_ground_truth
 from graspme_bench.score.manifold import match
@@ -422,9 +420,8 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
     t0 = time.perf_counter()
     bar = Progress(len(jobs), "grasp-eval", unit="images", enabled=progress)
     if workers > 1 and len(jobs) > 1:
-        with main_left_alone(), ProcessPoolExecutor(workers, mp_context=get_context("forkserver")) as ex:
-            results = ex.map(_image_trials, jobs, chunksize=4)
-            for res in results:
+        with worker_pool(workers) as ex:
+            for res in results_in_order(ex, _image_trials, jobs):
                 trials.extend(res)
                 bar.update()
     else:
