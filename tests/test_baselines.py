@@ -12,6 +12,7 @@ import pytest
 
 from graspme_bench.baselines import registry
 from graspme_bench.errors import GraspmeError
+from graspme_bench.score.report import METRIC_VERSION
 
 
 def test_builtin_baselines_are_registered():
@@ -63,7 +64,7 @@ def test_cli_baseline_then_score(tmp_path, part_root):
                         str(report), "--per-category"], check=True, capture_output=True, text=True)
     assert "100.0" in r.stdout and "per category" in r.stdout
     rep = json.loads(report.read_text())
-    assert rep["metrics"]["AP_kp"] == 100 and rep["metric_version"] == "1.3"
+    assert rep["metrics"]["AP_kp"] == 100 and rep["metric_version"] == METRIC_VERSION
     assert rep["dataset"]["split"] == "part" and rep["dataset"]["split_spec_sha256"]
 
 

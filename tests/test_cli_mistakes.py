@@ -251,3 +251,68 @@ def test_no_command_overwrites_its_input_or_a_dataset_file(tmp_path, part_root):
     assert r.exit_code == 2 and "its own input" in r.output and planner.read_bytes() == kept, r.output
     after = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in [*data.rglob("*"), preds] if p.is_file()}
     assert after == before
+
+
+def test_an_existing_output_is_replaced_only_with_force(files, part_root, tmp_path):
+    """One rule for every command's output file: an existing one is left as it was and named in
+    one line (exit 2) before any work; --force replaces it."""
+    d, preds = files
+    test = str(part_root / "test")
+    for argv in (["baseline", "run", "random", "--data", test, "-o", "{out}"],
+                 ["score", str(preds), "--data", test, "--json", "{out}"],
+                 ["grasp-eval", str(preds), "--data", test, "--scenes", "1", "--grasps-per-object", "1",
+                  "--workers", "1", "--json", "{out}"],
+                 ["show", test, "--image", "0", "-o", "{out}.png"]):
+        out = tmp_path / f"{argv[0]}-existing"
+        target = out.with_suffix(".png") if argv[0] == "show" else out
+        target.write_bytes(b"someone's results")
+        args = [a.format(out=out) for a in argv]
+        r = subprocess.run([sys.executable, "-m", "graspme_bench", *args], capture_output=True, text=True)
+        assert r.returncode == 2, (argv, r.stderr)
+        assert r.stderr.strip().splitlines() == [f"error: {target} exists and is not replaced: name another "
+                                                 f"file, or give --force to replace it"], r.stderr
+        assert target.read_bytes() == b"someone's results"
+        r = subprocess.run([sys.executable, "-m", "graspme_bench", *args, "--force"], capture_output=True,
+                           text=True)
+        assert r.returncode == 0, (argv, r.stderr)
+        assert target.read_bytes() != b"someone's results"
+
+
+def test_every_help_example_parses(tmp_path, monkeypatch):
+    """Each `graspme-bench ...` example the help texts show is one the CLI accepts as written
+    (its options exist, required ones given): parsed by click down to the command, not run.
+    Its paths are made (empty) first, so that options that must name an existing file parse."""
+    import shlex
+    import warnings
+
+    import click
+
+    from graspme_bench.cli import EXAMPLES, cli
+
+    monkeypatch.chdir(tmp_path)
+    lines = [c.split("#")[0].strip() for _, line in EXAMPLES for c in line.split("&&")]
+    lines = [c for c in lines if c.startswith("graspme-bench ")]
+    assert len(lines) > 40
+    for line in lines:
+        words = shlex.split(line)
+        for w in words[1:]:
+            if not w.startswith("-") and ("/" in w or "." in w) and "://" not in w and not w.startswith("."):
+                p = tmp_path / w
+                if p.suffix:
+                    p.parent.mkdir(parents=True, exist_ok=True)
+                    p.touch()
+                else:
+                    p.mkdir(parents=True, exist_ok=True)
+        cmd, args, parent = cli, words[1:], None
+        while isinstance(cmd, click.Group):
+            ctx = cmd.make_context(cmd.name, list(args), parent=parent, resilient_parsing=True)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", DeprecationWarning)
+                rest = ctx.protected_args + ctx.args
+            _, cmd, args = cmd.resolve_command(ctx, rest)
+            assert cmd is not None, line
+            parent = ctx
+        try:
+            cmd.make_context(cmd.name, list(args), parent=parent)
+        except click.UsageError as e:
+            raise AssertionError(f"{line}: {e}") from None

@@ -189,17 +189,18 @@ def test_a_mask_starting_at_pixel_0_is_accepted_in_every_encoding(tmp_path):
     assert (mask_utils.decode(py) == corner).all()  # pycocotools reads it as this mask
     compressed = mask_utils.encode(np.asfortranarray(corner))
     gt = load_ground_truth(ds)
-    for seg in ({"size": [200, 200], "counts": runs},
-                {"size": [200, 200], "counts": compressed["counts"].decode()}):
+    for n, seg in enumerate(({"size": [200, 200], "counts": runs},
+                             {"size": [200, 200], "counts": compressed["counts"].decode()})):
         rec = {"image_id": 0, "category_id": 1, "score": 0.9, "segmentation": seg}
         clean, _ = validate_records([rec], gt.images, set(gt.categories), gt.num_keypoints)
         kept = clean[0]["segmentation"]
         assert (mask_utils.decode({"size": kept["size"], "counts": kept["counts"].encode()}) == corner).all()
         p = tmp_path / "corner.json"
         p.write_text(json.dumps([rec]))
-        r = CliRunner().invoke(cli, ["score", str(p), "--data", str(ds), "--json", str(tmp_path / "r.json")])
+        out = tmp_path / f"r{n}.json"
+        r = CliRunner().invoke(cli, ["score", str(p), "--data", str(ds), "--json", str(out)])
         assert r.exit_code == 0, r.output
-        assert json.loads((tmp_path / "r.json").read_text())["metrics"]["AP_segm"] == 100.0
+        assert json.loads(out.read_text())["metrics"]["AP_segm"] == 100.0
 
 
 def test_uncompressed_rle_is_accepted(tmp_path, part_ds):

@@ -41,6 +41,7 @@ def test_show_with_predictions_side_by_side(tmp_path, part_ds):
 def test_show_random_and_errors(tmp_path, part_ds):
     out = tmp_path / "r.png"
     assert CliRunner().invoke(cli, ["show", str(part_ds), "--random", "3", "-o", str(out)]).exit_code == 0
+    out = tmp_path / "r2.png"  # (an existing output is never replaced without --force)
     r = CliRunner().invoke(cli, ["show", str(part_ds), "--image", "999", "-o", str(out)])
     assert r.exit_code == 2 and "no scene 999" in r.output
     r = CliRunner().invoke(cli, ["show", str(part_ds), "-o", str(out)])
@@ -71,7 +72,8 @@ def test_show_takes_an_image_id_as_well_as_a_scene_index(tmp_path, part_ds):
     r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("test", 1)), "-o", str(b)])
     assert r.exit_code == 0, r.output
     assert a.read_bytes() == b.read_bytes()
-    r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("val", 1)), "-o", str(b)])
+    r = runner.invoke(cli, ["show", str(part_ds), "--image", str(image_id("val", 1)), "-o", str(b),
+                            "--force"])
     assert r.exit_code == 2 and "image ids 2000000 to 2000006" in r.output
 
 

@@ -57,9 +57,10 @@ EXAMPLES = [
     ("lock", "graspme-bench lock --split part"),
     ("verify", "graspme-bench verify data/part"),
     ("verify", "graspme-bench verify data/part/test --sample 0"),
-    ("leaderboard add", "graspme-bench leaderboard add report.json --method \"My model\" --url https://..."),
-    ("leaderboard add", "graspme-bench leaderboard add report.json --method \"My model\" "
-                        "--grasps grasps.json"),
+    ("leaderboard add", "graspme-bench leaderboard add report.json --predictions preds.json "
+                        "--method \"My model\" --url https://example.org/paper"),
+    ("leaderboard add", "graspme-bench leaderboard add report.json --predictions preds.json "
+                        "--method \"My model\" --grasps grasps.json --floor floor-report.json"),
     ("leaderboard add-planner", "graspme-bench baseline run depth-planner --data data/part --subset test "
                                 "--scenes 100 -o rects.json"),
     ("leaderboard add-planner", "graspme-bench grasp-eval rects.json --data data/part/test --official "
@@ -70,6 +71,9 @@ EXAMPLES = [
     ("leaderboard site", "graspme-bench leaderboard site site/ --data data --predictions my-predictions/"),
     ("leaderboard check", "graspme-bench leaderboard check"),
     ("leaderboard check", "graspme-bench leaderboard check --rescore data"),
+    ("leaderboard rescore", "graspme-bench leaderboard rescore data"),
+    ("leaderboard rescore", "graspme-bench leaderboard rescore data --workers 2 "
+                            "&& graspme-bench leaderboard render"),
     ("leaderboard remake-baselines", "graspme-bench leaderboard remake-baselines data"),
     ("leaderboard record-official", "graspme-bench leaderboard record-official data/part"),
 ]

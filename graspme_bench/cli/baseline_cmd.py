@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from graspme_bench.cli.core import (
+    FORCE_HELP,
     _resumable,
     _writable,
     cli,
@@ -123,18 +124,19 @@ _DATA = click.Option(["--data"], type=click.Path(file_okay=False, path_type=Path
     click.Option(["--subset"], default=None, help="train, val or test."),
     click.Option(["-o", "--output"], type=click.Path(dir_okay=False, path_type=Path), required=True,
                  help="Predictions file to write (JSON)."),
+    click.Option(["--force"], is_flag=True, help=FORCE_HELP),
 ], example="graspme-bench baseline run {name}{needed} --data data/part --subset test -o preds.json")
 def baseline_run() -> None:
     """Run baseline NAME on a generated subset and write its predictions. Each baseline takes the
     options it declares: `baseline run NAME --help` shows them."""
 
 
-def _run_baseline(plugin, options: dict, data: Path, subset: str | None, output: Path) -> None:
+def _run_baseline(plugin, options: dict, data: Path, subset: str | None, output: Path, force: bool) -> None:
     from graspme_bench.baselines import registry
     from graspme_bench.io import dumps, write_bytes_atomic
 
     sdir = open_subset(data, subset)
-    _writable(output, tuple(v for v in options.values() if isinstance(v, Path)))
+    _writable(output, tuple(v for v in options.values() if isinstance(v, Path)), force)
     preds = registry.run(plugin, sdir, options)
     kind = getattr(plugin, "output", "predictions")
     if kind == "predictions":

@@ -7,18 +7,19 @@ from pathlib import Path
 import click
 
 from graspme_bench.cli.baseline_cmd import PluginCommands
-from graspme_bench.cli.core import _cores, _writable, cli
+from graspme_bench.cli.core import FORCE_HELP, _cores, _writable, cli
 from graspme_bench.dataset.layout import open_subset
 
 
 def _run_clutter(plugin, options: dict, data: Path, subset: str | None, scenes: int, grasp_seed: int,
-                 approach: str, workers: int | None, json_out: Path | None, quiet: bool) -> None:
+                 approach: str, workers: int | None, json_out: Path | None, quiet: bool,
+                 force: bool) -> None:
     from graspme_bench.grasp.clutter import clutter, table
     from graspme_bench.io import dumps, write_bytes_atomic
 
     sdir = open_subset(data, subset)
     if json_out:
-        _writable(json_out, tuple(v for v in options.values() if isinstance(v, Path)))
+        _writable(json_out, tuple(v for v in options.values() if isinstance(v, Path)), force)
     report = clutter(plugin, sdir, scenes=scenes, options=options, seed=grasp_seed, approach=approach,
                      workers=_cores(workers), progress=not quiet, log=lambda m: click.echo(m, err=True))
     click.echo(table(report))
@@ -42,6 +43,7 @@ def _run_clutter(plugin, options: dict, data: Path, subset: str | None, scenes: 
     click.Option(["--json", "json_out"], type=click.Path(dir_okay=False, path_type=Path), default=None,
                  help="Write the full report (the figures and every attempt) here."),
     click.Option(["--quiet"], is_flag=True, help="No progress line."),
+    click.Option(["--force"], is_flag=True, help=FORCE_HELP),
 ], example="graspme-bench clutter {name}{needed} --data data/complex --subset test --scenes 50")
 def clutter_cmd() -> None:
     """Can a method clear the table? Each scene is rendered with its own camera, PLUGIN predicts on

@@ -108,9 +108,20 @@ def _not_an_input(path: Path, inputs: tuple = ()) -> None:
                            f"are the ground truth; write it elsewhere")
 
 
-def _writable(path: Path, inputs: tuple = ()) -> None:
-    """Refuse, before any work, an output file that could not be written at the end, or that
-    would overwrite an input or a dataset's file (`inputs`: the command's input files)."""
+# One rule for every command's output files (-o, --json): an existing file is replaced only with
+# --force; without it the command stops before any work (docs/FORMAT.md, "Output files").
+FORCE_HELP = ("Replace the output file if it exists (without --force an existing file is never replaced: "
+              "the command stops before any work).")
+
+
+def force_option(f):
+    return click.option("--force", is_flag=True, help=FORCE_HELP)(f)
+
+
+def _writable(path: Path, inputs: tuple = (), force: bool = False) -> None:
+    """Refuse, before any work, an output file that could not be written at the end, that exists
+    (unless `force`), or that would overwrite an input or a dataset's file (`inputs`: the
+    command's input files, never replaced even with --force)."""
     path = Path(path)
     _not_an_input(path, inputs)
     parent = path.parent if str(path.parent) else Path(".")
@@ -122,6 +133,9 @@ def _writable(path: Path, inputs: tuple = ()) -> None:
         raise GraspmeError(f"cannot write {path}: the folder {parent} does not exist")
     if not os.access(parent, os.W_OK):
         raise GraspmeError(f"cannot write {path}: the folder {parent} is not writable")
+    if path.exists() and not force:
+        raise GraspmeError(f"{path} exists and is not replaced: name another file, or give --force "
+                           f"to replace it")
 
 
 def _cores(workers: int | None) -> int:

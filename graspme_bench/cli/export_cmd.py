@@ -11,6 +11,7 @@ from graspme_bench.cli.core import (
     _dataset_above,
     _writable,
     cli,
+    force_option,
 )
 from graspme_bench.dataset.layout import (
     open_subset,
@@ -42,7 +43,8 @@ def convert() -> None:
                    "when the ids fit neither.")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The predictions file to write.")
-def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_base, output) -> None:
+@force_option
+def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_base, output, force) -> None:
     """Ultralytics' own predictions.json (`yolo pose val ... save_json=True`: PREDICTIONS; and/or a
     segment model's, --seg) into graspme-bench predictions: categories by name through the
     data.yaml, v = 2 for each type's keypoints and 0 for padding, masks merged per object."""
@@ -54,7 +56,7 @@ def convert_ultralytics(predictions, seg_json, data_yaml, data, subset, index_ba
     if predictions is None and seg_json is None:
         raise click.UsageError("give a pose predictions.json, a --seg one, or both")
     sdir = open_subset(data, subset)
-    _writable(output, (predictions, seg_json, data_yaml))
+    _writable(output, (predictions, seg_json, data_yaml), force)
     from graspme_bench.dataset.layout import read_annotations
 
     coco = read_annotations(sdir)

@@ -11,6 +11,7 @@ from graspme_bench.cli.core import (
     _cores,
     _writable,
     cli,
+    force_option,
 )
 from graspme_bench.dataset.layout import (
     open_subset,
@@ -39,13 +40,14 @@ from graspme_bench.errors import GraspmeError
 @click.option("--json", "json_out", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the full report (summary and every trial) here.")
 @click.option("--quiet", is_flag=True, help="No progress line.")
+@force_option
 @click.option("--official", is_flag=True,
               help="The leaderboard's grasp protocol: the first 100 scenes, 2 grasps an object, seed 0, "
                    "top approach, class-agnostic matching (what `leaderboard add --grasps` takes); "
                    "other values of those options are refused.")
 @click.pass_context
 def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, scenes, class_agnostic,
-                   workers, json_out, quiet, official) -> None:
+                   workers, json_out, quiet, force, official) -> None:
     """Do the predicted manifolds give grasps that hold? Rebuild each scene in pybullet, sample
     grasps along the manifold of every object in view (and along the ground truth's and random
     ones, the ceiling and the floor), and try each with a parallel gripper: approach, close, lift
@@ -66,7 +68,7 @@ def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, 
     if not Path(preds).is_file():
         raise GraspmeError(f"no predictions file {preds}")
     if json_out:
-        _writable(json_out, (preds,))
+        _writable(json_out, (preds,), force)
     report = grasp_eval(preds, sdir, grasps_per_object=grasps_per_object, seed=seed, approach=approach,
                         scenes=scenes, class_agnostic=class_agnostic, workers=_cores(workers),
                         progress=not quiet, log=lambda m: click.echo(m, err=True))
@@ -101,8 +103,9 @@ def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, 
 @click.option("--subset", default=None, help="train, val or test, when DATA is a dataset folder.")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Image file to write: .png (default format), .jpg or .webp.")
+@force_option
 def show(subset_dir, image, images, random_n, seed, preds, view, score_min, grasps, grasp_method,
-         subset, output) -> None:
+         subset, output, force) -> None:
     """Draw scenes of DATA (a subset folder, or a dataset folder with --subset) with their
     labels: masks, boxes, keypoints (filled when visible, hollow when hidden) and the grasp
     manifold in black; predictions beside them.
@@ -118,7 +121,7 @@ def show(subset_dir, image, images, random_n, seed, preds, view, score_min, gras
     fmt = IMAGE_FORMATS.get(output.suffix.lower())
     if fmt is None:
         raise GraspmeError(f"{output}: write .png, .jpg or .webp (the format follows the name)")
-    _writable(output, (preds, grasps))
+    _writable(output, (preds, grasps), force)
 
     trials = None
     if grasps is not None:

@@ -11,6 +11,7 @@ from graspme_bench.cli.core import (
     _cores,
     _writable,
     cli,
+    force_option,
 )
 from graspme_bench.errors import GraspmeError
 
@@ -66,8 +67,9 @@ def objects_list(defs_dir: Path | None) -> None:
                    "depend on it.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Write the report here: {\"types\": {NAME: {\"trials\", \"held\", \"success\", ...}}}.")
+@force_option
 @_defs_option
-def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_path, defs_dir) -> None:
+def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_path, force, defs_dir) -> None:
     """Do the true manifolds of object TYPES (default: all) hold when grasped? Each instance
     is dropped alone on the table; the benchmark's gripper closes at points along its manifold
     (straight down; from the side up a steep manifold), lifts 10 cm and holds 1 s. Prints the
@@ -78,7 +80,7 @@ def objects_check_grasps(types, instances, poses, grasps, seed, workers, json_pa
     from graspme_bench.io import write_json_atomic
 
     if json_path is not None:
-        _writable(json_path)
+        _writable(json_path, force=force)
     report = check_grasps(list(types) or None, instances, poses, grasps, seed, _cores(workers), defs_dir,
                           progress=True)
     for name, r in report["types"].items():

@@ -10,6 +10,7 @@ from graspme_bench.cli.core import (
     _resumable,
     _writable,
     cli,
+    force_option,
 )
 
 # -- score -----------------------------------------------------------------------------------
@@ -35,8 +36,9 @@ from graspme_bench.cli.core import (
 @click.option("--score-min", type=click.FloatRange(0.0, 1.0), default=0.5, show_default=True,
               help="The operating point: the manifold figures (matched, IoU, mDist) are reported again "
                    "for the detections scoring at least this (recorded in the report).")
+@force_option
 def score(preds, data, subset, split, seed, class_agnostic, json_out, per_category, max_size_mb,
-          score_min) -> None:
+          score_min, force) -> None:
     """Score a predictions file PREDS: AP_manifold (the headline, given class-agnostic and per
     class whichever mode is asked for; the leaderboard ranks the class-agnostic one), COCO AP
     (boxes, masks, keypoints), AP_kp_sym, grasp-manifold IoU and keypoint distances, over all
@@ -50,7 +52,7 @@ def score(preds, data, subset, split, seed, class_agnostic, json_out, per_catego
     from graspme_bench.score.report import table
 
     if json_out:
-        _writable(json_out, (preds,))
+        _writable(json_out, (preds,), force)
 
     def log(m: str) -> None:
         if "is not cached: generating" in m:  # the official ground truth is made: that resumes
