@@ -426,3 +426,25 @@ def test_scoring_runs_without_the_cycle_collector_and_restores_it(tmp_path, part
     finally:
         gc.enable()
     assert seen == [False, False]
+
+
+def test_predictions_of_another_split_get_a_warning(tmp_path, part_ds, simple_ds):
+    """Simple's test predictions whose image ids and categories fit Part's test subset score 0,
+    with a warning that names the likely cause; a file that matches anything gets none."""
+    from graspme_bench.baselines import registry
+    from graspme_bench.score.api import score_file
+
+    part = json.loads((part_ds / "annotations.json").read_bytes())
+    ids, cats = {im["id"] for im in part["images"]}, {c["id"] for c in part["categories"]}
+    k = len(part["categories"][0]["keypoints"])
+    other = [{**r, "keypoints": (r["keypoints"] + [0.0] * 3 * k)[:3 * k]}
+             for r in registry.run("oracle", simple_ds) if r["image_id"] in ids and r["category_id"] in cats]
+    assert other
+    p = tmp_path / "simple-on-part.json"
+    p.write_text(json.dumps(other))
+    rep = score_file(p, data=part_ds, log=lambda m: None)
+    assert rep["predictions"]["matched_pairs"] == 0 and rep["ranking"]["AP_manifold_class_agnostic"] == 0
+    assert any("predictions made on another split or subset" in w for w in rep["warnings"]), rep["warnings"]
+    p.write_text(json.dumps(registry.run("oracle", part_ds)))
+    rep = score_file(p, data=part_ds, log=lambda m: None)
+    assert not any("another split" in w for w in rep["warnings"])

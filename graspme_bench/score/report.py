@@ -168,8 +168,18 @@ def score(gt: GroundTruth, preds: Predictions, class_agnostic: bool = False,
         "predictions": {"sha256": preds.sha256, "records": len(records),
                         "with_keypoints": sum("keypoints" in r for r in records),
                         "matched_pairs": len(pairs)},
-        "notes": notes, "warnings": preds.warnings,
+        "notes": notes, "warnings": preds.warnings + _nothing_matched(records, pairs, gt),
     }
+
+
+def _nothing_matched(records: list, pairs: list, gt) -> list[str]:
+    """A warning when no detection matches any object: the file is most likely of other images
+    whose ids and categories happen to fit (every split numbers its test scenes alike)."""
+    if not records or pairs:
+        return []
+    return [f"none of the {len(records):,} detections matches an object of {gt.split}/{gt.subset} "
+            f"(mask, box or OKS overlap >= 0.5): predictions made on another split or subset? Image ids "
+            f"are alike in every split (test scene i is image 2,000,000 + i)"]
 
 
 def _round(d: dict) -> dict:
