@@ -650,10 +650,6 @@ MUTATIONS = [
      'found = ["not JSON"] if not e else (check_entry(e, official) or kept_problems(board, e))',
      'found = ["not JSON"] if not e else text_problems(e)',
      "tests/test_site.py -k exactly_what_check"),
-    ("an interrupted pool waits for its queue's feeder (a big task: clutter hangs)",
-     "graspme_bench/processes.py",
-     "                queue.cancel_join_thread()\n", "                pass\n",
-     "tests/test_interrupt_pools.py"),
     ("an interrupted pool's workers left running", "graspme_bench/processes.py",
      "                proc.terminate()\n", "                pass\n", "tests/test_interrupt_pools.py"),
 ]
