@@ -121,17 +121,21 @@ BAD = [
                                           "jaw": 1, "score": 1}]}, "grasp 0: image_id 17 is not an image"),
     ({"format": "rectangles", "grasps": [{"image_id": "FIRST", "center": [1, 1], "angle": 0, "opening": 1,
                                           "score": 1}]}, "grasp 0: missing field 'jaw'"),
-    ({"format": "rectangles", "grasps": [{"image_id": "FIRST", "center": [1, 1], "angle": 0, "opening": 500,
-                                          "jaw": 1, "score": 1}]}, "wider than the gripper's 0.085 m stroke"),
+    ({"format": "cornell", "grasps": [{"image_id": "FIRST", "corners": [[1, 1], [2, 2], [3, 3]],
+                                       "score": 1}]}, "grasp 0: corners must be four [x, y] points"),
+    ({"format": "cornell", "grasps": [{"image_id": "FIRST", "corners": [[1, 1], [1, 1], [3, 3], [4, 4]],
+                                       "score": 1}]}, "p0 -> p1 (the opening)"),
+    ({"format": "graspnet", "grasps": [{"image_id": "FIRST", "array": [1] * 16}]},
+     "grasp 0: array must be graspnetAPI's 17 numbers"),
+    ({"format": "poses", "grasps": [{"image_id": "FIRST", "translation": [0, 0, 1], "depth": "deep",
+                                     "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "width": 0.05,
+                                     "score": 1}]}, "grasp 0: depth must be a finite number"),
     ({"format": "poses", "grasps": [{"image_id": "FIRST", "translation": [0, 0, 1],
                                      "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 2]], "width": 0.05,
                                      "score": 1}]}, "grasp 0: rotation is not a rotation"),
     ({"format": "poses", "grasps": [{"image_id": "FIRST", "translation": [0, 0, 1],
                                      "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, -1]], "width": 0.05,
                                      "score": 1}]}, "grasp 0: rotation is not a rotation"),  # a reflection
-    ({"format": "poses", "grasps": [{"image_id": "FIRST", "translation": [0, 0, 1],
-                                     "rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "width": 0.2,
-                                     "score": 1}]}, "width 0.2 m is wider than the gripper's 0.085 m stroke"),
 ]
 
 
@@ -154,3 +158,113 @@ def test_a_nan_in_a_grasp_file_gets_one_line(simple_ds, tmp_path):
                  + ', "center": [NaN, 1], "angle": 0, "opening": 1, "jaw": 1, "score": 1}]}')
     r = CliRunner().invoke(cli, ["grasp-eval", str(f), "--data", str(simple_ds), "--quiet"])
     assert r.exit_code == 2 and "NaN" in r.output and len(r.output.strip().splitlines()) == 1
+
+
+
+# -- GraspNet's rows and depth, Cornell's corners, impossible grasps ---------------------------
+
+def _graspnet_tips(t, R, width, depth):
+    """Where graspnetAPI's gripper model (utils.plot_gripper_pro_max) puts the fingertips' inner
+    edges, written from its conventions alone: in the grasp frame the fingers' boxes run along
+    x (R's first column, the approach) from -(depth_base + finger_width) to `depth`, and their
+    inner faces are at y = -width / 2 and +width / 2 (R's second column); points map as
+    R @ p + t."""
+    R, t = np.asarray(R, float), np.asarray(t, float)
+    return [R @ np.array([depth, -width / 2, 0.0]) + t, R @ np.array([depth, width / 2, 0.0]) + t]
+
+
+def test_a_graspnet_row_puts_the_fingertips_where_graspnetapi_does(simple_ds):
+    """A graspnetAPI row (any rotation, depth 0.01-0.04, width up to the stroke) read by our
+    reader and made a world pose: our gripper's fingertips (tip_beyond past the closing point
+    along the approach, the opening across) are graspnetAPI's, in the camera frame."""
+    from graspme_bench.grasp.evaluate import pose_in_world
+    from graspme_bench.grasp.planner_grasps import read_grasps
+
+    coco, ims = _images(simple_ds)
+    im = ims[0]
+    cam = Camera(np.asarray(im["K"], float), np.asarray(im["world_to_camera"], float))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        R = q * np.sign(np.linalg.det(q))  # a rotation
+        t = [float(rng.uniform(-0.1, 0.1)), float(rng.uniform(-0.1, 0.1)), float(rng.uniform(0.4, 0.8))]
+        width, depth = float(rng.uniform(0.01, 0.085)), float(rng.uniform(0.01, 0.04))
+        row = [0.7, width, 0.02, depth, *R.reshape(-1).tolist(), *t, 5.0]
+        _, (g,) = read_grasps({"format": "graspnet", "grasps": [{"image_id": im["id"], "array": row}]},
+                              {im["id"]: im}, simple_ds, DEFAULT.opening, DEFAULT.finger_length)
+        assert g.impossible is None and g.score == 0.7
+        pose = pose_in_world(g, cam)
+        tip = pose.position + DEFAULT.tip_beyond * pose.rotation[:, 2]  # ours: columns closing, jaw, approach
+        ours = [tip - pose.rotation[:, 0] * width / 2, tip + pose.rotation[:, 0] * width / 2]
+        Rc, tc = cam.world_to_camera[:3, :3], cam.world_to_camera[:3, 3]
+        ours_cam = [Rc @ p + tc for p in ours]
+        theirs = _graspnet_tips(t, R, width, depth)
+        assert np.allclose(ours_cam, theirs, atol=1e-9), (ours_cam, theirs)
+        # the same pose as a `poses` record with graspnetAPI's depth: the same grasp
+        _, (p,) = read_grasps({"format": "poses", "grasps": [{"image_id": im["id"], "translation": t,
+                                                               "rotation": R.tolist(), "width": width,
+                                                               "depth": depth, "score": 0.7}]},
+                              {im["id"]: im}, simple_ds, DEFAULT.opening, DEFAULT.finger_length)
+        assert np.allclose(pose_in_world(p, cam).position, pose.position, atol=1e-12)
+    # without a depth the translation is the closing point (1 cm short of the fingertips)
+    bare = {"image_id": im["id"], "translation": t, "rotation": R.tolist(), "width": width, "score": 1}
+    _, (p,) = read_grasps({"format": "poses", "grasps": [bare]}, {im["id"]: im}, simple_ds, DEFAULT.opening,
+                          DEFAULT.finger_length)
+    assert np.allclose(Rc @ pose_in_world(p, cam).position + tc, t, atol=1e-12)
+
+
+def _cornell_corners(rect):
+    """A rectangle's four corners in Cornell's order as ggcnn's `Grasp.as_gr` writes them: p0 and
+    p1 the two ends of the opening (p0 -> p1 along the closing direction) moved half the jaw to
+    one side, p2 and p3 the same ends moved to the other side (written independently of the
+    reader)."""
+    a = math.radians(rect["angle"])
+    c, d = np.asarray(rect["center"], float), np.array([math.cos(a), math.sin(a)])
+    side = np.array([-d[1], d[0]]) * rect["jaw"] / 2
+    g1, g2 = c - d * rect["opening"] / 2, c + d * rect["opening"] / 2
+    return [(g1 - side).tolist(), (g2 - side).tolist(), (g2 + side).tolist(), (g1 + side).tolist()]
+
+
+def test_cornell_corners_are_the_same_grasps_as_their_rectangles(simple_ds, tmp_path):
+    rects = [dict(r, opening=6.0, jaw=3.0) for r in _rectangles(simple_ds)]
+    corners = [{"image_id": r["image_id"], "corners": _cornell_corners(r), "score": r["score"]}
+               for r in rects]
+    files = {}
+    for fmt, grasps in (("rectangles", rects), ("cornell", corners)):
+        files[fmt] = tmp_path / f"{fmt}.json"
+        files[fmt].write_text(json.dumps({"format": fmt, "grasps": grasps}))
+    r = grasp_eval(files["rectangles"], simple_ds, grasps_per_object=1, scenes=1, log=lambda m: None)
+    c = grasp_eval(files["cornell"], simple_ds, grasps_per_object=1, scenes=1, log=lambda m: None)
+    assert c["predictions"]["kind"] == "rectangles" and c["predictions"]["format"] == "cornell"
+    assert "format" not in r["predictions"]
+    strip = lambda rep: [{k: (np.round(v, 2).tolist() if k in ("uv", "fingers_uv") else v)  # noqa: E731
+                          for k, v in t.items()} for t in rep["trials"]]
+    assert strip(r) == strip(c) and any(t["held"] for t in r["trials"] if t["method"] == "predictions")
+
+
+def test_an_impossible_grasp_fails_as_that_one_grasp(simple_ds, tmp_path):
+    """Grasps the gripper cannot execute (a rectangle wider than the stroke at its depth, a pose
+    wider than the stroke, a GraspNet row whose fingertips would reach beyond the fingers, a pose
+    behind the camera) fail one by one, counted by reason; the file's other grasps are tried."""
+    rects = _rectangles(simple_ds)
+    coco, ims = _images(simple_ds)
+    by_id = {im["id"]: im for im in ims}
+    poses = [_as_pose(simple_ds, by_id[g["image_id"]], g) for g in rects]
+    wide = dict(poses[1], width=0.2)
+    deep = dict(poses[2], depth=0.09)
+    behind = dict(poses[3], translation=[0.0, 0.0, -0.5])
+    f = tmp_path / "some-impossible.json"
+    f.write_text(json.dumps({"format": "poses", "grasps": [poses[0], wide, deep, behind, *poses[4:]]}))
+    r = grasp_eval(f, simple_ds, grasps_per_object=1, scenes=SCENES, log=lambda m: None)
+    assert r["predictions"]["impossible"] == {"behind the camera": 1, "depth beyond the fingers": 1,
+                                              "wider than the stroke": 1}
+    mine = {t["grasp"]: t for t in r["trials"] if t["method"] == "predictions" and "grasp" in t}
+    reasons = ((1, "wider than the stroke"), (2, "depth beyond the fingers"), (3, "behind the camera"))
+    for i, reason in reasons:
+        assert mine[i]["impossible"] == reason and not mine[i]["held"]
+    assert any(t["held"] for t in mine.values())  # the rest were tried
+    opening = dict(rects[0], opening=500.0)  # 500 px: wider than 0.085 m at any depth of the scene
+    g = tmp_path / "wide-rectangle.json"
+    g.write_text(json.dumps({"format": "rectangles", "grasps": [opening, *rects[1:]]}))
+    r = grasp_eval(g, simple_ds, grasps_per_object=1, scenes=SCENES, log=lambda m: None)
+    assert r["predictions"]["impossible"] == {"wider than the stroke": 1}

@@ -52,7 +52,13 @@ def grasp_eval_cmd(ctx, preds, data, subset, grasps_per_object, seed, approach, 
     grasps along the manifold of every object in view (and along the ground truth's and random
     ones, the ceiling and the floor), and try each with a parallel gripper: approach, close, lift
     10 cm, hold 1 s. An object no prediction matches gets failed grasps; rates are given over all
-    objects and over the matched ones (docs/GRASPING.md)."""
+    objects and over the matched ones (docs/GRASPING.md).
+
+    PREDS is manifold predictions (what `score` takes) or a grasp planner's file {"format": F,
+    "grasps": [...]} with F one of rectangles (center, angle, opening, jaw), cornell (four
+    corners, read as ggcnn reads Cornell's files), poses (translation, rotation, width, optional
+    depth, camera frame) or graspnet (graspnetAPI's 17-number rows); docs/GRASPING.md, "Any
+    grasp planner"."""
     from graspme_bench.grasp.evaluate import OFFICIAL, grasp_eval, table, write_report
 
     if official:

@@ -171,9 +171,12 @@ def plan(job: tuple) -> tuple[list[tuple[dict, int | None, GraspPose | None]], f
                 rec["fingers_uv"] = np.round(tips, 2).tolist()
                 planned.append((rec, t.instance_id, g))
     for j, g in enumerate(off):  # on no object: it lifts nothing, a failed grasp of its own
-        planned.append(({"method": "predictions", "image_id": image["id"], "annotation_id": -1 - j,
-                         "category_id": None, "matched": False, "uv": list(g.uv), **failed,
-                         "no_surface": False, "off_object": True, "grasp": g.index}, None, None))
+        rec = {"method": "predictions", "image_id": image["id"], "annotation_id": -1 - j,
+               "category_id": None, "matched": False, "uv": list(g.uv), **failed,
+               "no_surface": False, "off_object": True, "grasp": g.index}
+        if g.impossible:
+            rec["impossible"] = g.impossible
+        planned.append((rec, None, None))
     return planned, table_size, objects
 
 
@@ -188,6 +191,9 @@ def assign(grasps: list, tgts: list[Target], n: int, subset_dir: str, image: dic
     slots: dict[int, list] = {}
     off = []
     for g in sorted(grasps, key=lambda g: (-g.score, g.index))[:n * len(tgts)]:
+        if g.kind == "poses" and g.translation[2] <= 0:  # behind the camera: on no pixel
+            off.append(g)
+            continue
         u, v = _pixel_of(g, cam)
         ann = _object_at(seg, u, v, _half_opening_px(g, cam, v), by_instance)
         if ann is None:
@@ -238,11 +244,17 @@ def _with_uv(g, u: float, v: float):
 
 def pose_in_world(g, cam: Camera) -> GraspPose:
     """A 6-DoF grasp (camera frame, GraspNet's columns approach, closing, cross) as ours (world,
-    columns closing, jaw, approach)."""
+    columns closing, jaw, approach). With a depth (graspnetAPI's: the fingertips reach `depth`
+    past the translation along the approach) our closing point, which the fingertips pass by
+    the gripper's tip_beyond, moves along the approach by depth - tip_beyond; without one the
+    translation is the closing point."""
     R, t = cam.world_to_camera[:3, :3], cam.world_to_camera[:3, 3]
     gn = np.asarray(g.rotation)
     ours = R.T @ np.column_stack([gn[:, 1], gn[:, 2], gn[:, 0]])
-    return GraspPose(R.T @ (np.asarray(g.translation) - t), ours)
+    point = np.asarray(g.translation, dtype=float)
+    if g.depth_m is not None:
+        point = point + (g.depth_m - DEFAULT.tip_beyond) * gn[:, 0]
+    return GraspPose(R.T @ (point - t), ours)
 
 
 def _planner_trials(mine: list, base: dict, n: int, cam: Camera, depth_m: np.ndarray, far: float,
@@ -253,6 +265,9 @@ def _planner_trials(mine: list, base: dict, n: int, cam: Camera, depth_m: np.nda
     for g in mine:
         u, v = _pixel_of(g, cam)
         rec = {**base, "uv": [round(u, 2), round(v, 2)], "grasp": g.index}
+        if g.impossible:  # the gripper cannot execute it: it fails as this one grasp
+            out.append(({**rec, **failed, "impossible": g.impossible}, None, None))
+            continue
         if g.kind == "poses":  # executed as given: the planner chose every degree of freedom
             pose = pose_in_world(g, cam)
         else:  # a rectangle is a pixel and a direction: lifted and put down as a manifold point
@@ -366,21 +381,24 @@ def _inputs(path: Path, gt, chosen: set, seed: int, class_agnostic: bool, log):
             log("warning: no prediction with keypoints matches a ground-truth object (mask or box IoU "
                 ">= 0.5): the predictions grasp nothing")
         return "manifolds", None, digest, tg, out_of_view
-    kind, grasps = read_grasps(value, gt.images, gt.subset_dir, DEFAULT.opening)
-    _check_openings([g for g in grasps if g.image_id in chosen], gt)  # the images tried: their depth
+    fmt, grasps = read_grasps(value, gt.images, gt.subset_dir, DEFAULT.opening, DEFAULT.finger_length)
+    grasps = _mark_wide_rectangles([g for g in grasps if g.image_id in chosen], gt)  # their depth
     planned: dict[int, list] = {}
     for g in grasps:
-        if g.image_id in chosen:
-            planned.setdefault(g.image_id, []).append(g)
+        planned.setdefault(g.image_id, []).append(g)
     tg, out_of_view = targets(gt, [], seed, class_agnostic, chosen)
-    return kind, planned, digest, tg, out_of_view
+    return fmt, planned, digest, tg, out_of_view
 
 
-def _check_openings(grasps: list, gt) -> None:
-    """A rectangle's opening in metres at the depth under its centre must fit the gripper's
-    stroke (one line naming the first that does not)."""
+def _mark_wide_rectangles(grasps: list, gt) -> list:
+    """The grasps, a rectangle whose opening in metres at the depth under its centre is wider than
+    the gripper's stroke marked impossible (it fails as that one grasp)."""
+    from dataclasses import replace
+
     depths: dict[int, np.ndarray] = {}
+    out = []
     for g in grasps:
+        out.append(g)
         if g.kind != "rectangles":
             continue
         image = gt.images[g.image_id]
@@ -392,8 +410,8 @@ def _check_openings(grasps: list, gt) -> None:
             continue  # nothing under it: it fails without a trial
         metres = g.opening_px * z / float(image["K"][0][0])
         if metres > DEFAULT.opening + 1e-9:
-            raise GraspmeError(f"grasp {g.index}: opening {g.opening_px:g} px is {metres:.3f} m at its "
-                               f"depth, wider than the gripper's {DEFAULT.opening:g} m stroke")
+            out[-1] = replace(g, impossible="wider than the stroke")
+    return out
 
 
 def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5, seed: int = 0,
@@ -442,7 +460,7 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         log(f"{n_matched} objects with a planned grasp on them; {off} of the grasps tried lie on no object")
     return {
         "grasp_eval_version": REPORT_VERSION,
-        "predictions": {"file": Path(preds_path).name, "sha256": digest, "kind": kind},
+        "predictions": _what_was_tried(preds_path, digest, kind, trials),
         "ground_truth": {"split": gt.split, "subset": gt.subset, "annotations_sha256": gt.digest,
                          "images": len(image_ids), "objects": n_gt, "tried": sum(len(v) for v in tg.values()),
                          "matched": n_matched, "out_of_view": out_of_view},
@@ -450,6 +468,24 @@ def grasp_eval(preds_path: Path, subset_dir: Path, *, grasps_per_object: int = 5
         "methods": {m: v for m, v in summarize(trials, gt.categories, seed).items() if m in methods},
         "trials": trials,
     }
+
+
+def _what_was_tried(preds_path, digest: str, fmt: str, trials: list) -> dict:
+    """The report's "predictions": the file, its kind (manifolds, rectangles or poses), its format
+    where that is another (cornell, graspnet), and the planner's grasps the gripper could not
+    execute, by reason (each failed as that one grasp)."""
+    from graspme_bench.grasp.planner_grasps import KIND_OF
+
+    out = {"file": Path(preds_path).name, "sha256": digest, "kind": KIND_OF.get(fmt, fmt)}
+    if out["kind"] != fmt:
+        out["format"] = fmt
+    impossible: dict[str, int] = {}
+    for t in trials:
+        if t.get("impossible"):
+            impossible[t["impossible"]] = impossible.get(t["impossible"], 0) + 1
+    if impossible:
+        out["impossible"] = dict(sorted(impossible.items()))
+    return out
 
 
 def write_report(report: dict, path: Path) -> None:
