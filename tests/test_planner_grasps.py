@@ -268,3 +268,28 @@ def test_an_impossible_grasp_fails_as_that_one_grasp(simple_ds, tmp_path):
     g.write_text(json.dumps({"format": "rectangles", "grasps": [opening, *rects[1:]]}))
     r = grasp_eval(g, simple_ds, grasps_per_object=1, scenes=SCENES, log=lambda m: None)
     assert r["predictions"]["impossible"] == {"wider than the stroke": 1}
+
+
+def test_padding_keypoints_never_put_an_object_in_view(part_ds):
+    """Which objects are tried is decided by their real keypoints (v > 0) alone: an object whose
+    real keypoints lie off the image is left out even when its padding (v = 0) lies inside it."""
+    import copy
+
+    from graspme_bench.grasp.evaluate import targets
+    from graspme_bench.score.groundtruth import load_ground_truth
+
+    gt = load_ground_truth(part_ds)
+    base, base_out = targets(gt, [], 0, True)
+    gt = copy.copy(gt)
+    gt.coco = copy.deepcopy(gt.coco)
+    victim = next(a for a in gt.coco["annotations"]
+                  if 0 < sum(v > 0 for v in a["keypoints"][2::3]) < len(a["keypoints"]) // 3
+                  and a["image_id"] in base and any(t.annotation_id == a["id"] for t in base[a["image_id"]]))
+    kp = np.asarray(victim["keypoints"], float).reshape(-1, 3)
+    real = kp[:, 2] > 0
+    kp[real, :2] = [-400.0, -300.0]  # the real ones far off the image (a line there shows nothing)
+    kp[~real, :2] = [20.0, 20.0]  # the padding inside it
+    victim["keypoints"] = kp.reshape(-1).tolist()
+    after, out = targets(gt, [], 0, True)
+    assert out == base_out + 1
+    assert not any(t.annotation_id == victim["id"] for t in after.get(victim["image_id"], []))

@@ -661,6 +661,9 @@ MUTATIONS = [
      "        if g.impossible:  # the gripper cannot execute it",
      "        if False:  # the gripper cannot execute it",
      "tests/test_planner_grasps.py -k impossible"),
+    ("padding keypoints put an object in view", "graspme_bench/grasp/evaluate.py",
+     "        k = int((kg[:, 2] > 0).sum())\n", "        k = len(kg)\n",
+     "tests/test_planner_grasps.py -k padding"),
     ("an interrupted pool's workers left running", "graspme_bench/processes.py",
      "                proc.terminate()\n", "                pass\n", "tests/test_interrupt_pools.py"),
 ]
