@@ -89,6 +89,12 @@ def test_the_readme_tour_runs_from_the_wheel(installed, tmp_path):
         assert r.returncode == 0, (args, r.stdout[-1000:], r.stderr[-1000:])
     report = json.loads((work / "report.json").read_text())
     assert report["ranking"]["AP_manifold_class_agnostic"] == 100.0
+    # the docs the help texts and errors name are in the wheel
+    r = _run(site, work, "docs", "metrics")
+    assert r.returncode == 0 and r.stdout.startswith("# Metrics")
+    assert "What changed in metric version" in r.stdout
+    r = _run(site, work, "docs")
+    assert r.returncode == 0 and "grasping" in r.stdout and "training" in r.stdout
     # not the official ground truth (2 scenes at 64 px): refused in one line, nothing written
     r = _run(site, work, "leaderboard", "add", "report.json", "--predictions", "preds.json",
              "--method", "Mine")

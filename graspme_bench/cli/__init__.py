@@ -6,6 +6,7 @@ from __future__ import annotations
 from graspme_bench.cli import (  # noqa: F401 - each registers its commands with `cli`
     baseline_cmd,
     clutter_cmd,
+    docs_cmd,
     export_cmd,
     generate_cmd,
     grasp_cmd,
@@ -54,6 +55,8 @@ EXAMPLES = [
     ("export yolo-seg", "yolo segment train data=data/part-yolo-seg/data.yaml model=yolov8n-seg.yaml"),
     ("export parquet", "graspme-bench export parquet data/part data/part-hf"),
     ("export parquet", "python -c \"import datasets; print(datasets.load_dataset('data/part-hf'))\""),
+    ("docs", "graspme-bench docs"),
+    ("docs", "graspme-bench docs metrics"),
     ("lock", "graspme-bench lock --split part"),
     ("verify", "graspme-bench verify data/part"),
     ("verify", "graspme-bench verify data/part/test --sample 0"),

@@ -50,7 +50,8 @@ class Boundary(click.Group):
 def cli() -> None:
     """graspme-bench: the GraspME grasp-manifold benchmark.
 
-    Generate the official splits, look at the object types, and score predictions.
+    Generate the official splits, look at the object types, and score predictions. The
+    documentation the help texts name (docs/METRICS.md and the others) is `graspme-bench docs`.
     """
 
 
