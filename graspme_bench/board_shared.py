@@ -24,6 +24,41 @@ def find_subset(data: Path, split: str, subset: str) -> Path | None:
     return None
 
 
+# What each column of the leaderboard means: the site's header tooltips and the legend under each
+# table, and docs/METRICS.md's "The leaderboard's columns" (tests/test_site.py keeps them equal).
+COLUMN_DEFINITIONS = {
+    "rank": "Place by AP_manifold class-agnostic; equal figures share a place.",
+    "AP_manifold_class_agnostic": "The headline, what the table ranks by: each detection's object is "
+                                  "the one it overlaps most (by mask, else box, else OKS; at least 0.5; "
+                                  "any category), and the grasp-manifold IoU of each object's best-scored "
+                                  "detection decides true or false positive at thresholds 0.50:0.05:0.95, "
+                                  "averaged as COCO's AP (0-100).",
+    "AP_manifold_per_class": "AP_manifold with a detection's category required to be its object's.",
+    "AP_bb": "COCO box AP (pycocotools' definition), in the entry's scored mode.",
+    "AP_segm": "COCO mask AP; no masks: not reported.",
+    "AP_kp": "COCO keypoint AP (OKS, sigma 0.05 for every keypoint).",
+    "AP_kp_sym": "AP_kp with each symmetric type's keypoints taken in whichever order fits best.",
+    "IoU_clip": "Mean grasp-manifold IoU of the matched objects, the regions clipped to the image "
+                "(mean and standard deviation).",
+    "IoU_full": "The same IoU over the whole manifold, out of view included.",
+    "mDist": "Mean distance in pixels between the matched keypoints (lower is better).",
+    "mDist_sym": "mDist in each symmetric type's best order.",
+    "mDist_paper": "The paper's distance: each true keypoint to the nearest predicted one.",
+    "matched": "Objects with a matched detection, % of all objects.",
+    "held_all": "Grasp track: % of grasps that held over every object in view (an object without a "
+                "prediction counts as failed grasps), with its 95 % interval.",
+    "held_matched": "The same over the objects the method matched.",
+    "ceiling_all": "Grasps along the true manifolds on the same objects: what the protocol allows.",
+    "floor_all": "Grasps at random points in the true boxes on the same objects.",
+    "scored": "The mode the other columns were scored in (class-agnostic or per class).",
+}
+
+
+def columns_markdown() -> str:
+    """docs/METRICS.md's list of the leaderboard's columns, from COLUMN_DEFINITIONS."""
+    return "\n".join(f"- `{k}`: {v}" for k, v in COLUMN_DEFINITIONS.items()) + "\n"
+
+
 # The grasp track (grasp/official.py): held % with its 95 % interval over objects.
 GRASP_COLUMNS = [("held_all", "grasps held % (all objects)"), ("held_matched", "held % (matched)"),
                  ("ceiling_all", "ceiling % (truth)"), ("floor_all", "floor % (random)")]

@@ -19,7 +19,14 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from graspme_bench.board_shared import CLUTTER_COLUMNS, GRASP_COLUMNS, TEXT_LIMITS, find_subset, text_problems
+from graspme_bench.board_shared import (
+    CLUTTER_COLUMNS,
+    COLUMN_DEFINITIONS,
+    GRASP_COLUMNS,
+    TEXT_LIMITS,
+    find_subset,
+    text_problems,
+)
 from graspme_bench.errors import GraspmeError
 from graspme_bench.io import write_bytes_atomic
 from graspme_bench.specs.registry import SPLITS
@@ -35,6 +42,11 @@ th.sortable{cursor:pointer;background:#f3f3f3}th[aria-sort=ascending]::after{con
 th[aria-sort=descending]::after{content:" \\25BC"}td.num{text-align:right;white-space:nowrap}
 pre{white-space:pre-wrap;word-break:break-all;background:#f7f7f7;padding:.5em;max-width:80em}
 img{max-width:100%;height:auto}.note{color:#555}code{background:#f3f3f3;padding:0 .2em}
+#methods{font-size:.78em}#methods th{font-weight:600;vertical-align:bottom}
+#methods td,#methods th{padding:.2em .3em}
+a.name{display:inline-block;max-width:11em;overflow:hidden;text-overflow:ellipsis;white-space:nowrap;
+vertical-align:bottom}.std{display:block;color:#666;font-size:.85em}
+.legend dt{font-weight:600;margin-top:.3em}.legend dd{margin:0 0 0 1.5em}.lead{max-width:60em}
 """
 
 # Sorting: a click (or Enter) on a header orders the rows by that column, descending first, again
@@ -96,7 +108,7 @@ def _page(title: str, body: list[str], depth: int = 0) -> bytes:
 def _num_cell(v, std=None) -> str:
     if v is None:
         return '<td class="num" data-sort="">–</td>'
-    shown = f"{v:.1f} ± {std:.1f}" if std is not None else f"{v:.1f}"
+    shown = f'{v:.1f}<span class="std">± {std:.1f}</span>' if std is not None else f"{v:.1f}"
     return f'<td class="num" data-sort="{float(v):.4f}">{shown}</td>'
 
 
@@ -105,12 +117,14 @@ def _grasp_cell(figures: dict, key: str) -> str:
     if not f:
         return '<td class="num" data-sort="">–</td>'
     lo, hi = f["ci95"]
-    return f'<td class="num" data-sort="{float(f["held"]):.4f}">{f["held"]:.1f} ({lo:.1f}-{hi:.1f})</td>'
+    return (f'<td class="num" data-sort="{float(f["held"]):.4f}">{f["held"]:.1f}'
+            f'<span class="std">{lo:.1f}-{hi:.1f}</span></td>')
 
 
 def _name(e: dict, href: str) -> str:
     """The method's name linking to its own page (its url is a link there, when it passes the rules)."""
-    return f'<a href="{esc(href)}">{esc(e.get("method", ""))}</a>'
+    name = esc(e.get("method", ""))
+    return f'<a class="name" href="{esc(href)}" title="{name}">{name}</a>'
 
 
 def _url_link(e: dict) -> str:
@@ -284,23 +298,50 @@ def _images_section(e: dict, data: Path | None, sources: _Sources, folder: Path,
 
 # -- pages ------------------------------------------------------------------------------------
 
+def _head(key: str, label: str) -> str:
+    """A column header with its definition as the tooltip (COLUMN_DEFINITIONS)."""
+    d = COLUMN_DEFINITIONS.get(key)
+    return f'<th title="{esc(d)}">{label}</th>' if d else f"<th>{label}</th>"
+
+
+def _legend(keys: list[tuple[str, str]]) -> list[str]:
+    """The definitions of a table's columns, under it (the same text as the tooltips)."""
+    items = [f"<dt>{label}</dt><dd>{esc(COLUMN_DEFINITIONS[k])}</dd>" for k, label in keys
+             if k in COLUMN_DEFINITIONS]
+    return ['<details class="legend"><summary>What the columns mean</summary><dl>', *items, "</dl></details>"]
+
+
+def _ranks(rows: list[tuple[str, dict]]) -> list[int]:
+    """Competition ranks by the ranked figure (1, 2, 2, 4); rows are in table order already."""
+    from graspme_bench.leaderboard import ranked
+
+    out, prev = [], None
+    for n, (_, e) in enumerate(rows, start=1):
+        v = ranked(e["report"])
+        out.append(out[-1] if out and v == prev else n)
+        prev = v
+    return out
+
+
 def _method_table(rows: list[tuple[str, dict]]) -> list[str]:
     from graspme_bench.leaderboard import COLUMNS, RANK_COLUMNS, scored_mode
 
-    heads = ["method", "subset"] + [c for _, c in RANK_COLUMNS + COLUMNS + GRASP_COLUMNS] + ["scored", "date"]
-    out = ['<table class="sortable" id="methods">', "<thead><tr>" + "".join(f"<th>{h}</th>" for h in heads)
+    # (no subset column: every entry is on the official test subset, the site's heading says so)
+    keys = [("rank", "#"), ("method", "method"), *RANK_COLUMNS, *COLUMNS, *GRASP_COLUMNS,
+            ("scored", "scored"), ("date", "date")]
+    out = ['<table class="sortable" id="methods">', "<thead><tr>" + "".join(_head(k, c) for k, c in keys)
            + "</tr></thead>", "<tbody>"]
-    for href, e in rows:
+    for place, (href, e) in zip(_ranks(rows), rows, strict=True):
         rank = e["report"].get("ranking") or {}
         m = e["report"]["metrics"]
         figures = (e.get("grasps") or {}).get("figures") or {}
-        cells = [f"<td>{_name(e, href)}</td>", f"<td>{esc(e.get('subset'))}</td>"]
+        cells = [f'<td class="num" data-sort="{-place}">{place}</td>', f"<td>{_name(e, href)}</td>"]
         cells += [_num_cell(rank.get(k)) for k, _ in RANK_COLUMNS]
         cells += [_num_cell(m.get(k), m.get(f"{k}_std")) for k, _ in COLUMNS]
         cells += [_grasp_cell(figures, k) for k, _ in GRASP_COLUMNS]
         cells += [f"<td>{esc(scored_mode(e))}</td>", f"<td>{esc(e.get('date'))}</td>"]
         out.append("<tr>" + "".join(cells) + "</tr>")
-    return out + ["</tbody>", "</table>"]
+    return out + ["</tbody>", "</table>", *_legend(keys)]
 
 
 def _clutter_cell(figures: dict, key: str) -> str:
@@ -363,14 +404,37 @@ def _planner_table(rows: list[tuple[str, dict]]) -> list[str]:
     return out + ["</tbody>", "</table>"]
 
 
-def _split_page(split: str, links: list, plinks: list) -> bytes:
+def _learning_curve(split: str) -> Path | None:
+    """The reference model's learning curve on this split (docs/learning_curve_<split>.png), if any."""
+    from graspme_bench.resources import data_dir
+
+    try:
+        p = data_dir("docs") / f"learning_curve_{split}.png"
+    except FileNotFoundError:
+        return None
+    return p if p.is_file() else None
+
+
+def _split_page(split: str, links: list, plinks: list, curve: str | None = None) -> bytes:
     """A split's page: the methods' table and chart, clearing the table, the grasp planners."""
-    body = [f"<h1>{split}</h1>"]
+    body = [f"<h1>{split}</h1>",
+            f'<p class="lead">{esc(SPLIT_TEXT.get(split, ""))}. Ranked by AP<sup>manifold</sup> '
+            "class-agnostic (the # column); every other column is in the mode the entry was scored in "
+            "(scored). The grasp columns try each method's manifolds as grasps in simulation on the first "
+            "100 test scenes: the ceiling is the same protocol on the true manifolds (about 80 % hold: "
+            "what the gripper and the scenes allow), the floor random points in the true boxes; a useful "
+            "method lies between them. A row's floor in its own boxes is on its page.</p>"]
     if links:
         body += _method_table(links)
         body.append(f'<p><img src="{split}.png" alt="the {split} entries\' figures"></p>')
     else:
         body.append('<p class="note">No entries yet.</p>')
+    if curve:
+        body += [f"<h2>The reference model's learning curve on {split}</h2>",
+                 '<p class="lead">AP<sup>manifold</sup>, the other APs, IoU<sub>clip</sub> and mDist of its '
+                 "kept weights on held-out val scenes, against training iterations: where the headline "
+                 "leaves zero as the model learns (docs/TRAINING.md).</p>",
+                 f'<p><img src="{esc(curve)}" alt="learning curve, {split}"></p>']
     if any(e.get("clutter") for _, e in links):
         body += [f"<h2>Clearing the table on {split}</h2>", *_clutter_table(links)]
     if plinks:
@@ -400,18 +464,53 @@ def _entry_page(e: dict, kind: str, stem: str, images: list[str]) -> bytes:
     return _page(f"{e.get('method')} ({e.get('split')})", body, depth=1)
 
 
-def _index_page(counts: dict[str, tuple[int, int]], skipped: list[str]) -> bytes:
+# What each split holds (docs/DATASHEET.md), for the index
+SPLIT_TEXT = {
+    "simple": "three primitive shapes (cuboid, cylinder, capsule), a 2-keypoint line each",
+    "complex": "11 household types (apple, banana, bottle, camera, can, grenade, guitar, gun, maglite, "
+               "mug, pliers), up to 10 keypoints: lines, rings and surfaces",
+    "part": "8 of the Complex types: the split the paper trains its reference model on",
+    "unseen": "the 3 Complex types Part leaves out (apple, guitar, maglite): generalisation of models "
+              "trained on Part",
+}
+CITATION = ("J. Hager, R. Bauer, M. Toussaint, J. Mainprice. GraspME - Grasp Manifold Estimator. "
+            "Cite the benchmark as its CITATION.cff says, naming the metric, grasp protocol and benchmark "
+            "versions of the figures.")
+
+
+def _latest(methods: list[tuple[str, dict]], n: int = 5) -> list[str]:
+    rows = sorted(methods, key=lambda pe: (str(pe[1].get("date")), str(pe[1].get("method"))), reverse=True)
+    return [f'<li>{esc(e.get("date"))}: <a href="{esc(href)}">{esc(e.get("method"))}</a> on '
+            f'{esc(e.get("split"))}</li>' for href, e in rows[:n]]
+
+
+def _index_page(counts: dict[str, tuple[int, int]], skipped: list[str],
+                latest: list[tuple[str, dict]] = ()) -> bytes:
     from graspme_bench.grasp.evaluate import REPORT_VERSION
     from graspme_bench.score.report import METRIC_VERSION
 
-    items = [f'<li><a href="{s}.html">{s}</a>: {n} method(s), {p} grasp planner(s)</li>'
-             for s, (n, p) in counts.items()]
+    items = [f'<li><a href="{s}.html">{s}</a> ({esc(SPLIT_TEXT.get(s, ""))}): {n} method(s), {p} grasp '
+             f"planner(s)</li>" for s, (n, p) in counts.items()]
     body = ["<h1>graspme-bench leaderboard</h1>",
-            "<p>Grasp manifold estimation on the benchmark's official test subsets (seed 0, 512 x 512): "
-            f"metric version {esc(METRIC_VERSION)}, grasp protocol {esc(REPORT_VERSION)}. Each table is "
-            "ranked by AP<sup>manifold</sup> class-agnostic and can be sorted by any column (click its "
-            "header).</p>",
-            "<ul>", *items, "</ul>", '<p><a href="submit.html">How to submit an entry</a></p>']
+            '<p class="lead"><b>Grasp manifold estimation</b>: from one RGB image of a table top, find for '
+            "each object the keypoints that span the region where a parallel gripper can close on it "
+            "(its grasp manifold: a line, a ring or a surface). graspme-bench generates the benchmark's "
+            "fixed splits in a deterministic simulator (pybullet; the same bytes from any fresh install), "
+            "scores any predictions file as untrusted input, and tries the predicted manifolds as real "
+            "grasps in simulation. Every entry below was scored on the official test subsets (seed 0, "
+            f"512 x 512, 4,000 scenes) under metric version {esc(METRIC_VERSION)} and grasp protocol "
+            f"{esc(REPORT_VERSION)}, and keeps its predictions, so that a later metric scores it again.</p>",
+            '<p class="lead">Each table is ranked by AP<sup>manifold</sup> class-agnostic: does the '
+            "predicted manifold of each object overlap the true one (IoU at thresholds 0.5 to 0.95), "
+            "averaged as COCO's AP; no score threshold and no added detection can raise it. Hover a "
+            "column's header for its definition, or open the legend under the table; click a header to "
+            "sort.</p>",
+            "<h2>Splits</h2>", "<ul>", *items, "</ul>"]
+    if latest:
+        body += ["<h2>Latest entries</h2>", "<ul>", *_latest(list(latest)), "</ul>"]
+    body += ["<h2>Submit, cite</h2>",
+             '<p><a href="submit.html">How to submit an entry</a> (four commands).</p>',
+             f'<p class="lead">The paper the benchmark comes from: {esc(CITATION)}</p>']
     if skipped:
         body += ["<p class=note>Left out (they break the entries' rules; <code>leaderboard check</code> "
                  "names them):</p>",
@@ -513,7 +612,7 @@ def build_site(out: Path, root: Path | None = None, data: Path | None = None,
             (tmp / name).write_text(text)
         (tmp / "submit.html").write_bytes(_submit_page())
         (tmp / "favicon.png").write_bytes(_favicon())
-        counts = {}
+        counts, every = {}, []
         for split in SPLITS:
             mine = {id(e): p for p, e in methods if e.get("split") == split}
             rows = ranked_rows([e for p, e in methods if e.get("split") == split])
@@ -529,10 +628,15 @@ def build_site(out: Path, root: Path | None = None, data: Path | None = None,
                     imgs = _images_section(e, data, sources, tmp / "entries", stem, images)
                     (tmp / "entries" / f"{stem}.html").write_bytes(_entry_page(e, kind, stem, imgs))
                     into.append((f"entries/{stem}.html", e))
+            every += links
             if links:
                 (tmp / f"{split}.png").write_bytes(bar_chart(rows))
-            (tmp / f"{split}.html").write_bytes(_split_page(split, links, plinks))
-        (tmp / "index.html").write_bytes(_index_page(counts, skipped))
+            curve = _learning_curve(split)
+            if curve is not None:
+                shutil.copyfile(curve, tmp / curve.name)
+            (tmp / f"{split}.html").write_bytes(_split_page(split, links, plinks,
+                                                            curve.name if curve else None))
+        (tmp / "index.html").write_bytes(_index_page(counts, skipped, every))
         if out.exists():
             old = out.with_name(f".{out.name}-old")
             shutil.rmtree(old, ignore_errors=True)

@@ -673,6 +673,18 @@ def render(root: Path | None = None, log=_log.warning) -> Path:
     return out
 
 
+def chart_label(name: str, width: int = 30, lines: int = 4) -> list[str]:
+    """A method's name under its bars: wrapped at spaces (a word longer than a line is cut where
+    it must be), at most `lines` lines, the last ending in "..." when the name goes on."""
+    import textwrap
+
+    out = textwrap.wrap(name, width, break_long_words=True, break_on_hyphens=False) or [""]
+    if len(out) > lines:
+        out = out[:lines]
+        out[-1] = out[-1][:width - 3].rstrip() + "..."
+    return out
+
+
 def bar_chart(rows: list[dict]) -> bytes:
     """Grouped bars of AP_manifold (ranked: class-agnostic; 0 for an entry of an earlier metric
     version), AP_kp, AP_kp_sym, IoU_clip, AP_segm and the grasps held over all objects (no bar
@@ -699,9 +711,8 @@ def bar_chart(rows: list[dict]) -> bytes:
             v = m.get(k) or 0.0
             d.rectangle((x + j * bar, top + height - v * height / 100, x + (j + 1) * bar - 2, top + height),
                         fill=color)
-        name = e["method"]
-        for line_no, start in enumerate(range(0, min(len(name), 48), 16)):  # wrapped under its bars
-            d.text((x, top + height + 6 + 12 * line_no), name[start:start + 16], fill=(0, 0, 0))
+        for line_no, line in enumerate(chart_label(e["method"])):  # under its bars, whole words
+            d.text((x, top + height + 6 + 12 * line_no), line, fill=(0, 0, 0))
         x += len(keys) * bar + gap
     for j, (k, color) in enumerate(keys):
         d.rectangle((left + j * 100, 10, left + j * 100 + 10, 20), fill=color)

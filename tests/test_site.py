@@ -56,6 +56,7 @@ def board(tmp_path_factory, part_ds):
         assert res.exit_code == 0, res.output
     bad = json.loads(next((root / "entries").glob("*random.json")).read_text())
     bad.update(method="Bad url", url="javascript:alert(1)")
+    bad["entry_sha256"] = lb._digest(bad)  # its digest made again: the url rule must refuse it
     (root / "entries" / "part-test-bad-url.json").write_text(json.dumps(bad))
     data = tmp / "data"
     data.mkdir()
@@ -420,7 +421,7 @@ def test_sorting_a_column_reorders_the_rows(board, browser, served):
 
     def names():
         rows = table.find_elements(By.CSS_SELECTOR, "tbody tr")
-        return [r.find_elements(By.TAG_NAME, "td")[0].text for r in rows]
+        return [r.find_elements(By.TAG_NAME, "td")[1].text for r in rows]  # after the rank
     # the expected orders from the entries themselves, not from the page
     by_method = {e["method"]: e["report"]["metrics"]["mDist"] for _, e in lb.load_entries(root)
                  if e["method"] != "Bad url"}
@@ -434,7 +435,7 @@ def test_sorting_a_column_reorders_the_rows(board, browser, served):
     assert [by_method[n] for n in names()] == [by_method[n] for n in reversed(down)]
     assert sorted(names()) == sorted(before)  # the same rows, reordered
     assert heads[col].get_attribute("aria-sort") == "ascending"
-    heads[0].click()  # a text column sorts as text
+    heads[1].click()  # a text column (the method) sorts as text
     assert names() == sorted(by_method, key=str.lower, reverse=True)
     assert _errors(browser) == []
 
@@ -443,7 +444,7 @@ def test_the_hostile_entry_renders_as_text(board, browser, served):
     from selenium.webdriver.common.by import By
 
     browser.get(f"{served}/part.html")
-    cells = [r.find_elements(By.TAG_NAME, "td")[0].text
+    cells = [r.find_elements(By.TAG_NAME, "td")[1].text
              for r in browser.find_elements(By.CSS_SELECTOR, "#methods tbody tr")]
     assert HOSTILE in cells
     assert browser.execute_script("return window.__pwned || null") is None
@@ -501,3 +502,46 @@ def test_every_command_on_the_submit_page_parses(tmp_path, monkeypatch):
             assert cmd is not None, line
             parent = ctx
         cmd.make_context(cmd.name, list(args), parent=parent)  # click's UsageError if it does not parse
+
+
+def test_the_pages_fit_a_1400_px_window_and_explain_their_columns(board, browser, served):
+    """In chromium at 1400 px: no page scrolls sideways (long names are cut, the full name on
+    hover), every header of the method table has its definition as a tooltip, the same text as
+    the legend under it and as docs/METRICS.md's list."""
+    from selenium.webdriver.common.by import By
+
+    from graspme_bench.board_shared import COLUMN_DEFINITIONS
+
+    browser.set_window_size(1400, 1000)
+    for page in ("index.html", "part.html", "simple.html", "submit.html"):
+        browser.get(f"{served}/{page}")
+        width = browser.execute_script("return document.documentElement.clientWidth")
+        scroll = browser.execute_script("return document.documentElement.scrollWidth")
+        assert scroll <= width, (page, scroll, width)
+    browser.get(f"{served}/part.html")
+    heads = browser.find_elements(By.CSS_SELECTOR, "#methods thead th")
+    titles = [h.get_attribute("title") for h in heads]
+    explained = [t for t in titles if t]
+    assert len(explained) >= 18 and set(explained) <= set(COLUMN_DEFINITIONS.values())
+    assert heads[0].text == "#" and heads[0].get_attribute("title") == COLUMN_DEFINITIONS["rank"]
+    names = browser.find_elements(By.CSS_SELECTOR, "#methods a.name")
+    assert all(n.get_attribute("title") == n.get_attribute("textContent") for n in names)
+    legend = browser.find_element(By.CSS_SELECTOR, "details.legend").get_attribute("textContent")
+    assert all(d in legend for d in explained)
+    ranks = [int(r.find_elements(By.TAG_NAME, "td")[0].text)
+             for r in browser.find_elements(By.CSS_SELECTOR, "#methods tbody tr")]
+    assert ranks[0] == 1 and ranks == sorted(ranks)
+    assert _errors(browser) == []
+
+
+def test_metrics_md_lists_the_columns_as_the_site_defines_them():
+    from graspme_bench.board_shared import columns_markdown
+
+    assert columns_markdown() in (Path(__file__).resolve().parent.parent / "docs" / "METRICS.md").read_text()
+
+
+def test_the_site_files_can_be_served(board):
+    _, _, _, out = board
+    for p in out.rglob("*"):
+        want = 0o755 if p.is_dir() else 0o644
+        assert p.stat().st_mode & want == want, (p, oct(p.stat().st_mode))
