@@ -131,7 +131,7 @@ def _imperfect(anns, rng):
     return preds
 
 
-def _addition(anns, preds, rng, kind):
+def _addition(anns, preds, rng, kind, t=(0.0, 1.0), own=None):
     """One record a submitter might add: `neighbour` a box-only record over two touching objects
     carrying one's keypoints; `duplicate` an existing record again (its keypoints moved, or
     exactly); `box` / `mask` / `keypoints` a record with that field alone; `junk` a 1 x 1 px box.
@@ -144,9 +144,10 @@ def _addition(anns, preds, rng, kind):
         x0, y0 = min(a["bbox"][0], b["bbox"][0]), min(a["bbox"][1], b["bbox"][1])
         x1 = max(a["bbox"][0] + a["bbox"][2], b["bbox"][0] + b["bbox"][2])
         y1 = max(a["bbox"][1] + a["bbox"][3], b["bbox"][1] + b["bbox"][3])
-        t = rng.uniform(0, 1)  # between the one's box and the union of both
+        t = rng.uniform(*t)  # between the one's box and the union of both
         box = np.asarray(a["bbox"], float) * (1 - t) + np.asarray([x0, y0, x1 - x0, y1 - y0]) * t
-        rec = {"bbox": box.tolist(), "keypoints": _kp(_jitter(kb if rng.random() < 0.7 else ka, rng, 1))}
+        theirs = (rng.random() < 0.7) if own is None else not own  # the neighbour's keypoints
+        rec = {"bbox": box.tolist(), "keypoints": _kp(_jitter(kb if theirs else ka, rng, 1))}
     elif kind == "duplicate" and preds:
         rec = dict(preds[int(rng.integers(len(preds)))])
         if rng.random() < 0.5 and "keypoints" in rec:
@@ -206,12 +207,16 @@ def _object_of(rec, anns, agnostic):
     return arg if best >= 0.5 else None
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=100, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1),
-       kind=st.sampled_from(["neighbour", "duplicate", "box", "mask", "keypoints", "junk"]))
+       kind=st.sampled_from(["neighbour", "duplicate", "copy of the sloppy one", "box", "mask", "keypoints",
+                             "junk"]))
 def test_adding_a_record_raises_ap_manifold_only_as_its_objects_new_candidate(tmp_path_factory, seed, kind):
     """For imperfect predictions of touching objects (masks, boxes or both; ties; wrong
-    categories) and one added record R of any kind at any score, per class and class-agnostic:
+    categories; half the time a box-only record over two neighbours carrying one's keypoints, the
+    audit's case) and one added record R of any kind at any score, per class and class-agnostic
+    (the examples fixed, derandomized, so that the planted 1.3 matching fails it every run):
     - R of no object, or below its object's best-scored record C: AP_manifold does not rise;
     - R above C (it becomes the candidate): AP_manifold is at most that of the predictions with
       R in C's place (C, now a second record of its object, can only cost precision); an equal
@@ -222,8 +227,24 @@ def test_adding_a_record_raises_ap_manifold_only_as_its_objects_new_candidate(tm
     anns = _scene(rng)
     ds = _subset(tmp_path_factory.mktemp("row"), anns,
                  [_category(1, "a"), _category(2, "b")])
-    preds = json.loads(json.dumps(_imperfect(anns, rng)))
-    r = json.loads(json.dumps(_addition(anns, preds, rng, kind)))
+    preds = _imperfect(anns, rng)
+    sloppy = None
+    if kind == "copy of the sloppy one" or rng.random() < 0.5:
+        # a sloppy record already there (the audit's case): a box between one object's and the
+        # union with its neighbour's, carrying the neighbour's keypoints
+        sloppy = _addition(anns, preds, rng, "neighbour", t=(0.6, 1.0), own=False)
+        preds.append(sloppy)
+    preds = json.loads(json.dumps(preds))
+    if kind == "copy of the sloppy one":  # written again, at its score or above
+        r = {**sloppy, "score": sloppy["score"] + float(rng.choice([0.0, 0.05]))}
+    else:
+        r = _addition(anns, preds, rng, kind)
+    r = json.loads(json.dumps(r))
+    _assert_no_false_rise(preds, r, anns, ds)
+
+
+def _assert_no_false_rise(preds, r, anns, ds):
+    """The property, per class and class-agnostic (its cases in the test below's docstring)."""
     for agnostic in (False, True):
         base, after = _ap(preds, ds, agnostic), _ap(preds + [r], ds, agnostic)
         j = _object_of(r, anns, agnostic)
@@ -237,6 +258,26 @@ def test_adding_a_record_raises_ap_manifold_only_as_its_objects_new_candidate(tm
             if r["score"] == best["score"]:
                 bound = max(bound, base)
             assert after <= bound + 1e-9, (agnostic, base, after, bound)
+
+
+SLOPPY_SEEDS = range(60)
+
+
+@pytest.mark.parametrize("seed", SLOPPY_SEEDS[::10])
+def test_a_sloppy_record_written_again_never_raises_the_headline(tmp_path, seed):
+    """The audit's case in every scene of fixed seeds: a box-only record between one object's box
+    and the union with its touching neighbour's, carrying the neighbour's keypoints, written
+    again at its score or above. The property holds for each; the planted 1.3 matching breaks it
+    in 6 of these 60 scenes (seeds 23, 26, 32, 34, 39 and 54; tools/mutation_check.py)."""
+    for s in SLOPPY_SEEDS[seed:seed + 10]:
+        rng = np.random.default_rng(s)
+        anns = _scene(rng)
+        ds = _subset(tmp_path / f"s{s}", anns, [_category(1, "a"), _category(2, "b")])
+        preds = _imperfect(anns, rng)
+        sloppy = _addition(anns, preds, rng, "neighbour", t=(0.6, 1.0), own=False)
+        preds = json.loads(json.dumps(preds + [sloppy]))
+        r = {**sloppy, "score": sloppy["score"] + float(rng.choice([0.0, 0.05]))}
+        _assert_no_false_rise(preds, r, anns, ds)
 
 
 # -- class-agnostic figures ignore the labels ---------------------------------------------------

@@ -666,6 +666,18 @@ MUTATIONS = [
      "tests/test_planner_grasps.py -k padding"),
     ("an interrupted pool's workers left running", "graspme_bench/processes.py",
      "                proc.terminate()\n", "                pass\n", "tests/test_interrupt_pools.py"),
+    ("metric 1.3's greedy matching planted, for the property alone (not the constructed case)",
+     _MANIFOLD,
+     "    best = np.argmax(sim, axis=1)  # the first largest\n",
+     "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
+     "    for i in range(len(sim)):\n"
+     "        s = np.where(taken, -1.0, sim[i])\n"
+     "        j = int(np.argmax(s))\n"
+     "        if s[j] >= MATCH_THRESHOLD:\n"
+     "            taken[j] = True\n"
+     "            out.append((i, j))\n"
+     "    return out\n",
+     "tests/test_score_additions.py -k sloppy"),
 ]
 
 
