@@ -509,7 +509,8 @@ def _index_page(counts: dict[str, tuple[int, int]], skipped: list[str],
     if latest:
         body += ["<h2>Latest entries</h2>", "<ul>", *_latest(list(latest)), "</ul>"]
     body += ["<h2>Submit, cite</h2>",
-             '<p><a href="submit.html">How to submit an entry</a> (four commands).</p>',
+             '<p><a href="submit.html">How to submit an entry</a>: generate the test subset, score, '
+             "optionally run the grasp track, add.</p>",
              f'<p class="lead">The paper the benchmark comes from: {esc(CITATION)}</p>']
     if skipped:
         body += ["<p class=note>Left out (they break the entries' rules; <code>leaderboard check</code> "
