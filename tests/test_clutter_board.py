@@ -130,7 +130,10 @@ def test_a_hand_edited_clutter_figure_is_named_and_shown_as_missing(board, tmp_p
     e["entry_sha256"] = lb._digest(e)
     path.write_text(json.dumps(e))
     assert lb.check(root) == [f"{path.name}: its clutter figures are not numbers with a 95 % interval"]
-    md = lb.render(root).read_text()
-    assert "<b>99</b>" not in md and "| – |" in md
-    page = next((build_site(tmp_path / "site", root, images=0).parent / "entries").glob("*.html")).read_text()
-    assert "<b>99</b>" not in page
+    # what check refuses is published nowhere: left out of the README and the site, and named
+    said = []
+    md = lb.render(root, log=said.append).read_text()
+    assert "<b>99</b>" not in md and e["method"] not in md and any(path.name in m for m in said)
+    index = build_site(tmp_path / "site", root, images=0)
+    assert "<b>99</b>" not in index.read_text() and path.name in index.read_text()
+    assert list((index.parent / "entries").glob("*.html")) == []

@@ -320,7 +320,7 @@ MUTATIONS = [
      "tests/test_maskrcnn.py -k norm_stats"),
     ("manifold region: keypoints far off the image not moved onto the bound",
      "graspme_bench/score/region.py",
-     "pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), -limit), 2 * limit)",
+     "pts = np.minimum(np.maximum(np.asarray(points, dtype=np.float64).reshape(-1, 2), lo), hi)",
      "pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)", "tests/test_score.py -k far_off"),
     ("Mask R-CNN training flip: reversible keypoints left in the flipped order (right end first)",
      "graspme_bench/baselines/maskrcnn/train.py",
