@@ -205,15 +205,7 @@ def test_a_mask_starting_at_pixel_0_is_accepted_in_every_encoding(tmp_path):
 
 def test_uncompressed_rle_is_accepted(tmp_path, part_ds):
     g = _good(part_ds)
-    m = mask_utils.decode(g["segmentation"])
-    flat = m.flatten(order="F")
-    runs, cur, n = [], 0, 0
-    for v in flat:
-        if v != cur:
-            runs.append(n)
-            cur, n = v, 0
-        n += 1
-    runs.append(n)
+    runs = _runs(mask_utils.decode(g["segmentation"]))
     g["segmentation"] = {"size": g["segmentation"]["size"], "counts": [int(x) for x in runs]}
     r = _run(tmp_path, part_ds, json.dumps([g]))
     assert r.exit_code == 0, r.output

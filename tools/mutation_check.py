@@ -28,6 +28,17 @@ _CLUTTER_WORLD = "graspme_bench/grasp/clutter_world.py"
 _CLUTTER_TESTS = "tests/test_clutter.py"
 _MASK_TESTS = "tests/test_maskrcnn.py -k 'mask_encoded or aligned_mask'"
 
+# metric 1.3's greedy one-to-one matching, planted in place of 1.4's record-by-record one
+_GREEDY_13 = ("    best = np.argmax(sim, axis=1)  # the first largest\n",
+              "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
+              "    for i in range(len(sim)):\n"
+              "        s = np.where(taken, -1.0, sim[i])\n"
+              "        j = int(np.argmax(s))\n"
+              "        if s[j] >= MATCH_THRESHOLD:\n"
+              "            taken[j] = True\n"
+              "            out.append((i, j))\n"
+              "    return out\n")
+
 # (what it breaks, file, old text, new text, tests to run)
 MUTATIONS = [
     ("IoU_full reported as IoU_clip", "graspme_bench/score/report.py",
@@ -495,15 +506,7 @@ MUTATIONS = [
     # -- thresholds and edges
     ("metric 1.3's greedy matching planted (a record takes the next object when its best is taken)",
      _MANIFOLD,
-     "    best = np.argmax(sim, axis=1)  # the first largest\n",
-     "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
-     "    for i in range(len(sim)):\n"
-     "        s = np.where(taken, -1.0, sim[i])\n"
-     "        j = int(np.argmax(s))\n"
-     "        if s[j] >= MATCH_THRESHOLD:\n"
-     "            taken[j] = True\n"
-     "            out.append((i, j))\n"
-     "    return out\n",
+     *_GREEDY_13,
      "tests/test_score_additions.py"),
     ("AP_manifold: an IoU equal to a threshold a miss", "graspme_bench/score/manifold_ap.py",
      "tps = iou[rank][None, :] >= IOU_THRESHOLDS[:, None]",
@@ -668,15 +671,7 @@ MUTATIONS = [
      "                proc.terminate()\n", "                pass\n", "tests/test_interrupt_pools.py"),
     ("metric 1.3's greedy matching planted, for the property alone (not the constructed case)",
      _MANIFOLD,
-     "    best = np.argmax(sim, axis=1)  # the first largest\n",
-     "    taken, out = np.zeros(sim.shape[1], dtype=bool), []\n"
-     "    for i in range(len(sim)):\n"
-     "        s = np.where(taken, -1.0, sim[i])\n"
-     "        j = int(np.argmax(s))\n"
-     "        if s[j] >= MATCH_THRESHOLD:\n"
-     "            taken[j] = True\n"
-     "            out.append((i, j))\n"
-     "    return out\n",
+     *_GREEDY_13,
      "tests/test_score_additions.py -k sloppy"),
 ]
 
